@@ -55,3 +55,24 @@ fn horse_gallop() {
 fn samba() {
     check_sequence("samba", 9971, 175);
 }
+
+/// Streaming quality: prefixes of a full-quality file (default settings, every level) decode to
+/// an error that falls with the prefix length; the target is KG <= 1 % at 5 % of the
+/// file on cow (see the README for what is reached).
+#[test]
+fn cow_prefixes_of_a_full_quality_file() {
+    let Some(seq) = load("cow") else { return };
+    let bytes = encode(&seq, &EncoderConfig::default()).unwrap();
+    let mut last = f64::INFINITY;
+    for pct in [1.0, 2.0, 5.0, 10.0, 20.0, 50.0] {
+        let len = (bytes.len() as f64 * pct / 100.0) as usize;
+        let prefix = decode_prefix(&bytes[..len], &Limits::default()).unwrap();
+        let kg = distortion(&seq, prefix.positions()).kg;
+        eprintln!("cow full quality ({} bytes): {pct} % prefix ({len} bytes, {:.3} bpfv): KG {kg:.4} %", bytes.len(), bpfv(len as u64, 2904, 204));
+        assert!(kg < last, "KG must fall as the prefix grows");
+        last = kg;
+        if pct == 5.0 {
+            assert!(kg < 1.5, "5 % prefix: KG {kg} %");
+        }
+    }
+}

@@ -37,9 +37,8 @@ pub(crate) struct ClusterState {
     pub rec: ClusterRecord,
     rotation: Rotation,
     means: [Vec<f64>; 3],
-    /// m x p_a per axis; columns at and beyond `intro[a]` are zero (not received yet).
-    bases: [DMatrix<f64>; 3],
-    intro: [usize; 3],
+    /// The basis columns received so far (at the precision received so far).
+    columns: side::Columns,
     /// Channel lengths of every group, in coding order.
     channels: Vec<Vec<usize>>,
     groups: Vec<GroupState>,
@@ -75,7 +74,6 @@ impl Model {
             let blob = base.side.get(k).map(Vec::as_slice).unwrap_or_default();
             let m = rec.len as usize;
             let (rotation, means) = side::decode_frame(blob, m, h.step, 0)?;
-            let bases = p.map(|pa| DMatrix::zeros(m, pa));
             let c: usize = p.iter().sum();
             let channels: Vec<Vec<usize>> = group_bands(rec.groups as usize, bands)
                 .iter()
@@ -96,8 +94,7 @@ impl Model {
                 rec: *rec,
                 rotation,
                 means,
-                bases,
-                intro: [0; 3],
+                columns: side::Columns::new(m, p),
                 channels,
                 groups,
                 first_level: h.levels - rec.planes,
@@ -124,7 +121,7 @@ impl Model {
                 for (u, unit) in container::split_units(data, rec.span).into_iter().enumerate() {
                     // A damaged first unit rejects the chunk untouched; a later one (a cut in
                     // a merged chunk) ends the stream after what was applied.
-                    let Some(plane) = take_columns(unit, &mut cl.bases, &mut cl.intro) else {
+                    let Some(plane) = take_columns(unit, &mut cl.columns, rec.group == 0) else {
                         if u == 0 {
                             return Err(ChunkProblem::Corrupt);
                         }
@@ -146,11 +143,10 @@ impl Model {
                 if coefs.is_some() {
                     return Err(ChunkProblem::Ended);
                 }
-                let mut bases = cl.bases.clone();
-                let mut intro = cl.intro;
-                let plane = take_columns(data, &mut bases, &mut intro).ok_or(ChunkProblem::Corrupt)?;
+                let mut columns = cl.columns.clone();
+                let plane = take_columns(data, &mut columns, rec.group == 0).ok_or(ChunkProblem::Corrupt)?;
                 *coefs = Some(plain::decode(plane, channels).ok_or(ChunkProblem::Corrupt)?);
-                (cl.bases, cl.intro) = (bases, intro);
+                cl.columns = columns;
             }
         }
         cl.dirty = true;
@@ -167,19 +163,25 @@ impl Model {
         }
     }
 
+    /// The current basis of cluster `k` (m x p_a per axis; columns not received are zero).
+    pub fn bases(&mut self, k: usize) -> Option<&[DMatrix<f64>; 3]> {
+        self.clusters.get_mut(k).map(|c| c.columns.matrices())
+    }
+
     /// Reconstructs cluster `k` into `out` (its `len * N` positions, frame-major).
-    pub fn reconstruct_cluster(&self, k: usize, out: &mut [[f32; 3]]) {
-        let Some(cl) = self.clusters.get(k) else { return };
+    pub fn reconstruct_cluster(&mut self, k: usize, out: &mut [[f32; 3]]) {
+        let x = self.signals(k);
         let n = self.header.vertices as usize;
+        let Some(cl) = self.clusters.get_mut(k) else { return };
         let m = cl.rec.len as usize;
         let p = cl.rec.components.map(usize::from);
         let c: usize = p.iter().sum();
-        let x = self.signals(k);
+        let bases = cl.columns.matrices();
         let mut t: [DMatrix<f64>; 3] = Default::default();
         let mut col0 = 0;
         for a in 0..3 {
             let coefs = DMatrix::from_fn(p[a], n, |j, v| x[v * c + col0 + j]);
-            t[a] = pca::reconstruct(&cl.means[a], &cl.bases[a], &coefs);
+            t[a] = pca::reconstruct(&cl.means[a], &bases[a], &coefs);
             col0 += p[a];
         }
         if out.len() >= m * n {
@@ -239,10 +241,11 @@ impl Model {
         };
         // Components whose basis column has not arrived contribute nothing.
         let mut col0 = 0;
+        let intro = cl.columns.introduced();
         for a in 0..3 {
             let pa = cl.rec.components[a] as usize;
             for v in 0..n {
-                for j in cl.intro[a].min(pa)..pa {
+                for j in intro[a].min(pa)..pa {
                     if let Some(e) = x.get_mut(v * c + col0 + j) {
                         *e = 0.0;
                     }
@@ -255,26 +258,21 @@ impl Model {
 }
 
 
-/// Reads a chunk unit's basis columns (format.md, section 3) into `bases` and returns the
-/// plane bytes that follow, or `None` if the header or the columns are damaged or cut.
-fn take_columns<'a>(unit: &'a [u8], bases: &mut [DMatrix<f64>; 3], intro: &mut [usize; 3]) -> Option<&'a [u8]> {
+/// Reads a chunk unit's column blob (format.md, section 3) into `columns` and returns the
+/// plane bytes that follow, or `None` if the header or the columns are damaged or cut. Only the
+/// units of band group 0 carry columns; the others must have an empty blob.
+fn take_columns<'a>(unit: &'a [u8], columns: &mut side::Columns, group0: bool) -> Option<&'a [u8]> {
     let (head, rest) = unit.split_first_chunk::<10>()?;
     let now: [usize; 3] = std::array::from_fn(|a| u16::from_le_bytes([head[2 * a], head[2 * a + 1]]) as usize);
     let len = u32::from_le_bytes([head[6], head[7], head[8], head[9]]) as usize;
-    if rest.len() < len || (0..3).any(|a| now[a] > bases[a].ncols()) {
+    if rest.len() < len {
         return None;
     }
     let (blob, plane) = rest.split_at(len);
-    // Only the units of band group 0 carry columns; the others repeat the counts.
-    if !blob.is_empty() {
-        if (0..3).any(|a| now[a] < intro[a]) {
-            return None;
-        }
-        let ranges: [std::ops::Range<usize>; 3] = std::array::from_fn(|a| intro[a]..now[a]);
-        let mut trial = bases.clone();
-        side::decode_columns(blob, &mut trial, &ranges).ok()?;
-        *bases = trial;
-        *intro = now;
+    if group0 {
+        columns.decode_unit(blob, now).ok()?;
+    } else if !blob.is_empty() {
+        return None;
     }
     Some(plane)
 }

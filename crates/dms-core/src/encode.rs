@@ -181,9 +181,15 @@ struct Built {
     chunks: Vec<Vec<u8>>,
     /// Keep only levels below this.
     planes: Option<u8>,
-    /// Per cluster: the exact coefficient signals (N x c, vertex-major) and the squared error
-    /// that no coefficient can remove (PCA truncation), for [`measure`].
-    truth: Vec<(Vec<f64>, f64)>,
+    /// Per cluster: what the reconstruction is compared with, for [`measure`].
+    truth: Vec<Truth>,
+}
+
+/// A cluster's rotated trajectories minus the decoder's mean trajectories (m x N per axis), and
+/// their squared norms.
+struct Truth {
+    centred: [DMatrix<f64>; 3],
+    norm2: [f64; 3],
 }
 
 /// Per-cluster analysis (before quantization).
@@ -234,7 +240,7 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>) -> Result<Built, Error> {
     let groups = if cfg.band_chunks { bands } else { 1 };
     let mut records = Vec::with_capacity(ranges.len());
     let mut sides = Vec::with_capacity(ranges.len());
-    let mut coded: Vec<Vec<Vec<Vec<u8>>>> = Vec::with_capacity(ranges.len()); // [cluster][group][plane]
+    let mut pending = Vec::with_capacity(ranges.len());
     let mut nbps = Vec::with_capacity(ranges.len());
     let mut truth = Vec::with_capacity(ranges.len());
     for an in &analyses {
@@ -251,16 +257,17 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>) -> Result<Built, Error> {
         let c: usize = p.iter().sum();
         let mut x = vec![0.0f64; n * c];
         let mut col0 = 0;
-        let mut trunc = 0.0;
-        for a in 0..3 {
-            let mut centred = an.traj[a].clone();
+        let centred: [DMatrix<f64>; 3] = std::array::from_fn(|a| {
+            let mut t = an.traj[a].clone();
             for (f, mu) in dq_means[a].iter().enumerate() {
-                for v in centred.row_mut(f).iter_mut() {
+                for v in t.row_mut(f).iter_mut() {
                     *v -= mu;
                 }
             }
-            let s = pca::project(&qb[a].matrix, &centred);
-            trunc += centred.norm_squared() - s.norm_squared();
+            t
+        });
+        for a in 0..3 {
+            let s = pca::project(&qb[a].matrix, &centred[a]);
             for j in 0..p[a] {
                 for v in 0..n {
                     x[v * c + col0 + j] = s[(j, v)];
@@ -269,7 +276,7 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>) -> Result<Built, Error> {
             col0 += p[a];
         }
         let band_data = ctx.spatial.forward(&x, c);
-        truth.push((x, trunc.max(0.0)));
+        truth.push(Truth { norm2: std::array::from_fn(|a| centred[a].norm_squared()), centred });
         let mut group_coefs = Vec::with_capacity(groups);
         let mut group_channels = Vec::with_capacity(groups);
         for bs in group_bands(groups, bands) {
@@ -299,7 +306,7 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>) -> Result<Built, Error> {
         };
         let nbp = if cfg.coder == Coder::Range { 1 } else { nbp };
         nbps.push(nbp);
-        coded.push(with_columns(&qb, &p, planes, &group_coefs, &group_channels, nbp, c));
+        pending.push((qb, p, planes, group_coefs, group_channels, nbp, c));
         records.push(ClusterRecord {
             start: an.range.start as u32,
             len: m as u32,
@@ -312,6 +319,15 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>) -> Result<Built, Error> {
     // 3. Level-major chunk order: level l of every cluster has the same threshold, so any
     // prefix is uniform quality over the whole animation.
     let levels = nbps.iter().copied().max().unwrap_or(0);
+    // The columns are complete at the design's last level (the step side_step stands for).
+    let last = (kept_levels - 1) as usize;
+    let mut coded: Vec<Vec<Vec<Vec<u8>>>> = pending // [cluster][group][plane]
+        .into_iter()
+        .map(|(qb, p, planes, coefs, channels, nbp, c)| {
+            let target = last.saturating_sub((levels - nbp) as usize).min(nbp.max(1) as usize - 1);
+            with_columns(&qb, &p, planes, &coefs, &channels, nbp, c, target)
+        })
+        .collect();
     let mut index = Vec::new();
     let mut chunks = Vec::new();
     for level in 0..levels {
@@ -358,9 +374,11 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>) -> Result<Built, Error> {
     Ok(Built { base, chunks, planes, truth })
 }
 
-/// Prefixes every plane with the basis columns it introduces (format.md, section 3): column j
-/// of an axis travels with the first plane in which its component (or a later one of the same
-/// axis: columns arrive in index order) has a significant coefficient.
+/// Prefixes every plane with its column blob (format.md, section 3): column j of an axis is
+/// introduced by the first plane in which its component (or a later one of the same axis:
+/// columns arrive in index order) has a significant coefficient, coarse enough that one bit per
+/// plane refines it to its target precision at plane `target`.
+#[allow(clippy::too_many_arguments)]
 fn with_columns(
     qb: &[side::QuantBasis; 3],
     p: &[usize; 3],
@@ -369,6 +387,7 @@ fn with_columns(
     group_channels: &[Vec<usize>],
     nbp: u8,
     c: usize,
+    target: usize,
 ) -> Vec<Vec<Vec<u8>>> {
     // Largest magnitude of every signal over all groups and bands (channels cycle over signals).
     let mut peak = vec![0u32; c];
@@ -395,6 +414,7 @@ fn with_columns(
         }
         col0 += p[a];
     }
+    let mut columns = side::ColumnEncoder::new(qb);
     planes
         .into_iter()
         .enumerate()
@@ -403,9 +423,8 @@ fn with_columns(
                 .enumerate()
                 .map(|(i, plane)| {
                     let now: [usize; 3] = std::array::from_fn(|a| intro[a].get(i).copied().unwrap_or(p[a]));
-                    let before: [usize; 3] = std::array::from_fn(|a| if i == 0 { 0 } else { intro[a][i - 1] });
                     let blob = if g == 0 {
-                        side::encode_columns(qb, &std::array::from_fn(|a| before[a]..now[a]))
+                        columns.unit(now, target.saturating_sub(i) as u32)
                     } else {
                         Vec::new()
                     };
@@ -555,25 +574,70 @@ fn retain(built: &mut Built, keep: &[bool]) {
 }
 
 /// Runs the decoder's model over the chunks in file order and records the KG error after each.
-///
-/// The error is computed in the coefficient domain, which is exact up to rounding: with B
-/// orthonormal and s = B^T (t - t_a), ||t - (B s' + t_a)||^2 = ||t - t_a - B s||^2 + ||s - s'||^2
-/// (the first term, PCA truncation, is orthogonal to B's range), and U_k is a rotation. That
-/// spares a full m x N reconstruction per chunk.
 /// Returns the KG error before the first chunk (the base layer alone).
 fn measure(seq: &Sequence, built: &mut Built) -> Result<f64, Error> {
     let mut model = Model::new(&built.base, &Limits::default())?;
     let dev2 = deviation2(seq).max(f64::MIN_POSITIVE);
-    let mut err: Vec<f64> = (0..model.clusters.len()).map(|k| cluster_error(built, &model, k)).collect();
+    let mut cache = Projections::default();
+    let mut err: Vec<f64> = (0..model.clusters.len()).map(|k| cache.error(built, &mut model, k)).collect();
     let kg0 = 100.0 * (err.iter().sum::<f64>() / dev2).sqrt();
     for i in 0..built.chunks.len() {
         let rec = built.base.chunks[i];
         model.apply(&rec, &built.chunks[i]).map_err(crate::error::FormatError::from)?;
         let k = rec.cluster as usize;
-        err[k] = cluster_error(built, &model, k);
+        err[k] = cache.error(built, &mut model, k);
         built.base.chunks[i].kg_after = (100.0 * (err.iter().sum::<f64>() / dev2).sqrt()) as f32;
     }
     Ok(kg0)
+}
+
+/// The squared error of a cluster's reconstruction, computed without reconstructing it.
+///
+/// Per axis, with t the centred trajectories (m x N), B the decoder's current basis (its
+/// columns orthonormal, or zero where not received) and s' its coefficients (p x N):
+/// ||t - B s'||^2 = ||t||^2 - 2 <B^T t, s'> + sum_j ||B_j||^2 ||s'_j||^2; U_k is a rotation.
+/// B^T t changes only when columns arrive or refine, so it is cached per cluster.
+#[derive(Default)]
+struct Projections {
+    cached: Vec<Option<([DMatrix<f64>; 3], [DMatrix<f64>; 3])>>,
+}
+
+impl Projections {
+    fn error(&mut self, built: &Built, model: &mut Model, k: usize) -> f64 {
+        let x = model.signals(k);
+        let (Some(truth), Some(bases)) = (built.truth.get(k), model.bases(k)) else { return 0.0 };
+        if self.cached.len() <= k {
+            self.cached.resize_with(k + 1, || None);
+        }
+        let fresh = !matches!(&self.cached[k], Some((b, _)) if b == bases);
+        if fresh {
+            let g = std::array::from_fn(|a| bases[a].transpose() * &truth.centred[a]);
+            self.cached[k] = Some((bases.clone(), g));
+        }
+        let Some((_, g)) = &self.cached[k] else { return 0.0 };
+        let n = truth.centred[0].ncols();
+        let c: usize = bases.iter().map(|b| b.ncols()).sum();
+        let mut total = 0.0;
+        let mut col0 = 0;
+        for a in 0..3 {
+            let mut cross = 0.0;
+            let mut energy = 0.0;
+            for j in 0..bases[a].ncols() {
+                let norm2 = bases[a].column(j).norm_squared();
+                let (mut cj, mut ej) = (0.0, 0.0);
+                for v in 0..n {
+                    let s = x[v * c + col0 + j];
+                    cj += g[a][(j, v)] * s;
+                    ej += s * s;
+                }
+                cross += cj;
+                energy += norm2 * ej;
+            }
+            total += truth.norm2[a] - 2.0 * cross + energy;
+            col0 += bases[a].ncols();
+        }
+        total.max(0.0)
+    }
 }
 
 /// Makes the KG error non-increasing along the file order. CSPECK lowers the error of the
@@ -614,15 +678,9 @@ fn prefix_kg(seq: &Sequence, built: &Built, count: usize) -> Result<f64, Error> 
     for (rec, data) in built.base.chunks.iter().zip(&built.chunks).take(count) {
         model.apply(rec, data).map_err(crate::error::FormatError::from)?;
     }
-    let total: f64 = (0..model.clusters.len()).map(|k| cluster_error(built, &model, k)).sum();
+    let mut cache = Projections::default();
+    let total: f64 = (0..model.clusters.len()).map(|k| cache.error(built, &mut model, k)).sum();
     Ok(100.0 * (total / deviation2(seq).max(f64::MIN_POSITIVE)).sqrt())
-}
-
-/// Squared error of cluster `k`'s current reconstruction (coefficient domain, see [`measure`]).
-fn cluster_error(built: &Built, model: &Model, k: usize) -> f64 {
-    let (x, trunc) = &built.truth[k];
-    let est = model.signals(k);
-    trunc + x.iter().zip(&est).map(|(a, b)| (a - b) * (a - b)).sum::<f64>()
 }
 
 /// ||A - E(A)||_F^2 with per-frame centroids (the KG denominator).

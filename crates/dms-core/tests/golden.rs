@@ -1,12 +1,13 @@
 //! Format stability: files written by earlier builds must keep decoding (meshoptimizer's
-//! versioned blobs). `tests/data/v1/` is only ever added to, never regenerated: a failure here
-//! means a change broke compatibility with existing files.
+//! versioned blobs). `tests/data/v2/` is only ever added to, never regenerated: a failure here
+//! means a change broke compatibility with existing files. Version 1 (pre-release builds only;
+//! its basis columns were not progressive) is refused with a clear error: `tests/data/v1/`.
 
 use dms_core::{decode, encode, io, synth, EncoderConfig, Limits, SgwtConfig, Transform};
 use std::path::PathBuf;
 
 fn data(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/v1").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/v2").join(name)
 }
 
 fn fixtures() -> Vec<(&'static str, EncoderConfig)> {
@@ -36,7 +37,17 @@ fn add_missing_fixtures() {
 }
 
 #[test]
-fn v1_fixtures_decode_to_their_recorded_output() {
+fn v1_files_are_refused_by_version() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/v1");
+    for (name, _) in fixtures() {
+        let bytes = std::fs::read(dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let err = decode(&bytes, &Limits::default()).unwrap_err();
+        assert!(matches!(err, dms_core::Error::UnsupportedVersion { found: 1, max: 2 }), "{name}: {err}");
+    }
+}
+
+#[test]
+fn v2_fixtures_decode_to_their_recorded_output() {
     let faces = data("cylinder-faces/frame_00001.obj");
     for (name, _) in fixtures() {
         let bytes = std::fs::read(data(name)).unwrap_or_else(|e| panic!("{name}: {e}"));

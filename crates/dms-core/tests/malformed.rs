@@ -22,7 +22,7 @@ fn bad_magic_and_version() {
     assert_eq!(kind(decode(&b, &Limits::default()).unwrap_err()), FormatErrorKind::BadMagic);
     let mut b = sample();
     b[4] = 7; // major 7, preamble CRC not updated: version is checked first
-    assert!(matches!(decode(&b, &Limits::default()).unwrap_err(), Error::UnsupportedVersion { found: 7, max: 1 }));
+    assert!(matches!(decode(&b, &Limits::default()).unwrap_err(), Error::UnsupportedVersion { found: 7, max: 2 }));
 }
 
 #[test]

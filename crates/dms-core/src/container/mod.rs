@@ -17,7 +17,7 @@ pub use write::write;
 
 /// First four bytes of every `.dms` file (0x89 keeps text tools from taking it for text).
 pub const MAGIC: [u8; 4] = [0x89, b'D', b'M', b'S'];
-pub const MAJOR: u16 = 1;
+pub const MAJOR: u16 = 2;
 pub const MINOR: u16 = 0;
 pub const PREAMBLE_LEN: usize = 32;
 pub const CHUNK_RECORD_LEN: usize = 28;
