@@ -54,7 +54,7 @@ pub fn encode(seq: &Sequence, cfg: &EncoderConfig) -> Result<Vec<u8>, Error> {
         let c = if cfg.budget.is_some() && cfg.planes.is_none() && cfg.coder.is_embedded() {
             search_levels(&ctx, k)?
         } else {
-            finish(&ctx, build(&ctx, k, cfg.planes)?, Index::Full)?
+            finish(&ctx, build(&ctx, k, cfg.planes, &[])?, Index::Full)?
         };
         if best.as_ref().map_or(true, |b| c.better_than(b, cfg.budget)) {
             best = Some(c);
@@ -94,7 +94,7 @@ fn search_levels(ctx: &Context, k: usize) -> Result<Candidate, Error> {
     let mut tried: Vec<(u8, Candidate)> = Vec::new();
     let eval = |l: u8, tried: &mut Vec<(u8, Candidate)>| -> Result<(), Error> {
         if l >= 1 && l <= top && !tried.iter().any(|t| t.0 == l) {
-            match finish(ctx, build(ctx, k, Some(l))?, Index::Last) {
+            match finish(ctx, build(ctx, k, Some(l), &[])?, Index::Last) {
                 Ok(c) => tried.push((l, c)),
                 // A design whose base layer alone exceeds the budget is not a candidate.
                 Err(Error::Config(_)) => tried.push((l, Candidate { bytes: Vec::new(), kg: f64::INFINITY })),
@@ -127,7 +127,37 @@ fn search_levels(ctx: &Context, k: usize) -> Result<Candidate, Error> {
     let feasible = tried.iter().any(|t| t.0 == b && !t.1.bytes.is_empty());
     // The winner again, with every chunk's KG in its index (or, if nothing fits, the error).
     let level = if feasible { b } else { 1 };
-    finish(ctx, build(ctx, k, Some(level))?, Index::Full)
+    let factors = if feasible && ctx.cfg.components == Components::Auto {
+        let best = tried.into_iter().find(|t| t.0 == b).map(|t| t.1);
+        search_components(ctx, k, level, best)?
+    } else {
+        Vec::new()
+    };
+    finish(ctx, build(ctx, k, Some(level), &factors)?, Index::Full)
+}
+
+/// p per cluster by measured result: at the chosen level, each cluster in turn tries keeping
+/// components down to half and to twice the default threshold ([`choose_p`]), keeping what
+/// improves the file. Returns the threshold factors (relative to the default) per cluster.
+fn search_components(ctx: &Context, k: usize, level: u8, mut best: Option<Candidate>) -> Result<Vec<f64>, Error> {
+    let clusters = ctx.ranges(k).len();
+    let mut factors = vec![1.0; clusters];
+    for i in 0..clusters {
+        for f in [0.5, 2.0] {
+            let mut trial = factors.clone();
+            trial[i] = f;
+            let c = match finish(ctx, build(ctx, k, Some(level), &trial)?, Index::Last) {
+                Ok(c) => c,
+                Err(Error::Config(_)) => continue,
+                Err(e) => return Err(e),
+            };
+            if best.as_ref().map_or(true, |b| c.better_than(b, ctx.cfg.budget)) {
+                best = Some(c);
+                factors = trial;
+            }
+        }
+    }
+    Ok(factors)
 }
 
 /// What every cluster-count candidate shares.
@@ -202,7 +232,8 @@ struct Analysis {
     rms: [Vec<f64>; 3],
 }
 
-fn build(ctx: &Context, k: usize, planes: Option<u8>) -> Result<Built, Error> {
+/// `factors[i]` scales cluster i's component threshold (missing: 1).
+fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result<Built, Error> {
     let seq = ctx.seq;
     let cfg = ctx.cfg;
     let n = seq.vertex_count();
@@ -243,9 +274,10 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>) -> Result<Built, Error> {
     let mut pending = Vec::with_capacity(ranges.len());
     let mut nbps = Vec::with_capacity(ranges.len());
     let mut truth = Vec::with_capacity(ranges.len());
-    for an in &analyses {
+    for (i, an) in analyses.iter().enumerate() {
         let m = an.range.len();
-        let p: [usize; 3] = std::array::from_fn(|a| choose_p(&an.rms[a], cfg.components, side_step, m.min(n)));
+        let threshold = side_step * factors.get(i).copied().unwrap_or(1.0);
+        let p: [usize; 3] = std::array::from_fn(|a| choose_p(&an.rms[a], cfg.components, threshold, m.min(n)));
         let bases: [DMatrix<f64>; 3] = std::array::from_fn(|a| an.pca[a].basis.columns(0, p[a]).clone_owned());
         let means = [an.pca[0].mean.clone(), an.pca[1].mean.clone(), an.pca[2].mean.clone()];
         let rms: [Vec<f64>; 3] = std::array::from_fn(|a| an.rms[a][..p[a]].to_vec());
@@ -532,6 +564,28 @@ fn finish(ctx: &Context, mut built: Built, index: Index) -> Result<Candidate, Er
             }
             let mask: Vec<bool> = (0..built.chunks.len()).map(|i| i < lo).collect();
             retain(&mut built, &mask);
+            // The last chunk is an embedded stream: keep its shortest prefix that still meets
+            // the target (to 1/256 of the chunk), as a byte budget would cut it.
+            if lo > 0 && prefix_kg(seq, &built, lo)? <= target {
+                let last = lo - 1;
+                let full = built.chunks[last].clone();
+                let (mut short, mut long) = (plane_start(&full, built.base.chunks[last].span), full.len());
+                let tolerance = (full.len() / 256).max(16);
+                while long - short > tolerance {
+                    let mid = (short + long) / 2;
+                    built.chunks[last].truncate(mid);
+                    built.base.chunks[last].len = mid as u32;
+                    if prefix_kg(seq, &built, lo)? <= target {
+                        long = mid;
+                    } else {
+                        short = mid;
+                        built.chunks[last].clone_from(&full);
+                    }
+                }
+                built.chunks[last].clone_from(&full);
+                built.chunks[last].truncate(long);
+                built.base.chunks[last].len = long as u32;
+            }
         }
         _ => {}
     }

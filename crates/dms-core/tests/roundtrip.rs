@@ -136,7 +136,13 @@ fn budgets_are_met() {
         match budget {
             Budget::Bytes(b) => assert!(bytes.len() as u64 <= b && bytes.len() as u64 > b * 9 / 10),
             Budget::Bpfv(r) => assert!(bpfv(bytes.len() as u64, s.vertex_count(), s.frame_count()) <= r && bytes.len() as f64 > 0.9 * r * n / 8.0),
-            Budget::Kg(t) => assert!(e <= t * 1.001, "KG {e} above target {t}"),
+            Budget::Kg(t) => {
+                assert!(e <= t * 1.001, "KG {e} above target {t}");
+                // Tight: the last chunk is cut to the target, so a shorter prefix misses it.
+                let shorter = dms_core::decode_prefix(&bytes[..bytes.len() * 97 / 100], &dms_core::Limits::default()).unwrap();
+                let e_short = dms_core::metrics::distortion(&s, shorter.positions()).kg;
+                assert!(e_short > t, "97 % of the file still gives KG {e_short} <= {t}");
+            }
         }
     }
     let tiny = EncoderConfig { budget: Some(Budget::Bytes(100)), ..Default::default() };
