@@ -148,7 +148,7 @@ pub fn run(a: Args) -> Result<()> {
     // The base layer (one more request if it did not fit in the first).
     let mut base_tries = 0;
     while s.dec.info().is_none() {
-        let want = http::subtract(&[0..pre.base_len], &s.have.ranges());
+        let want = http::subtract(std::slice::from_ref(&(0..pre.base_len)), &s.have.ranges());
         if want.is_empty() {
             // Every byte is in, yet no base layer: it failed its checksum. Start over.
             base_tries += 1;

@@ -469,6 +469,7 @@ impl Sparse {
 }
 
 #[cfg(test)]
+#[allow(clippy::single_range_in_vec_init)] // ranges of bytes, not lists of integers
 mod tests {
     use super::*;
 

@@ -28,6 +28,8 @@ pub enum ChunkProblem {
     Corrupt,
 }
 
+// One per (cluster, band group): the size difference does not matter.
+#[allow(clippy::large_enum_variant)]
 enum GroupState {
     Speck { dec: speck::Decoder, next_level: u8, ended: bool },
     Plain { coefs: Option<Vec<i32>> },
@@ -77,7 +79,7 @@ impl Model {
             let c: usize = p.iter().sum();
             let channels: Vec<Vec<usize>> = group_bands(rec.groups as usize, bands)
                 .iter()
-                .map(|bs| bs.iter().flat_map(|&b| std::iter::repeat(band_lens[b]).take(c)).collect())
+                .map(|bs| bs.iter().flat_map(|&b| std::iter::repeat_n(band_lens[b], c)).collect())
                 .collect();
             let groups = channels
                 .iter()
@@ -242,10 +244,10 @@ impl Model {
         // Components whose basis column has not arrived contribute nothing.
         let mut col0 = 0;
         let intro = cl.columns.introduced();
-        for a in 0..3 {
-            let pa = cl.rec.components[a] as usize;
+        for (&pa, &have) in cl.rec.components.iter().zip(&intro) {
+            let pa = pa as usize;
             for v in 0..n {
-                for j in intro[a].min(pa)..pa {
+                for j in have.min(pa)..pa {
                     if let Some(e) = x.get_mut(v * c + col0 + j) {
                         *e = 0.0;
                     }

@@ -56,7 +56,7 @@ pub fn encode(seq: &Sequence, cfg: &EncoderConfig) -> Result<Vec<u8>, Error> {
         } else {
             finish(&ctx, build(&ctx, k, cfg.planes, &[])?, Index::Full)?
         };
-        if best.as_ref().map_or(true, |b| c.better_than(b, cfg.budget)) {
+        if best.as_ref().is_none_or(|b| c.better_than(b, cfg.budget)) {
             best = Some(c);
         }
     }
@@ -151,7 +151,7 @@ fn search_components(ctx: &Context, k: usize, level: u8, mut best: Option<Candid
                 Err(Error::Config(_)) => continue,
                 Err(e) => return Err(e),
             };
-            if best.as_ref().map_or(true, |b| c.better_than(b, ctx.cfg.budget)) {
+            if best.as_ref().is_none_or(|b| c.better_than(b, ctx.cfg.budget)) {
                 best = Some(c);
                 factors = trial;
             }
@@ -653,8 +653,11 @@ fn measure(seq: &Sequence, built: &mut Built) -> Result<f64, Error> {
 /// B^T t changes only when columns arrive or refine, so it is cached per cluster.
 #[derive(Default)]
 struct Projections {
-    cached: Vec<Option<([DMatrix<f64>; 3], [DMatrix<f64>; 3])>>,
+    /// Per cluster: the basis B and B^T t, per axis.
+    cached: Vec<Option<(Axes, Axes)>>,
 }
+
+type Axes = [DMatrix<f64>; 3];
 
 impl Projections {
     fn error(&mut self, built: &Built, model: &mut Model, k: usize) -> f64 {

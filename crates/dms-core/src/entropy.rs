@@ -305,7 +305,7 @@ mod tests {
     #[test]
     fn bits_roundtrip_and_compress_skewed() {
         let mut s = 1u64;
-        let bits: Vec<bool> = (0..20000).map(|_| xorshift(&mut s) % 10 == 0).collect();
+        let bits: Vec<bool> = (0..20000).map(|_| xorshift(&mut s).is_multiple_of(10)).collect();
         let mut e = Encoder::new();
         let mut p = Bit::default();
         for &b in &bits {

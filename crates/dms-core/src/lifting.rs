@@ -14,6 +14,7 @@
 //!    signal's local average, so the coarse band is a smoothed, not aliased, signal);
 //! 4. the next level works on the evens, two evens being neighbours when they share an odd
 //!    neighbour.
+//!
 //! Bands, coarsest first: the last level's evens, then the odds of the last level, ..., the
 //! odds of level 1. Everything is derived from connectivity alone, so the decoder rebuilds it.
 //! The inverse undoes the steps in reverse order; it is exact up to floating-point rounding.

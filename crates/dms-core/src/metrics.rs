@@ -80,7 +80,7 @@ mod tests {
         for f in 0..s.frame_count() {
             let fr = s.frame(f);
             let c: [f32; 3] = std::array::from_fn(|k| (fr.iter().map(|p| p[k] as f64).sum::<f64>() / n as f64) as f32);
-            centroids.extend(std::iter::repeat(c).take(n));
+            centroids.extend(std::iter::repeat_n(c, n));
         }
         let d = distortion(&s, &centroids);
         assert!((d.kg - 100.0).abs() < 1e-4, "{}", d.kg);

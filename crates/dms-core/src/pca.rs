@@ -91,8 +91,7 @@ pub fn axis_pca(t: &DMatrix<f64>) -> (AxisPca, DMatrix<f64>) {
     let (m, n) = t.shape();
     let mean: Vec<f64> = (0..m).map(|f| t.row(f).sum() / n as f64).collect();
     let mut centred = t.clone();
-    for f in 0..m {
-        let mu = mean[f];
+    for (f, &mu) in mean.iter().enumerate() {
         for x in centred.row_mut(f).iter_mut() {
             *x -= mu;
         }

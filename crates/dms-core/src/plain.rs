@@ -71,7 +71,7 @@ mod tests {
     #[test]
     fn roundtrip_and_truncation() {
         let channels = [0, 50, 7, 300];
-        let coefs: Vec<i32> = (0..357).map(|i| ((i * 7919) % 61) as i32 - 30).collect();
+        let coefs: Vec<i32> = (0..357).map(|i: i32| (i * 7919) % 61 - 30).collect();
         let b = super::encode(&coefs, &channels);
         assert_eq!(super::decode(&b, &channels).unwrap(), coefs);
         assert!(super::decode(&b[..b.len() / 2], &channels).is_none());

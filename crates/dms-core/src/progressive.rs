@@ -202,6 +202,7 @@ impl ProgressiveDecoder {
 
     /// Missing byte ranges for a goal, neighbouring chunks coalesced, in file order. Before the
     /// base layer is known this is the preamble or the base layer.
+    #[allow(clippy::single_range_in_vec_init)] // one range, not the list of its integers
     pub fn wanted(&self, want: Want) -> Vec<Range<u64>> {
         let r = match &self.state {
             State::Preamble => return vec![0..PREAMBLE_LEN as u64],

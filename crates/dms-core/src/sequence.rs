@@ -52,7 +52,7 @@ impl Sequence {
         if positions.is_empty() {
             return Err(InputErrorKind::NoFrames.into());
         }
-        if positions.len() % vertex_count != 0 {
+        if !positions.len().is_multiple_of(vertex_count) {
             let frame = positions.len() / vertex_count;
             return Err(InputError::new(InputErrorKind::VertexCountMismatch {
                 expected: vertex_count,

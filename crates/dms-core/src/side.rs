@@ -15,6 +15,7 @@
 //!   dead-zone quantizer below: f = 4: 0.629 / 0.268 / 0.087; f = 2.83: 0.639 / 0.262 / 0.087;
 //!   f = 2 (chosen): 0.625 / 0.264 / 0.088, and the full-quality file ends at KG 0.023 instead
 //!   of 0.033 (with a rounding quantizer, f = 4 had been best: 0.629 / 0.261 / 0.086).
+//!
 //! The dequantized basis is re-orthonormalized (modified Gram-Schmidt, column order) on both
 //! sides, so that coefficients s = B^T (t - t_a) computed by the encoder with the decoder's B
 //! stay optimal. Entries are coded along time with a per-column predictor and adaptive models.
@@ -222,10 +223,9 @@ impl Columns {
                 return Err(());
             }
         }
-        for a in 0..3 {
-            let changed = next[a].len() > self.cols[a].len() || self.cols[a].iter().any(|c| c.exp < c.target);
-            self.cols[a] = std::mem::take(&mut next[a]);
-            self.stale[a] |= changed;
+        for ((cols, next), stale) in self.cols.iter_mut().zip(next).zip(&mut self.stale) {
+            *stale |= next.len() > cols.len() || cols.iter().any(|c| c.exp < c.target);
+            *cols = next;
         }
         Ok(())
     }
@@ -265,9 +265,8 @@ impl<'a> ColumnEncoder<'a> {
         }
         let mut e = Encoder::new();
         let mut models = Models::default();
-        for a in 0..3 {
-            let raw = &self.bases[a].raw;
-            let cols = &mut self.state.cols[a];
+        for ((base, cols), &now) in self.bases.iter().zip(&mut self.state.cols).zip(&now) {
+            let raw = &base.raw;
             for (j, col) in cols.iter_mut().enumerate() {
                 if col.exp < col.target {
                     let exact: Vec<i32> = (0..raw.nrows()).map(|f| quantize(raw[(f, j)], col.exp + 1)).collect();
@@ -277,8 +276,8 @@ impl<'a> ColumnEncoder<'a> {
                     });
                 }
             }
-            for j in cols.len()..now[a] {
-                let target = self.bases[a].targets[j];
+            for j in cols.len()..now {
+                let target = base.targets[j];
                 // The equal-slope rule, applied at this level, but never so coarse that the
                 // column's shape is lost (it would raise the error instead of lowering it).
                 let exp = target.saturating_sub(later).max(min_exponent(raw.nrows()).min(target));
@@ -387,7 +386,7 @@ fn mean_step(step: f64, m: usize) -> f64 {
 
 /// Exponent e with 2^-e the nearest power of two to 2 step / (sqrt(m) r), clamped to [0, 30].
 fn column_exponent(rms: f64, step: f64, m: usize) -> u32 {
-    if !(rms > 0.0) {
+    if rms.is_nan() || rms <= 0.0 {
         return 0;
     }
     let e = ((m.max(1) as f64).sqrt() * rms / (2.0 * step)).log2().round();
@@ -509,8 +508,8 @@ mod tests {
                 assert!(blob.is_empty(), "nothing left to send");
             }
         }
-        for a in 0..3 {
-            assert_eq!(dec.matrices()[a], qb[a].matrix, "axis {a}");
+        for (a, q) in qb.iter().enumerate() {
+            assert_eq!(dec.matrices()[a], q.matrix, "axis {a}");
         }
         // Column 0 gets finer with every unit until it is complete.
         assert!(errors.windows(2).all(|w| w[1] <= w[0]), "{errors:?}");

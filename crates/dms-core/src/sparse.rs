@@ -120,6 +120,7 @@ impl SparseBytes {
 }
 
 #[cfg(test)]
+#[allow(clippy::single_range_in_vec_init)] // ranges of bytes, not lists of integers
 mod tests {
     use super::SparseBytes;
 

@@ -18,9 +18,7 @@ fn ranges(bytes: &[u8]) -> Vec<std::ops::Range<u64>> {
     let mut d = ProgressiveDecoder::new(Limits::default());
     d.feed(0, bytes).unwrap();
     let info = d.info().unwrap();
-    let mut r = vec![0..info.base_len];
-    r.extend(info.chunks.iter().map(|c| c.offset..c.offset + c.len as u64));
-    r
+    std::iter::once(0..info.base_len).chain(info.chunks.iter().map(|c| c.offset..c.offset + c.len as u64)).collect()
 }
 
 fn feed_ranges(bytes: &[u8], order: &[std::ops::Range<u64>]) -> ProgressiveDecoder {
@@ -51,7 +49,7 @@ fn same_output_whatever_the_arrival_order() {
     assert_eq!(frames(&mut reversed), want);
 
     // Chunks before the base layer, shuffled deterministically.
-    let mut shuffled: Vec<_> = r.iter().cloned().collect();
+    let mut shuffled: Vec<_> = r.to_vec();
     let mut s = 12345u64;
     for i in (1..shuffled.len()).rev() {
         s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);

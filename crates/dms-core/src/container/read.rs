@@ -202,7 +202,7 @@ fn head(c: &mut Cursor, limits: &Limits) -> Result<Header, Error> {
     if coder > 2 || levels > 32 || !(1..=24).contains(&quant_bits) {
         return Err(FormatError::invalid(at + 12, format!("coder {coder}, levels {levels}, quant bits {quant_bits}")).into());
     }
-    if !(step.is_finite() && step > 0.0 && side_step.is_finite() && side_step >= step) || !(bbox_diagonal.is_finite() && bbox_diagonal >= 0.0) {
+    if !(step.is_finite() && step > 0.0 && side_step.is_finite() && side_step >= step && bbox_diagonal.is_finite() && bbox_diagonal >= 0.0) {
         return Err(FormatError::invalid(at + 16, format!("step {step}, diagonal {bbox_diagonal}")).into());
     }
     let transform = match transform {
@@ -261,7 +261,7 @@ fn head(c: &mut Cursor, limits: &Limits) -> Result<Header, Error> {
 
 fn clus(c: &mut Cursor, h: &Header) -> Result<Vec<ClusterRecord>, FormatError> {
     let at = c.offset();
-    if c.remaining() % CLUSTER_RECORD_LEN != 0 || c.remaining() == 0 {
+    if !c.remaining().is_multiple_of(CLUSTER_RECORD_LEN) || c.remaining() == 0 {
         return Err(FormatError::invalid(at, format!("cluster table of {} bytes", c.remaining())));
     }
     let k = c.remaining() / CLUSTER_RECORD_LEN;
