@@ -2,7 +2,7 @@
 
 use crate::{input, output};
 use anyhow::{bail, Context, Result};
-use dms_core::{metrics, Budget, Clusters, Coder, Components, EncoderConfig, SgwtConfig, Transform};
+use dms_core::{metrics, Budget, Clusters, Coder, Components, EncoderConfig, SgwtConfig, Trajectories, Transform};
 use std::path::PathBuf;
 
 /// Codec settings shared by `encode` and `eval`.
@@ -27,9 +27,13 @@ pub struct CodecArgs {
     /// Shortest cluster in frames.
     #[arg(long, default_value_t = 10)]
     pub min_cluster_len: usize,
-    /// Principal trajectories per axis p, or "auto" (components worth at least one step).
+    /// Principal trajectories per PCA p, or "auto" (components worth at least one step).
     #[arg(long, default_value = "auto")]
     pub components: String,
+    /// Trajectory PCA: joint (the three axes together) or axis (one per axis, the paper's).
+    /// Default: joint, axis with --transform sgwt.
+    #[arg(long)]
+    pub pca: Option<String>,
     /// Quantization bits q: step = max |PCA coefficient| / 2^q.
     #[arg(long, default_value_t = 16)]
     pub quant_bits: u8,
@@ -66,10 +70,17 @@ impl CodecArgs {
             "auto" => Components::Auto,
             p => Components::Fixed(p.parse().with_context(|| format!("--components {p:?}: expected a number or auto"))?),
         };
+        let trajectories = match self.pca.as_deref() {
+            None => None,
+            Some("joint") => Some(Trajectories::Joint),
+            Some("axis") => Some(Trajectories::PerAxis),
+            Some(p) => bail!("unknown --pca {p:?} (expected joint or axis)"),
+        };
         Ok(EncoderConfig {
             clusters,
             min_cluster_len: self.min_cluster_len,
             components,
+            trajectories,
             transform,
             coder,
             quant_bits: self.quant_bits,

@@ -58,7 +58,7 @@ pub fn run(a: Args) -> Result<()> {
             "side_info_share": side as f64 / pre.file_len as f64, "chunk_bytes": chunk_bytes,
             "bpfv": metrics::bpfv(pre.file_len, n, f),
             "connectivity_bits_per_triangle": 8.0 * base.connectivity.len() as f64 / (h.triangles.max(1) as f64),
-            "transform": transform, "coder": coder, "quant_bits": h.quant_bits, "levels": h.levels,
+            "transform": transform, "pca": if h.joint { "joint" } else { "axis" }, "coder": coder, "quant_bits": h.quant_bits, "levels": h.levels,
             "step": h.step, "clusters": clusters, "chunk_count": base.chunks.len(), "kg_full": kg,
         });
         if a.chunks {
@@ -78,7 +78,11 @@ pub fn run(a: Args) -> Result<()> {
         pre.base_len, base.connectivity.len(), 8.0 * base.connectivity.len() as f64 / h.triangles.max(1) as f64);
     println!("  side info     {side} bytes = {:.1} % of the file (basis columns {columns} bytes, in the chunks)",
         100.0 * side as f64 / pre.file_len as f64);
-    println!("  coefficients  {} chunks, {chunk_bytes} bytes; coder {coder}, transform {transform}", base.chunks.len());
+    println!(
+        "  coefficients  {} chunks, {chunk_bytes} bytes; coder {coder}, transform {transform}, {} trajectory PCA",
+        base.chunks.len(),
+        if h.joint { "joint" } else { "per-axis" }
+    );
     println!("  quantization  q = {}, step {:.3e} ({:.2e} of the bbox diagonal), {} levels", h.quant_bits, h.step, h.step / h.bbox_diagonal.max(f64::MIN_POSITIVE), h.levels);
     println!("  KG error      {kg:.5} % (recorded by the encoder for the whole file)");
     println!("  clusters      {}", base.clusters.len());

@@ -88,8 +88,11 @@ pub struct EncoderConfig {
     pub clusters: Clusters,
     /// Shortest cluster, in frames.
     pub min_cluster_len: usize,
-    /// Principal trajectories per axis.
+    /// Principal trajectories per axis (per group: see `trajectories`).
     pub components: Components,
+    /// Trajectory PCA per axis (the paper) or of the three axes jointly. `None`: the measured
+    /// best for the transform (joint; per axis for the paper's SGWT mode).
+    pub trajectories: Option<Trajectories>,
     pub transform: Transform,
     pub coder: Coder,
     /// q: the quantization step is max |PCA coefficient| / 2^q.
@@ -113,6 +116,7 @@ impl Default for EncoderConfig {
             clusters: Clusters::Fixed(1),
             min_cluster_len: 10,
             components: Components::Auto,
+            trajectories: None,
             transform: Transform::Lifting { levels: 4 },
             coder: Coder::SpeckAdaptive,
             quant_bits: 16,
@@ -124,7 +128,27 @@ impl Default for EncoderConfig {
     }
 }
 
+/// How trajectories are grouped for PCA (`pca::groups`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Trajectories {
+    /// Three PCAs of m-frame trajectories, one per (decorrelated) axis: the paper's method.
+    PerAxis,
+    /// One PCA of 3m-entry trajectories (x, y, z stacked): principal motions that move a vertex
+    /// in several axes at once cost one component instead of up to three. On cow (lifting, KG %
+    /// at 1.21 / 2.68 bpfv): 0.39 / 0.148 against 0.625 / 0.264 per axis.
+    Joint,
+}
+
 impl Transform {
+    /// The trajectory grouping measured best for this transform (see `trajectories`); SGWT
+    /// keeps the paper's per-axis PCA so that its mode stays the paper's method.
+    pub fn default_trajectories(&self) -> Trajectories {
+        match self {
+            Transform::Sgwt(_) => Trajectories::PerAxis,
+            _ => Trajectories::Joint,
+        }
+    }
+
     /// The band weighting exponent measured best for this transform (see `weighting`).
     pub fn default_weighting(&self) -> f64 {
         match self {

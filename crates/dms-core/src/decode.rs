@@ -56,6 +56,7 @@ pub(crate) struct Model {
     spatial: Spatial,
     band_lens: Vec<usize>,
     weights: Vec<f64>,
+    joint: bool,
 }
 
 impl Model {
@@ -70,6 +71,7 @@ impl Model {
             return Err(FormatError::invalid(0, format!("{} band weights for a {bands}-band transform", h.weights.len())).into());
         }
         let weights: Vec<f64> = h.weights.iter().map(|&w| w as f64).collect();
+        let joint = h.joint;
         let mut clusters = Vec::with_capacity(base.clusters.len());
         for (k, rec) in base.clusters.iter().enumerate() {
             let p = rec.components.map(usize::from);
@@ -96,14 +98,14 @@ impl Model {
                 rec: *rec,
                 rotation,
                 means,
-                columns: side::Columns::new(m, p),
+                columns: side::Columns::new(pca::group_rows(m, joint), p),
                 channels,
                 groups,
                 first_level: h.levels - rec.planes,
                 dirty: true,
             });
         }
-        Ok(Model { header: h.clone(), faces, clusters, spatial, band_lens, weights })
+        Ok(Model { header: h.clone(), faces, clusters, spatial, band_lens, weights, joint })
     }
 
     /// Applies one chunk whose checksum has been verified.
@@ -179,13 +181,13 @@ impl Model {
         let p = cl.rec.components.map(usize::from);
         let c: usize = p.iter().sum();
         let bases = cl.columns.matrices();
-        let mut t: [DMatrix<f64>; 3] = Default::default();
+        let mut coefs: [DMatrix<f64>; 3] = Default::default();
         let mut col0 = 0;
-        for a in 0..3 {
-            let coefs = DMatrix::from_fn(p[a], n, |j, v| x[v * c + col0 + j]);
-            t[a] = pca::reconstruct(&cl.means[a], &bases[a], &coefs);
-            col0 += p[a];
+        for g in 0..3 {
+            coefs[g] = DMatrix::from_fn(p[g], n, |j, v| x[v * c + col0 + j]);
+            col0 += p[g];
         }
+        let t = pca::reconstruct(&cl.means, bases, &coefs, self.joint);
         if out.len() >= m * n {
             pca::unrotate(&t, &cl.rotation, out);
         }

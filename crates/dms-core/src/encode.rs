@@ -3,7 +3,7 @@
 //! measured after every chunk -> rate control -> container.
 
 use crate::cluster;
-use crate::config::{Budget, Clusters, Coder, Components, EncoderConfig, Limits, Transform};
+use crate::config::{Budget, Clusters, Coder, Components, EncoderConfig, Limits, Trajectories, Transform};
 use crate::container::{self, BaseLayer, ChunkRecord, ClusterRecord, Header, TransformSpec};
 use crate::container::{join_units, split_units};
 use crate::decode::Model;
@@ -169,6 +169,8 @@ struct Context<'a> {
     spatial: Spatial,
     weights: Vec<f32>,
     connectivity: Vec<u8>,
+    /// Joint PCA of the three axes (`pca::groups`).
+    joint: bool,
 }
 
 impl<'a> Context<'a> {
@@ -197,6 +199,7 @@ impl<'a> Context<'a> {
             spec,
             weights,
             connectivity: connectivity::encode(n, seq.faces()),
+            joint: cfg.trajectories.unwrap_or_else(|| cfg.transform.default_trajectories()) == Trajectories::Joint,
         })
     }
 
@@ -215,8 +218,8 @@ struct Built {
     truth: Vec<Truth>,
 }
 
-/// A cluster's rotated trajectories minus the decoder's mean trajectories (m x N per axis), and
-/// their squared norms.
+/// A cluster's rotated trajectories minus the decoder's mean trajectories, per group (see
+/// `pca::groups`), and their squared norms.
 struct Truth {
     centred: [DMatrix<f64>; 3],
     norm2: [f64; 3],
@@ -227,8 +230,11 @@ struct Analysis {
     range: Range<usize>,
     rotation: pca::Rotation,
     traj: [DMatrix<f64>; 3],
-    pca: [pca::AxisPca; 3],
-    /// RMS over vertices of every candidate coefficient row, per axis.
+    /// Exact mean trajectories, per axis.
+    means: [Vec<f64>; 3],
+    /// Principal trajectories of every group (all candidates; callers keep the first p).
+    bases: [DMatrix<f64>; 3],
+    /// RMS over vertices of every candidate coefficient row, per group.
     rms: [Vec<f64>; 3],
 }
 
@@ -247,17 +253,18 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result
         // The decoder gets U_k as f32: rotate with exactly that.
         let rotation = pca::rotation(frames, n).map(|row| row.map(|x| x as f32 as f64));
         let traj = pca::trajectories(frames, n, &rotation);
-        let mut pcas = Vec::with_capacity(3);
+        let centred = traj.each_ref().map(pca::mean_centre);
+        let means = centred.each_ref().map(|c| c.0.clone());
+        let groups = pca::groups(centred.map(|c| c.1), ctx.joint);
+        let mut bases: [DMatrix<f64>; 3] = Default::default();
         let mut rms: [Vec<f64>; 3] = Default::default();
-        for a in 0..3 {
-            let (p, centred) = pca::axis_pca(&traj[a]);
-            let s = pca::project(&p.basis, &centred);
-            max_coef = max_coef.max(s.amax());
-            rms[a] = p.eigenvalues.iter().map(|l| (l / n as f64).sqrt()).collect();
-            pcas.push(p);
+        for g in 0..3 {
+            let (basis, eigenvalues) = pca::principal(&groups[g]);
+            max_coef = max_coef.max(pca::project(&basis, &groups[g]).amax());
+            rms[g] = eigenvalues.iter().map(|l| (l / n as f64).sqrt()).collect();
+            bases[g] = basis;
         }
-        let pca: [pca::AxisPca; 3] = pcas.try_into().map_err(|_| ConfigError("pca".into()))?;
-        analyses.push(Analysis { range: r.clone(), rotation, traj, pca, rms });
+        analyses.push(Analysis { range: r.clone(), rotation, traj, means, bases, rms });
     }
     let q = cfg.quant_bits as i32;
     let step = if max_coef > 0.0 { max_coef / f64::powi(2.0, q) } else { seq.bbox_diagonal().max(1.0) * 1e-9 };
@@ -277,11 +284,10 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result
     for (i, an) in analyses.iter().enumerate() {
         let m = an.range.len();
         let threshold = side_step * factors.get(i).copied().unwrap_or(1.0);
-        let p: [usize; 3] = std::array::from_fn(|a| choose_p(&an.rms[a], cfg.components, threshold, m.min(n)));
-        let bases: [DMatrix<f64>; 3] = std::array::from_fn(|a| an.pca[a].basis.columns(0, p[a]).clone_owned());
-        let means = [an.pca[0].mean.clone(), an.pca[1].mean.clone(), an.pca[2].mean.clone()];
-        let rms: [Vec<f64>; 3] = std::array::from_fn(|a| an.rms[a][..p[a]].to_vec());
-        let (blob, _, dq_means) = side::encode_frame(&an.rotation, &means, step);
+        let p: [usize; 3] = std::array::from_fn(|g| choose_p(&an.rms[g], cfg.components, threshold, an.bases[g].nrows().min(n)));
+        let bases: [DMatrix<f64>; 3] = std::array::from_fn(|g| an.bases[g].columns(0, p[g]).clone_owned());
+        let rms: [Vec<f64>; 3] = std::array::from_fn(|g| an.rms[g][..p[g]].to_vec());
+        let (blob, _, dq_means) = side::encode_frame(&an.rotation, &an.means, step);
         sides.push(blob);
         let qb: [side::QuantBasis; 3] = std::array::from_fn(|a| side::quantize_basis(&bases[a], &rms[a], side_step));
 
@@ -289,15 +295,18 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result
         let c: usize = p.iter().sum();
         let mut x = vec![0.0f64; n * c];
         let mut col0 = 0;
-        let centred: [DMatrix<f64>; 3] = std::array::from_fn(|a| {
-            let mut t = an.traj[a].clone();
-            for (f, mu) in dq_means[a].iter().enumerate() {
-                for v in t.row_mut(f).iter_mut() {
-                    *v -= mu;
+        let centred: [DMatrix<f64>; 3] = pca::groups(
+            std::array::from_fn(|a| {
+                let mut t = an.traj[a].clone();
+                for (f, mu) in dq_means[a].iter().enumerate() {
+                    for v in t.row_mut(f).iter_mut() {
+                        *v -= mu;
+                    }
                 }
-            }
-            t
-        });
+                t
+            }),
+            ctx.joint,
+        );
         for a in 0..3 {
             let s = pca::project(&qb[a].matrix, &centred[a]);
             for j in 0..p[a] {
@@ -400,6 +409,7 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result
         side_step,
         bbox_diagonal: seq.bbox_diagonal(),
         transform: ctx.spec,
+        joint: ctx.joint,
         weights: ctx.weights.clone(),
     };
     let base = BaseLayer { header, connectivity: ctx.connectivity.clone(), clusters: records, side: sides, chunks: index };

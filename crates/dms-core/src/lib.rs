@@ -34,7 +34,7 @@ macro_rules! stages {
 stages!(entropy, cluster, pca, graph, sgwt, lifting, speck, connectivity);
 pub mod metrics;
 
-pub use config::{Budget, Clusters, Coder, Components, EncoderConfig, Limits, SgwtConfig, Transform};
+pub use config::{Budget, Clusters, Coder, Components, EncoderConfig, Limits, SgwtConfig, Trajectories, Transform};
 pub use decode::ChunkProblem;
 pub use encode::encode;
 pub use progressive::{coder_name, decode, decode_prefix, ChunkId, Event, FileInfo, ProgressiveDecoder, Want};

@@ -6,6 +6,11 @@
 //! t_i) minus the mean trajectory t_a = (t_1 + ... + t_N) / N is reduced to the p principal
 //! trajectories B = (e_1..e_p) of T'_k T'_k^T, and coefficients s_i = B^T (t_i - t_a).
 //! Reconstruction is t_i = B s_i + t_a, then V = U_k^T V'.
+//! Deviation (the default, `Trajectories::Joint`): one PCA of the 3m-entry trajectories, x, y
+//! and z of a vertex stacked ([`groups`]); the paper's per-axis PCA stays selectable and is what
+//! the SGWT mode uses. Joint coupling pays because one principal motion of an articulated body
+//! moves a vertex in several axes at once: on cow (lifting), KG at 1.21 / 2.68 / 5.74 bpfv falls
+//! from 0.625 / 0.264 / 0.088 % to 0.391 / 0.148 / 0.035 %.
 //!
 //! Eigenvectors are made deterministic: sorted by decreasing eigenvalue (ties by index), sign
 //! chosen so the entry of largest magnitude is positive.
@@ -75,31 +80,56 @@ pub fn trajectories(frames: &[[f32; 3]], n: usize, u: &Rotation) -> [DMatrix<f64
     t
 }
 
-/// PCA of one axis: mean trajectory, eigen-trajectories and eigenvalues, largest first.
-#[derive(Debug, Clone)]
-pub struct AxisPca {
-    /// t_a, length m.
-    pub mean: Vec<f64>,
-    /// m x r, column j = e_j (all r = min(m, N) candidates; callers keep the first p).
-    pub basis: DMatrix<f64>,
-    /// Eigenvalues of T' T'^T, decreasing; lambda_j = ||s_j||^2 summed over vertices.
-    pub eigenvalues: Vec<f64>,
-}
-
-/// Subtracts the mean trajectory and diagonalizes T' T'^T (m x m).
-pub fn axis_pca(t: &DMatrix<f64>) -> (AxisPca, DMatrix<f64>) {
+/// Subtracts the mean trajectory t_a (the mean over vertices of every frame, length m).
+pub fn mean_centre(t: &DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
     let (m, n) = t.shape();
-    let mean: Vec<f64> = (0..m).map(|f| t.row(f).sum() / n as f64).collect();
+    let mean: Vec<f64> = (0..m).map(|f| t.row(f).sum() / n.max(1) as f64).collect();
     let mut centred = t.clone();
     for (f, &mu) in mean.iter().enumerate() {
         for x in centred.row_mut(f).iter_mut() {
             *x -= mu;
         }
     }
-    let gram = &centred * centred.transpose();
+    (mean, centred)
+}
+
+/// The trajectory matrices PCA works on, from the three centred axes (m x N each). Per axis
+/// (the paper): the three axes. Joint: one 3m x N matrix, the x, y and z trajectories of a
+/// vertex stacked, and two empty groups; its principal trajectories couple the axes, which
+/// articulated motion does (a rotating limb moves in x, y and z at once), so fewer components
+/// reach the same truncation error (on cow, half as many: 80 against 165 for 0.3 %).
+pub fn groups(centred: [DMatrix<f64>; 3], joint: bool) -> [DMatrix<f64>; 3] {
+    if !joint {
+        return centred;
+    }
+    let (m, n) = centred[0].shape();
+    let mut stacked = DMatrix::zeros(3 * m, n);
+    for (a, t) in centred.iter().enumerate() {
+        stacked.rows_mut(a * m, m).copy_from(t);
+    }
+    [stacked, DMatrix::zeros(0, n), DMatrix::zeros(0, n)]
+}
+
+/// Rows of each group for clusters of m frames.
+pub fn group_rows(m: usize, joint: bool) -> [usize; 3] {
+    if joint {
+        [3 * m, 0, 0]
+    } else {
+        [m; 3]
+    }
+}
+
+/// Principal trajectories of one centred group: eigenvectors of T' T'^T (rows x rows) as
+/// columns, and eigenvalues, largest first; r = min(rows, N) of them.
+pub fn principal(centred: &DMatrix<f64>) -> (DMatrix<f64>, Vec<f64>) {
+    let (m, n) = centred.shape();
+    let r = m.min(n);
+    if r == 0 {
+        return (DMatrix::zeros(m, 0), Vec::new());
+    }
+    let gram = centred * centred.transpose();
     let eig = SymmetricEigen::new(gram);
     let order = sorted_desc(eig.eigenvalues.as_slice());
-    let r = m.min(n);
     let mut basis = DMatrix::zeros(m, r);
     let mut eigenvalues = Vec::with_capacity(r);
     for (k, &j) in order.iter().take(r).enumerate() {
@@ -107,7 +137,7 @@ pub fn axis_pca(t: &DMatrix<f64>) -> (AxisPca, DMatrix<f64>) {
         basis.set_column(k, &nalgebra::DVector::from_vec(fix_sign(&col)));
         eigenvalues.push(eig.eigenvalues[j].max(0.0));
     }
-    (AxisPca { mean, basis, eigenvalues }, centred)
+    (basis, eigenvalues)
 }
 
 /// s = B^T T' for the first `p` columns of `basis` (p x N).
@@ -115,16 +145,23 @@ pub fn project(basis: &DMatrix<f64>, centred: &DMatrix<f64>) -> DMatrix<f64> {
     basis.transpose() * centred
 }
 
-/// T = B S + t_a (m x N).
-pub fn reconstruct(mean: &[f64], basis: &DMatrix<f64>, coefs: &DMatrix<f64>) -> DMatrix<f64> {
-    let mut t = if basis.ncols() == 0 {
-        DMatrix::zeros(mean.len(), coefs.ncols())
+/// The three axes' trajectories (m x N each) from the groups' bases and coefficients:
+/// T_g = B_g S_g, split back into axes when joint, plus the mean trajectories.
+pub fn reconstruct(means: &[Vec<f64>; 3], bases: &[DMatrix<f64>; 3], coefs: &[DMatrix<f64>; 3], joint: bool) -> [DMatrix<f64>; 3] {
+    let m = means[0].len();
+    let n = coefs[0].ncols();
+    let product = |g: usize| if bases[g].ncols() == 0 { DMatrix::zeros(bases[g].nrows(), n) } else { &bases[g] * &coefs[g] };
+    let mut t: [DMatrix<f64>; 3] = if joint {
+        let all = product(0);
+        std::array::from_fn(|a| if all.nrows() == 3 * m { all.rows(a * m, m).clone_owned() } else { DMatrix::zeros(m, n) })
     } else {
-        basis * coefs
+        std::array::from_fn(|a| if bases[a].nrows() == m { product(a) } else { DMatrix::zeros(m, n) })
     };
-    for (f, mu) in mean.iter().enumerate() {
-        for x in t.row_mut(f).iter_mut() {
-            *x += mu;
+    for (ta, mean) in t.iter_mut().zip(means) {
+        for (f, mu) in mean.iter().enumerate() {
+            for x in ta.row_mut(f).iter_mut() {
+                *x += mu;
+            }
         }
     }
     t
@@ -216,16 +253,30 @@ mod tests {
         let n = s.vertex_count();
         let u = rotation(s.positions(), n);
         let t = trajectories(s.positions(), n, &u);
-        for ta in &t {
-            let (pca, centred) = axis_pca(ta);
-            let total: f64 = centred.iter().map(|x| x * x).sum();
-            for p in [0, 2, 5, pca.basis.ncols()] {
-                let b = pca.basis.columns(0, p).clone_owned();
-                let s = project(&b, &centred);
-                let r = reconstruct(&pca.mean, &b, &s);
-                let err: f64 = (&r - ta).iter().map(|x| x * x).sum();
-                let tail: f64 = pca.eigenvalues[p..].iter().sum();
-                assert!((err - tail).abs() <= 1e-9 * total.max(1e-30) + 1e-20, "p={p}: {err} vs {tail}");
+        for joint in [false, true] {
+            let (mut means, mut centred): (Vec<Vec<f64>>, Vec<DMatrix<f64>>) = (Vec::new(), Vec::new());
+            for ta in &t {
+                let (mu, c) = mean_centre(ta);
+                means.push(mu);
+                centred.push(c);
+            }
+            let means: [Vec<f64>; 3] = means.try_into().unwrap();
+            let grp = groups(centred.try_into().unwrap(), joint);
+            assert_eq!(grp.each_ref().map(|g| g.nrows()), group_rows(16, joint));
+            let pcs = grp.each_ref().map(principal);
+            let total: f64 = grp.iter().map(|g| g.norm_squared()).sum();
+            for p in [0, 2, 5, 16] {
+                let bases = pcs.each_ref().map(|(b, _)| b.columns(0, p.min(b.ncols())).clone_owned());
+                let coefs = std::array::from_fn(|g| project(&bases[g], &grp[g]));
+                let r = reconstruct(&means, &bases, &coefs, joint);
+                let err: f64 = (0..3).map(|a| (&r[a] - &t[a]).norm_squared()).sum();
+                let tail: f64 = pcs.iter().map(|(b, e)| e[p.min(b.ncols())..].iter().sum::<f64>()).sum();
+                assert!((err - tail).abs() <= 1e-9 * total.max(1e-30) + 1e-20, "joint {joint}, p={p}: {err} vs {tail}");
+            }
+            // Joint PCA is the better subspace: with as many components in all, no more error.
+            if joint {
+                let axis_tail: f64 = t.iter().map(|ta| principal(&mean_centre(ta).1).1[2..].iter().sum::<f64>()).sum();
+                assert!(pcs[0].1[6..].iter().sum::<f64>() <= axis_tail * (1.0 + 1e-9));
             }
         }
         let mut out = vec![[0.0f32; 3]; s.positions().len()];

@@ -150,17 +150,18 @@ struct Column {
 /// full stream holds them at the precision of the whole file's design.
 #[derive(Debug, Clone)]
 pub struct Columns {
-    m: usize,
+    /// Rows of every group's columns.
+    rows: [usize; 3],
     cols: [Vec<Column>; 3],
-    /// m x p_a per axis: the introduced columns dequantized and orthonormalized, the rest zero
+    /// rows x p_a per group: the introduced columns dequantized and orthonormalized, the rest zero
     /// (rebuilt on demand: a stream's units refine them many times between two uses).
     matrix: [DMatrix<f64>; 3],
     stale: [bool; 3],
 }
 
 impl Columns {
-    pub fn new(m: usize, p: [usize; 3]) -> Columns {
-        Columns { m, cols: Default::default(), matrix: p.map(|pa| DMatrix::zeros(m, pa)), stale: [false; 3] }
+    pub fn new(rows: [usize; 3], p: [usize; 3]) -> Columns {
+        Columns { rows, cols: Default::default(), matrix: std::array::from_fn(|a| DMatrix::zeros(rows[a], p[a])), stale: [false; 3] }
     }
 
     /// Columns introduced so far, per axis.
@@ -172,7 +173,7 @@ impl Columns {
         self.cols.iter().flatten().any(|c| c.exp < c.target)
     }
 
-    /// The basis as it stands: m x p_a per axis, columns not received yet are zero.
+    /// The basis as it stands: rows x p_a per group, columns not received yet are zero.
     pub fn matrices(&mut self) -> &[DMatrix<f64>; 3] {
         for a in 0..3 {
             if std::mem::take(&mut self.stale[a]) {
@@ -212,8 +213,8 @@ impl Columns {
                 }
                 let kind = models.decode_predictor(&mut d);
                 let ctx = column_ctx(j);
-                let mut q = Vec::with_capacity(self.m);
-                for f in 0..self.m {
+                let mut q = Vec::with_capacity(self.rows[a]);
+                for f in 0..self.rows[a] {
                     let v = models.basis[kind][ctx].decode(&mut d) as i64 + predict(kind, &q, f);
                     q.push(v.clamp(-LIMIT, LIMIT) as i32);
                 }
@@ -252,8 +253,8 @@ pub struct ColumnEncoder<'a> {
 
 impl<'a> ColumnEncoder<'a> {
     pub fn new(bases: &'a [QuantBasis; 3]) -> Self {
-        let m = bases[0].raw.nrows();
-        ColumnEncoder { bases, state: Columns::new(m, [0; 3]) }
+        let rows = bases.each_ref().map(|b| b.raw.nrows());
+        ColumnEncoder { bases, state: Columns::new(rows, [0; 3]) }
     }
 
     /// The next unit's blob: one bit of refinement of every incomplete column, then the columns
@@ -490,7 +491,7 @@ mod tests {
         // Units: (columns each axis has afterwards, refinements later units will bring).
         let plan: [([usize; 3], u32); 6] = [([1, 1, 0], 4), ([1, 1, 0], 3), ([4, 1, 0], 2), ([4, 2, 0], 1), ([6, 2, 0], 0), ([6, 2, 0], 0)];
         let mut enc = ColumnEncoder::new(&qb);
-        let mut dec = Columns::new(m, [6, 2, 0]);
+        let mut dec = Columns::new([m; 3], [6, 2, 0]);
         let mut errors = Vec::new();
         for (i, &(now, later)) in plan.iter().enumerate() {
             let blob = enc.unit(now, later);

@@ -3,7 +3,7 @@
 //! means a change broke compatibility with existing files. Version 1 (pre-release builds only;
 //! its basis columns were not progressive) is refused with a clear error: `tests/data/v1/`.
 
-use dms_core::{decode, encode, io, synth, EncoderConfig, Limits, SgwtConfig, Transform};
+use dms_core::{decode, encode, io, synth, EncoderConfig, Limits, SgwtConfig, Trajectories, Transform};
 use std::path::PathBuf;
 
 fn data(name: &str) -> PathBuf {
@@ -12,7 +12,8 @@ fn data(name: &str) -> PathBuf {
 
 fn fixtures() -> Vec<(&'static str, EncoderConfig)> {
     vec![
-        ("cylinder-lifting.dms", EncoderConfig::default()),
+        ("cylinder-lifting.dms", EncoderConfig { trajectories: Some(Trajectories::PerAxis), ..Default::default() }),
+        ("cylinder-joint.dms", EncoderConfig::default()),
         ("cylinder-sgwt.dms", EncoderConfig { transform: Transform::Sgwt(SgwtConfig::default()), ..Default::default() }),
         ("cylinder-range.dms", EncoderConfig { coder: dms_core::Coder::Range, quant_bits: 10, ..Default::default() }),
     ]
@@ -39,7 +40,7 @@ fn add_missing_fixtures() {
 #[test]
 fn v1_files_are_refused_by_version() {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/v1");
-    for (name, _) in fixtures() {
+    for name in ["cylinder-lifting.dms", "cylinder-sgwt.dms", "cylinder-range.dms"] {
         let bytes = std::fs::read(dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
         let err = decode(&bytes, &Limits::default()).unwrap_err();
         assert!(matches!(err, dms_core::Error::UnsupportedVersion { found: 1, max: 2 }), "{name}: {err}");

@@ -239,7 +239,12 @@ fn head(c: &mut Cursor, limits: &Limits) -> Result<Header, Error> {
     };
     let wat = c.offset();
     let bands = c.u8()? as usize;
-    let _ = c.array::<3>()?;
+    let joint = match c.u8()? {
+        0 => false,
+        1 => true,
+        j => return Err(FormatError::invalid(wat + 1, format!("trajectory grouping {j} (expected 0 or 1)")).into()),
+    };
+    let _ = c.array::<2>()?;
     let max_bands = match transform {
         TransformSpec::None => 1,
         TransformSpec::Sgwt { scales, .. } => scales as usize + 1,
@@ -256,7 +261,7 @@ fn head(c: &mut Cursor, limits: &Limits) -> Result<Header, Error> {
         }
         weights.push(w);
     }
-    Ok(Header { vertices, frames, triangles, coder, quant_bits, levels, step, side_step, bbox_diagonal, transform, weights })
+    Ok(Header { vertices, frames, triangles, coder, quant_bits, levels, step, side_step, bbox_diagonal, transform, joint, weights })
 }
 
 fn clus(c: &mut Cursor, h: &Header) -> Result<Vec<ClusterRecord>, FormatError> {
@@ -278,12 +283,13 @@ fn clus(c: &mut Cursor, h: &Header) -> Result<Vec<ClusterRecord>, FormatError> {
         let components = [c.u16()?, c.u16()?, c.u16()?];
         let planes = c.u8()?;
         let groups = c.u8()?;
-        let max_p = len.min(h.vertices) as u64;
         if start as u64 != next || len == 0 {
             return Err(FormatError::invalid(at, format!("cluster starts at frame {start} with {len} frames (expected start {next})")));
         }
-        if components.iter().any(|&p| p as u64 > max_p) {
-            return Err(FormatError::invalid(at + 8, format!("components {components:?} exceed {max_p}")));
+        // Each group's components are at most its rows (3m joint, m per axis) and N.
+        let rows = if h.joint { [3 * len as u64, 0, 0] } else { [len as u64; 3] };
+        if components.iter().zip(rows).any(|(&p, r)| p as u64 > r.min(h.vertices as u64)) {
+            return Err(FormatError::invalid(at + 8, format!("components {components:?} exceed the groups' rows {rows:?} or N = {}", h.vertices)));
         }
         if planes > h.levels || !(groups == 1 || groups as usize == bands) {
             return Err(FormatError::invalid(at + 14, format!("planes {planes} (levels {}), groups {groups}", h.levels)));

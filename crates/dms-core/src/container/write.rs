@@ -33,7 +33,7 @@ fn head(h: &Header) -> Vec<u8> {
     if let TransformSpec::Lifting { levels } = h.transform {
         b.extend_from_slice(&[levels, 0, 0, 0, 0, 0, 0, 0]);
     }
-    b.extend_from_slice(&[h.weights.len() as u8, 0, 0, 0]);
+    b.extend_from_slice(&[h.weights.len() as u8, h.joint as u8, 0, 0]);
     for w in &h.weights {
         b.extend_from_slice(&w.to_le_bytes());
     }
