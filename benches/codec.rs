@@ -1,5 +1,6 @@
-//! Whole-codec benches: encode and full-quality decode, and the decoder's two halves (feeding
-//! chunks = parsing + CSPECK; `frames()` = inverse transform + trajectory PCA + rotation).
+//! Whole-codec benches: encode and full-quality decode (default settings: every bit plane), and
+//! the decoder's two halves (feeding chunks = parsing + CSPECK; `frames()` = inverse transform +
+//! trajectory PCA + rotation).
 //! Synthetic always; cow, samba and jump from ../shared/data when present.
 //!
 //! cargo bench --bench codec            (all)
@@ -11,8 +12,8 @@ use std::time::Duration;
 
 fn modes() -> Vec<(&'static str, EncoderConfig)> {
     vec![
-        ("lifting", EncoderConfig { planes: Some(12), ..Default::default() }),
-        ("sgwt", EncoderConfig { planes: Some(12), transform: Transform::Sgwt(SgwtConfig::default()), ..Default::default() }),
+        ("lifting", EncoderConfig::default()),
+        ("sgwt", EncoderConfig { transform: Transform::Sgwt(SgwtConfig::default()), ..Default::default() }),
     ]
 }
 

@@ -180,17 +180,16 @@ impl Model {
         let m = cl.rec.len as usize;
         let p = cl.rec.components.map(usize::from);
         let c: usize = p.iter().sum();
-        let bases = cl.columns.matrices();
-        let mut coefs: [DMatrix<f64>; 3] = Default::default();
-        let mut col0 = 0;
-        for g in 0..3 {
-            coefs[g] = DMatrix::from_fn(p[g], n, |j, v| x[v * c + col0 + j]);
-            col0 += p[g];
+        if x.len() != n * c || out.len() < m * n || cl.means.iter().any(|mu| mu.len() != m) {
+            return;
         }
-        let t = pca::reconstruct(&cl.means, bases, &coefs, self.joint);
-        if out.len() >= m * n {
-            pca::unrotate(&t, &cl.rotation, out);
-        }
+        let bases = cl.columns.matrices().each_ref().map(|b| b.map(|v| v as f32));
+        let x: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+        // x is vertex-major, so group g's p_g x N coefficients are a view with column stride c.
+        let starts = [0, p[0], p[0] + p[1]];
+        let coefs = std::array::from_fn(|g| pca::Coefs::from_slice_with_strides(x.get(starts[g]..).unwrap_or(&[]), p[g], n, 1, c));
+        let t = pca::reconstruct(&bases, &coefs, m, self.joint);
+        pca::unrotate(&t, &cl.means, &cl.rotation, out);
     }
 
     /// The current estimate of cluster `k`'s PCA coefficient signals: N x c, vertex-major
@@ -205,21 +204,13 @@ impl Model {
         for (g, bs) in group_bands(cl.rec.groups as usize, bands).iter().enumerate() {
             let (Some(state), Some(ch)) = (cl.groups.get(g), cl.channels.get(g)) else { continue };
             let total: usize = ch.iter().sum();
-            let mut est = vec![0.0f64; total];
-            let any = match state {
-                GroupState::Speck { dec, .. } => {
-                    dec.reconstruct(&mut est);
-                    dec.planes_decoded() > 0
-                }
-                GroupState::Plain { coefs: Some(q) } => {
-                    for (e, &k) in est.iter_mut().zip(q) {
-                        *e = k as f64;
-                    }
-                    true
-                }
-                GroupState::Plain { coefs: None } => false,
+            let est: std::borrow::Cow<[f64]> = match state {
+                GroupState::Speck { dec, .. } if dec.planes_decoded() > 0 => dec.estimates().into(),
+                GroupState::Plain { coefs: Some(q) } => q.iter().map(|&k| k as f64).collect(),
+                _ => continue,
             };
-            if !any || c == 0 {
+            let needed: usize = bs.iter().map(|&b| self.band_lens.get(b).copied().unwrap_or(0) * c).sum();
+            if c == 0 || est.len() < total.max(needed) {
                 continue;
             }
             let mut at = 0;
@@ -227,12 +218,17 @@ impl Model {
                 let scale = step / self.weights.get(b).copied().unwrap_or(1.0);
                 let len = self.band_lens.get(b).copied().unwrap_or(0);
                 let mut x = vec![0.0f64; len * c];
-                for j in 0..c {
-                    for pos in 0..len {
-                        x[pos * c + j] = est[at + pos] * scale;
+                // Channel-major to vertex-major, a tile of vertices at a time (cache lines).
+                for p0 in (0..len).step_by(64) {
+                    let p1 = (p0 + 64).min(len);
+                    for j in 0..c {
+                        let from = &est[at + j * len + p0..at + j * len + p1];
+                        for (pos, &e) in (p0..p1).zip(from) {
+                            x[pos * c + j] = e * scale;
+                        }
                     }
-                    at += len;
                 }
+                at += len * c;
                 if let Some(slot) = band_data.get_mut(b) {
                     *slot = Some(x);
                 }

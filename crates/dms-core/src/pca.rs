@@ -145,39 +145,58 @@ pub fn project(basis: &DMatrix<f64>, centred: &DMatrix<f64>) -> DMatrix<f64> {
     basis.transpose() * centred
 }
 
-/// The three axes' trajectories (m x N each) from the groups' bases and coefficients:
-/// T_g = B_g S_g, split back into axes when joint, plus the mean trajectories.
-pub fn reconstruct(means: &[Vec<f64>; 3], bases: &[DMatrix<f64>; 3], coefs: &[DMatrix<f64>; 3], joint: bool) -> [DMatrix<f64>; 3] {
-    let m = means[0].len();
+/// Coefficients of one group as the decoder holds them: p x N, any strides.
+pub type Coefs<'a, T> = nalgebra::DMatrixView<'a, T, nalgebra::Dyn, nalgebra::Dyn>;
+
+/// A cluster's centred trajectories in the rotated frame, T_g = B_g S_g: three m x N matrices
+/// (per axis) or one 3m x N whose rows a m .. (a + 1) m are axis a (joint; [`axis`] gives
+/// either as m x N). [`unrotate`] adds the mean trajectories. The decoder runs it in f32: the
+/// output is f32, and single precision halves the product's time and memory.
+pub fn reconstruct<T: nalgebra::RealField + Copy>(bases: &[DMatrix<T>; 3], coefs: &[Coefs<'_, T>; 3], m: usize, joint: bool) -> Vec<DMatrix<T>> {
     let n = coefs[0].ncols();
-    let product = |g: usize| if bases[g].ncols() == 0 { DMatrix::zeros(bases[g].nrows(), n) } else { &bases[g] * &coefs[g] };
-    let mut t: [DMatrix<f64>; 3] = if joint {
-        let all = product(0);
-        std::array::from_fn(|a| if all.nrows() == 3 * m { all.rows(a * m, m).clone_owned() } else { DMatrix::zeros(m, n) })
-    } else {
-        std::array::from_fn(|a| if bases[a].nrows() == m { product(a) } else { DMatrix::zeros(m, n) })
-    };
-    for (ta, mean) in t.iter_mut().zip(means) {
-        for (f, mu) in mean.iter().enumerate() {
-            for x in ta.row_mut(f).iter_mut() {
-                *x += mu;
-            }
+    let product = |g: usize, rows: usize| {
+        if bases[g].nrows() != rows || bases[g].ncols() == 0 || bases[g].ncols() != coefs[g].nrows() {
+            DMatrix::zeros(rows, n)
+        } else {
+            &bases[g] * coefs[g]
         }
+    };
+    if joint {
+        vec![product(0, 3 * m)]
+    } else {
+        (0..3).map(|a| product(a, m)).collect()
     }
-    t
 }
 
-/// Rotates three reconstructed trajectory matrices back (V = U^T V') into frame-major positions.
-pub fn unrotate(t: &[DMatrix<f64>; 3], u: &Rotation, out: &mut [[f32; 3]]) {
-    let (m, n) = t[0].shape();
-    for f in 0..m {
-        for i in 0..n {
-            let v = [t[0][(f, i)], t[1][(f, i)], t[2][(f, i)]];
-            let mut p = [0.0f32; 3];
-            for (b, pb) in p.iter_mut().enumerate() {
-                *pb = (u[0][b] * v[0] + u[1][b] * v[1] + u[2][b] * v[2]) as f32;
+/// Axis `a` (m x N) of what [`reconstruct`] returns.
+pub fn axis<T: nalgebra::Scalar>(t: &[DMatrix<T>], m: usize, a: usize) -> nalgebra::DMatrixView<'_, T> {
+    if t.len() == 1 {
+        t[0].rows(a * m, m)
+    } else {
+        t[a].rows(0, m)
+    }
+}
+
+/// Adds the mean trajectories to centred trajectories (as [`reconstruct`] returns them, m
+/// frames) and rotates back, V = U^T (V' + t_a), into frame-major positions. One pass, tiled
+/// over vertices so that both the column-major trajectories and the frame-major output are read
+/// and written a cache line at a time.
+pub fn unrotate<T: nalgebra::Scalar + Copy + Into<f64>>(t: &[DMatrix<T>], means: &[Vec<f64>; 3], u: &Rotation, out: &mut [[f32; 3]]) {
+    const TILE: usize = 64;
+    let m = means[0].len();
+    let n = t[0].ncols();
+    // Axis a of vertex i at frame f is data[a][i * stride + offset[a] + f].
+    let stride = t[0].nrows();
+    let data: [&[T]; 3] = std::array::from_fn(|a| t[if t.len() == 1 { 0 } else { a }].as_slice());
+    let offset: [usize; 3] = std::array::from_fn(|a| if t.len() == 1 { a * m } else { 0 });
+    for i0 in (0..n).step_by(TILE) {
+        let i1 = (i0 + TILE).min(n);
+        for f in 0..m {
+            let mu = [means[0][f], means[1][f], means[2][f]];
+            for (i, o) in (i0..i1).zip(&mut out[f * n + i0..f * n + i1]) {
+                let v: [f64; 3] = std::array::from_fn(|a| data[a][i * stride + offset[a] + f].into() + mu[a]);
+                *o = std::array::from_fn(|b| (u[0][b] * v[0] + u[1][b] * v[1] + u[2][b] * v[2]) as f32);
             }
-            out[f * n + i] = p;
         }
     }
 }
@@ -191,20 +210,21 @@ pub fn orthonormalize(b: &mut DMatrix<f64>) {
 /// Gram-Schmidt of the columns in `cols` against every earlier column (which must already be
 /// orthonormal): applied piece by piece in column order it gives exactly the batch result.
 pub fn orthonormalize_columns(b: &mut DMatrix<f64>, cols: std::ops::Range<usize>) {
+    let rows = b.nrows();
+    let data = b.as_mut_slice();
+    let dot = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(a, b)| a * b).sum::<f64>();
     for j in cols {
-        for k in 0..j {
-            let d = b.column(j).dot(&b.column(k));
-            let ck = b.column(k).clone_owned();
-            let mut cj = b.column_mut(j);
-            cj.axpy(-d, &ck, 1.0);
+        let (done, rest) = data.split_at_mut(j * rows);
+        let cj = &mut rest[..rows];
+        for ck in done.chunks_exact(rows) {
+            let d = dot(cj, ck);
+            for (x, y) in cj.iter_mut().zip(ck) {
+                *x -= d * y;
+            }
         }
-        let nrm = b.column(j).norm();
-        let mut cj = b.column_mut(j);
-        if nrm > 1e-12 {
-            cj /= nrm;
-        } else {
-            cj.fill(0.0);
-        }
+        let nrm = dot(cj, cj).sqrt();
+        let scale = if nrm > 1e-12 { 1.0 / nrm } else { 0.0 };
+        cj.iter_mut().for_each(|x| *x *= scale);
     }
 }
 
@@ -261,29 +281,33 @@ mod tests {
                 centred.push(c);
             }
             let means: [Vec<f64>; 3] = means.try_into().unwrap();
-            let grp = groups(centred.try_into().unwrap(), joint);
+            let centred: [DMatrix<f64>; 3] = centred.try_into().unwrap();
+            let grp = groups(centred.clone(), joint);
             assert_eq!(grp.each_ref().map(|g| g.nrows()), group_rows(16, joint));
             let pcs = grp.each_ref().map(principal);
             let total: f64 = grp.iter().map(|g| g.norm_squared()).sum();
             for p in [0, 2, 5, 16] {
                 let bases = pcs.each_ref().map(|(b, _)| b.columns(0, p.min(b.ncols())).clone_owned());
-                let coefs = std::array::from_fn(|g| project(&bases[g], &grp[g]));
-                let r = reconstruct(&means, &bases, &coefs, joint);
-                let err: f64 = (0..3).map(|a| (&r[a] - &t[a]).norm_squared()).sum();
+                let coefs: [DMatrix<f64>; 3] = std::array::from_fn(|g| project(&bases[g], &grp[g]));
+                let views = coefs.each_ref().map(|c| Coefs::from_slice_with_strides(c.as_slice(), c.nrows(), c.ncols(), 1, c.nrows()));
+                let r = reconstruct(&bases, &views, 16, joint);
+                let err: f64 = (0..3).map(|a| (axis(&r, 16, a) - &centred[a]).norm_squared()).sum();
                 let tail: f64 = pcs.iter().map(|(b, e)| e[p.min(b.ncols())..].iter().sum::<f64>()).sum();
                 assert!((err - tail).abs() <= 1e-9 * total.max(1e-30) + 1e-20, "joint {joint}, p={p}: {err} vs {tail}");
+                if p == 16 {
+                    let mut out = vec![[0.0f32; 3]; s.positions().len()];
+                    unrotate(&r, &means, &u, &mut out);
+                    for (a, b) in out.iter().zip(s.positions()) {
+                        for k in 0..3 {
+                            assert!((a[k] - b[k]).abs() < 1e-5, "joint {joint}: {a:?} vs {b:?}");
+                        }
+                    }
+                }
             }
             // Joint PCA is the better subspace: with as many components in all, no more error.
             if joint {
                 let axis_tail: f64 = t.iter().map(|ta| principal(&mean_centre(ta).1).1[2..].iter().sum::<f64>()).sum();
                 assert!(pcs[0].1[6..].iter().sum::<f64>() <= axis_tail * (1.0 + 1e-9));
-            }
-        }
-        let mut out = vec![[0.0f32; 3]; s.positions().len()];
-        unrotate(&t, &u, &mut out);
-        for (a, b) in out.iter().zip(s.positions()) {
-            for k in 0..3 {
-                assert!((a[k] - b[k]).abs() < 1e-5);
             }
         }
     }

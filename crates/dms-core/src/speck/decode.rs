@@ -38,7 +38,7 @@ pub enum DecodeError {
 /// Progressive CSPECK decoder for one stream (one channel layout, one `nbp`).
 ///
 /// Feed the plane buffers of [`super::encode`] in order with [`Decoder::decode_plane`]; call
-/// [`Decoder::reconstruct`] whenever an estimate is wanted.
+/// [`Decoder::estimates`] whenever an estimate is wanted.
 #[derive(Clone, Debug)]
 pub struct Decoder {
     lists: Lists,
@@ -147,19 +147,16 @@ impl Decoder {
         self.est.is_empty()
     }
 
-    /// Writes the current estimate of every coefficient (integer domain, multiply by the step
-    /// to dequantize) into `out[..self.len()]`.
+    /// The current estimate of every coefficient (integer domain, multiply by the step to
+    /// dequantize), in layout order.
     ///
     /// A coefficient found significant at `T` is known to lie in `[T, 2T - 1]`; its estimate is
     /// the midpoint `1.5T - 0.5` (the middle of the union of the midtread cells), and each
     /// refinement bit at `T'` halves the interval, moving the estimate by `±T'/2`. After plane
     /// `T = 1` the values are the exact integers. Coefficients not yet significant, or whose
-    /// sign bit was not received, are 0. If `out` is shorter, only its length is written; if
-    /// longer, the rest is left alone.
-    pub fn reconstruct(&self, out: &mut [f64]) {
-        for (o, &e) in out.iter_mut().zip(&self.est) {
-            *o = e;
-        }
+    /// sign bit was not received, are 0.
+    pub fn estimates(&self) -> &[f64] {
+        &self.est
     }
 
     /// One plane: sorting pass, refinement pass. `None` = the data ended.

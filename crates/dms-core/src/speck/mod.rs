@@ -539,9 +539,7 @@ mod tests {
     }
 
     fn estimate(d: &Decoder) -> Vec<f64> {
-        let mut out = vec![f64::NAN; d.len()];
-        d.reconstruct(&mut out);
-        out
+        d.estimates().to_vec()
     }
 
     /// No spurious values: a nonzero estimate has the true sign and is closer than 0 was.
@@ -812,12 +810,7 @@ mod tests {
                     Err(DecodeError::NoMorePlanes { .. }) => assert_eq!(before, nbp),
                 }
             }
-            let mut out = vec![0.0; d.len()];
-            d.reconstruct(&mut out);
-            assert!(out.iter().all(|v| v.is_finite()));
-            // Short and long output buffers are fine too.
-            d.reconstruct(&mut [0.0; 3]);
-            d.reconstruct(&mut vec![0.0; d.len() + 5]);
+            assert!(d.estimates().iter().all(|v| v.is_finite()));
         }
     }
 
@@ -878,7 +871,7 @@ mod tests {
             for p in &planes {
                 assert_eq!(d.decode_plane(p), Ok(PlaneStatus::Complete));
             }
-            d.reconstruct(&mut out);
+            out.copy_from_slice(d.estimates());
             dec = dec.min(t.elapsed().as_secs_f64());
         }
         let (mut aenc, mut adec) = (f64::MAX, f64::MAX);
@@ -893,7 +886,7 @@ mod tests {
             for p in &ap {
                 assert_eq!(d.decode_plane(p), Ok(PlaneStatus::Complete));
             }
-            d.reconstruct(&mut out);
+            out.copy_from_slice(d.estimates());
             adec = adec.min(t.elapsed().as_secs_f64());
         }
         println!(
