@@ -95,7 +95,8 @@ pub struct EncoderConfig {
     pub trajectories: Option<Trajectories>,
     pub transform: Transform,
     pub coder: Coder,
-    /// q: the quantization step is max |PCA coefficient| / 2^q.
+    /// q: the quantization step is max |PCA coefficient| / 2^q. Under a budget that the finest
+    /// step cannot use (`Budget` above the file at level q + 2), the encoder raises q by 2s.
     pub quant_bits: u8,
     /// Keep only the first N bit planes (the paper's sm). `None` keeps all.
     pub planes: Option<u8>,
@@ -127,6 +128,9 @@ impl Default for EncoderConfig {
         }
     }
 }
+
+/// Largest `quant_bits`: a step of 2^-24 of the largest coefficient is below f32 precision.
+pub const MAX_QUANT_BITS: u8 = 24;
 
 /// How trajectories are grouped for PCA (`pca::groups`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -187,8 +191,8 @@ impl EncoderConfig {
                 return bad(format!("components {p} (expected 0..=4096)"));
             }
         }
-        if !(1..=24).contains(&self.quant_bits) {
-            return bad(format!("quant_bits {} (expected 1..=24)", self.quant_bits));
+        if !(1..=MAX_QUANT_BITS).contains(&self.quant_bits) {
+            return bad(format!("quant_bits {} (expected 1..={MAX_QUANT_BITS})", self.quant_bits));
         }
         if let Some(p) = self.planes {
             if p == 0 {

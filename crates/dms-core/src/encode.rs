@@ -3,7 +3,8 @@
 //! measured after every chunk -> rate control -> container.
 
 use crate::cluster;
-use crate::config::{Budget, Clusters, Coder, Components, EncoderConfig, Limits, Trajectories, Transform};
+use crate::config::{Budget, Clusters, Coder, Components, EncoderConfig, Limits, Trajectories, Transform, MAX_QUANT_BITS};
+use crate::metrics::bpfv;
 use crate::container::{self, BaseLayer, ChunkRecord, ClusterRecord, Header, TransformSpec};
 use crate::container::{join_units, split_units};
 use crate::decode::Model;
@@ -35,6 +36,26 @@ pub fn encode(seq: &Sequence, cfg: &EncoderConfig) -> Result<Vec<u8>, Error> {
         )))
         .into());
     }
+    // A budget the design cannot use (the file at the finest step q allows is smaller, or its
+    // error is above the target) gets a finer step: q + 2 until it can, or q = 24.
+    let mut cfg = cfg.clone();
+    loop {
+        let best = encode_at(seq, &cfg)?;
+        let short = match cfg.budget {
+            Some(Budget::Bytes(b)) => (best.bytes.len() as f64) < 0.97 * b as f64,
+            Some(Budget::Bpfv(r)) => bpfv(best.bytes.len() as u64, seq.vertex_count(), seq.frame_count()) < 0.97 * r,
+            Some(Budget::Kg(t)) => best.kg > t,
+            None => false,
+        };
+        if !short || cfg.quant_bits + 2 > MAX_QUANT_BITS || cfg.planes.is_some() {
+            return Ok(best.bytes);
+        }
+        cfg.quant_bits += 2;
+    }
+}
+
+/// The best file for `cfg` as it stands (its K candidates; under a budget, the level search).
+fn encode_at(seq: &Sequence, cfg: &EncoderConfig) -> Result<Candidate, Error> {
     let ctx = Context::new(seq, cfg)?;
     let ks: Vec<usize> = match cfg.clusters {
         Clusters::Fixed(k) => vec![k],
@@ -60,7 +81,7 @@ pub fn encode(seq: &Sequence, cfg: &EncoderConfig) -> Result<Vec<u8>, Error> {
             best = Some(c);
         }
     }
-    best.map(|b| b.bytes).ok_or_else(|| ConfigError("no cluster count fits".into()).into())
+    best.ok_or_else(|| ConfigError("no cluster count fits".into()).into())
 }
 
 /// An encoded file and the KG error its index records for the whole file.

@@ -147,4 +147,12 @@ fn budgets_are_met() {
     }
     let tiny = EncoderConfig { budget: Some(Budget::Bytes(100)), ..Default::default() };
     assert!(matches!(encode(&s, &tiny), Err(dms_core::Error::Config(_))));
+    // A budget above what q allows is still used: the encoder refines the step.
+    let coarse = EncoderConfig { quant_bits: 8, ..Default::default() };
+    let at_q = encode(&s, &coarse).unwrap();
+    let more = encode(&s, &EncoderConfig { budget: Some(Budget::Bytes(2 * at_q.len() as u64)), ..coarse.clone() }).unwrap();
+    eprintln!("q = 8: {} bytes, KG {:.4}; budget twice that: {} bytes, KG {:.4}", at_q.len(), kg(&s, &at_q), more.len(), kg(&s, &more));
+    assert!(more.len() > at_q.len() * 19 / 10 && kg(&s, &more) < kg(&s, &at_q) / 2.0);
+    let reach = encode(&s, &EncoderConfig { budget: Some(Budget::Kg(kg(&s, &at_q) / 4.0)), ..coarse }).unwrap();
+    assert!(kg(&s, &reach) <= kg(&s, &at_q) / 4.0 * 1.001);
 }

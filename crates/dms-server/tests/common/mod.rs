@@ -27,6 +27,7 @@ pub fn large() -> &'static [u8] {
         let cfg = EncoderConfig {
             quant_bits: 24,
             components: dms_core::Components::Fixed(120),
+            trajectories: Some(dms_core::Trajectories::PerAxis),
             transform: dms_core::Transform::None,
             coder: dms_core::Coder::Speck,
             ..EncoderConfig::default()
