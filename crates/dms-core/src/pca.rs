@@ -212,7 +212,19 @@ pub fn orthonormalize(b: &mut DMatrix<f64>) {
 pub fn orthonormalize_columns(b: &mut DMatrix<f64>, cols: std::ops::Range<usize>) {
     let rows = b.nrows();
     let data = b.as_mut_slice();
-    let dot = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(a, b)| a * b).sum::<f64>();
+    // Four partial sums so that the reduction vectorizes (the order is fixed, so encoder and
+    // decoder still agree bit for bit).
+    let dot = |x: &[f64], y: &[f64]| {
+        let mut acc = [0.0f64; 4];
+        let (xc, yc) = (x.chunks_exact(4), y.chunks_exact(4));
+        let tail: f64 = xc.remainder().iter().zip(yc.remainder()).map(|(a, b)| a * b).sum();
+        for (a, b) in xc.zip(yc) {
+            for k in 0..4 {
+                acc[k] += a[k] * b[k];
+            }
+        }
+        (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+    };
     for j in cols {
         let (done, rest) = data.split_at_mut(j * rows);
         let cj = &mut rest[..rows];
