@@ -28,8 +28,12 @@ pub fn real_sequence_dir(name: &str) -> Option<PathBuf> {
     }
     let out = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/data").join(name);
     let done = out.join(".unpacked");
+    // Tests run in parallel (threads, and processes under nextest): one unpacks at a time per
+    // process, each into its own temporary folder, and the first complete folder wins.
+    static UNPACK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _guard = UNPACK.lock().unwrap_or_else(|e| e.into_inner());
     if !done.exists() {
-        let tmp = out.with_extension("tmp");
+        let tmp = out.with_extension(format!("tmp{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&tmp);
         std::fs::create_dir_all(&tmp).ok()?;
         let ok = Command::new("tar").arg("xJf").arg(&archive).arg("-C").arg(&tmp).status().ok()?.success();
@@ -37,9 +41,15 @@ pub fn real_sequence_dir(name: &str) -> Option<PathBuf> {
             eprintln!("skipping: could not unpack {}", archive.display());
             return None;
         }
-        let _ = std::fs::remove_dir_all(&out);
-        std::fs::rename(&tmp, &out).ok()?;
-        std::fs::write(&done, b"").ok()?;
+        std::fs::write(tmp.join(".unpacked"), b"").ok()?;
+        if !done.exists() {
+            let _ = std::fs::remove_dir_all(&out);
+            // Another process may finish in between: its folder is as good as ours.
+            if std::fs::rename(&tmp, &out).is_err() && !done.exists() {
+                return None;
+            }
+        }
+        let _ = std::fs::remove_dir_all(&tmp);
     }
     // The archives hold one folder of OBJ files (e.g. pcow/); return the folder that has them.
     find_obj_dir(&out)

@@ -167,7 +167,7 @@ impl Model {
         }
     }
 
-    /// The current basis of cluster `k` (m x p_a per axis; columns not received are zero).
+    /// The current basis of cluster `k` (rows x p_g per group; columns not received are zero).
     pub fn bases(&mut self, k: usize) -> Option<&[DMatrix<f64>; 3]> {
         self.clusters.get_mut(k).map(|c| c.columns.matrices())
     }
@@ -193,7 +193,7 @@ impl Model {
     }
 
     /// The current estimate of cluster `k`'s PCA coefficient signals: N x c, vertex-major
-    /// (`x[v * c + j]`, j over the components of x, then y, then z).
+    /// (`x[v * c + j]`, j over the components of group 0, then 1, then 2).
     pub fn signals(&self, k: usize) -> Vec<f64> {
         let n = self.header.vertices as usize;
         let Some(cl) = self.clusters.get(k) else { return Vec::new() };

@@ -4,11 +4,11 @@
 
 use crate::cluster;
 use crate::config::{Budget, Clusters, Coder, Components, EncoderConfig, Limits, Trajectories, Transform, MAX_QUANT_BITS};
-use crate::metrics::bpfv;
 use crate::container::{self, BaseLayer, ChunkRecord, ClusterRecord, Header, TransformSpec};
 use crate::container::{join_units, split_units};
 use crate::decode::Model;
 use crate::error::{ConfigError, Error, InputError, InputErrorKind};
+use crate::metrics::bpfv;
 use crate::sequence::Sequence;
 use crate::transform::{group_bands, sgwt_lambda_max, Spatial};
 use crate::{connectivity, pca, plain, side, speck};

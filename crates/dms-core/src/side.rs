@@ -122,7 +122,7 @@ pub struct QuantBasis {
     pub matrix: DMatrix<f64>,
 }
 
-/// Quantizes the kept columns `basis` (m x p); `rms[j]` is the RMS of coefficient j.
+/// Quantizes the kept columns `basis` (rows x p); `rms[j]` is the RMS of coefficient j.
 pub fn quantize_basis(basis: &DMatrix<f64>, rms: &[f64], step: f64) -> QuantBasis {
     let (m, p) = basis.shape();
     let targets: Vec<u32> = (0..p).map(|j| column_exponent(rms.get(j).copied().unwrap_or(0.0), step, m)).collect();
@@ -164,7 +164,7 @@ impl Columns {
         Columns { rows, cols: Default::default(), matrix: std::array::from_fn(|a| DMatrix::zeros(rows[a], p[a])), stale: [false; 3] }
     }
 
-    /// Columns introduced so far, per axis.
+    /// Columns introduced so far, per group.
     pub fn introduced(&self) -> [usize; 3] {
         std::array::from_fn(|a| self.cols[a].len())
     }
