@@ -37,10 +37,12 @@ function decodeNative(args) {
 function compare(page, native, what) {
   assert.ok(page, `${what}: the page has positions`);
   assert.equal(page.length, native.length, `${what}: position count`);
+  // Equal to within 1e-6 relative: the decoder's f32 matrix product runs different kernels
+  // natively (AVX-512 with FMA) and in wasm, so a coordinate may differ by an ulp or two.
   let bad = 0;
   let maxDiff = 0;
   for (let i = 0; i < native.length; i++) {
-    if (Math.fround(page[i]) !== native[i]) bad++;
+    if (Math.abs(Math.fround(page[i]) - native[i]) > 1e-6 * Math.max(1, Math.abs(native[i]))) bad++;
     maxDiff = Math.max(maxDiff, Math.abs(page[i] - native[i]));
   }
   assert.equal(bad, 0, `${what}: ${bad} of ${native.length} coordinates differ (max ${maxDiff})`);
