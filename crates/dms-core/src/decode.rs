@@ -56,7 +56,6 @@ pub(crate) struct Model {
     spatial: Spatial,
     band_lens: Vec<usize>,
     weights: Vec<f64>,
-    joint: bool,
 }
 
 impl Model {
@@ -71,7 +70,6 @@ impl Model {
             return Err(FormatError::invalid(0, format!("{} band weights for a {bands}-band transform", h.weights.len())).into());
         }
         let weights: Vec<f64> = h.weights.iter().map(|&w| w as f64).collect();
-        let joint = h.joint;
         let mut clusters = Vec::with_capacity(base.clusters.len());
         for (k, rec) in base.clusters.iter().enumerate() {
             let p = rec.components.map(usize::from);
@@ -98,14 +96,14 @@ impl Model {
                 rec: *rec,
                 rotation,
                 means,
-                columns: side::Columns::new(pca::group_rows(m, joint), p),
+                columns: side::Columns::new(pca::group_rows(m, h.joint), p),
                 channels,
                 groups,
                 first_level: h.levels - rec.planes,
                 dirty: true,
             });
         }
-        Ok(Model { header: h.clone(), faces, clusters, spatial, band_lens, weights, joint })
+        Ok(Model { header: h.clone(), faces, clusters, spatial, band_lens, weights })
     }
 
     /// Applies one chunk whose checksum has been verified.
@@ -188,7 +186,7 @@ impl Model {
         // x is vertex-major, so group g's p_g x N coefficients are a view with column stride c.
         let starts = [0, p[0], p[0] + p[1]];
         let coefs = std::array::from_fn(|g| pca::Coefs::from_slice_with_strides(x.get(starts[g]..).unwrap_or(&[]), p[g], n, 1, c));
-        let t = pca::reconstruct(&bases, &coefs, m, self.joint);
+        let t = pca::reconstruct(&bases, &coefs, m, self.header.joint);
         pca::unrotate(&t, &cl.means, &cl.rotation, out);
     }
 

@@ -38,25 +38,25 @@ pub fn encode(seq: &Sequence, cfg: &EncoderConfig) -> Result<Vec<u8>, Error> {
     }
     // A budget the design cannot use (the file at the finest step q allows is smaller, or its
     // error is above the target) gets a finer step: q + 2 until it can, or q = 24.
-    let mut cfg = cfg.clone();
+    let mut ctx = Context::new(seq, cfg)?;
     loop {
-        let best = encode_at(seq, &cfg)?;
+        let best = encode_at(&ctx)?;
         let short = match cfg.budget {
             Some(Budget::Bytes(b)) => (best.bytes.len() as f64) < 0.97 * b as f64,
             Some(Budget::Bpfv(r)) => bpfv(best.bytes.len() as u64, seq.vertex_count(), seq.frame_count()) < 0.97 * r,
             Some(Budget::Kg(t)) => best.kg > t,
             None => false,
         };
-        if !short || cfg.quant_bits + 2 > MAX_QUANT_BITS || cfg.planes.is_some() {
+        if !short || ctx.quant_bits + 2 > MAX_QUANT_BITS || cfg.planes.is_some() {
             return Ok(best.bytes);
         }
-        cfg.quant_bits += 2;
+        ctx.quant_bits += 2;
     }
 }
 
-/// The best file for `cfg` as it stands (its K candidates; under a budget, the level search).
-fn encode_at(seq: &Sequence, cfg: &EncoderConfig) -> Result<Candidate, Error> {
-    let ctx = Context::new(seq, cfg)?;
+/// The best file at the context's q (its K candidates; under a budget, the level search).
+fn encode_at(ctx: &Context) -> Result<Candidate, Error> {
+    let cfg = ctx.cfg;
     let ks: Vec<usize> = match cfg.clusters {
         Clusters::Fixed(k) => vec![k],
         Clusters::Auto => {
@@ -73,9 +73,9 @@ fn encode_at(seq: &Sequence, cfg: &EncoderConfig) -> Result<Candidate, Error> {
     let mut best: Option<Candidate> = None;
     for k in ks {
         let c = if cfg.budget.is_some() && cfg.planes.is_none() && cfg.coder.is_embedded() {
-            search_levels(&ctx, k)?
+            search_levels(ctx, k)?
         } else {
-            finish(&ctx, build(&ctx, k, cfg.planes, &[])?, Index::Full)?
+            finish(ctx, build(ctx, k, cfg.planes, &[])?, Index::Full)?
         };
         if best.as_ref().is_none_or(|b| c.better_than(b, cfg.budget)) {
             best = Some(c);
@@ -111,7 +111,7 @@ impl Candidate {
 /// not guessed: a descending scan in steps of two while the result improves, then the
 /// neighbours of the best.
 fn search_levels(ctx: &Context, k: usize) -> Result<Candidate, Error> {
-    let top = ctx.cfg.quant_bits + 2;
+    let top = ctx.quant_bits + 2;
     let mut tried: Vec<(u8, Candidate)> = Vec::new();
     let eval = |l: u8, tried: &mut Vec<(u8, Candidate)>| -> Result<(), Error> {
         if l >= 1 && l <= top && !tried.iter().any(|t| t.0 == l) {
@@ -192,6 +192,8 @@ struct Context<'a> {
     connectivity: Vec<u8>,
     /// Joint PCA of the three axes (`pca::groups`).
     joint: bool,
+    /// q in use: `cfg.quant_bits`, raised by [`encode`] for a budget it cannot use.
+    quant_bits: u8,
 }
 
 impl<'a> Context<'a> {
@@ -221,6 +223,7 @@ impl<'a> Context<'a> {
             weights,
             connectivity: connectivity::encode(n, seq.faces()),
             joint: cfg.trajectories.unwrap_or_else(|| cfg.transform.default_trajectories()) == Trajectories::Joint,
+            quant_bits: cfg.quant_bits,
         })
     }
 
@@ -287,7 +290,7 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result
         }
         analyses.push(Analysis { range: r.clone(), rotation, traj, means, bases, rms });
     }
-    let q = cfg.quant_bits as i32;
+    let q = ctx.quant_bits as i32;
     let step = if max_coef > 0.0 { max_coef / f64::powi(2.0, q) } else { seq.bbox_diagonal().max(1.0) * 1e-9 };
     // Bits below the kept planes are never sent: size p and side info for the coarsest step used.
     let kept_levels = planes.map_or(q + 1, |p| (p as i32).min(q + 1));
@@ -316,18 +319,7 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result
         let c: usize = p.iter().sum();
         let mut x = vec![0.0f64; n * c];
         let mut col0 = 0;
-        let centred: [DMatrix<f64>; 3] = pca::groups(
-            std::array::from_fn(|a| {
-                let mut t = an.traj[a].clone();
-                for (f, mu) in dq_means[a].iter().enumerate() {
-                    for v in t.row_mut(f).iter_mut() {
-                        *v -= mu;
-                    }
-                }
-                t
-            }),
-            ctx.joint,
-        );
+        let centred = pca::groups(std::array::from_fn(|a| pca::subtract_mean(&an.traj[a], &dq_means[a])), ctx.joint);
         for a in 0..3 {
             let s = pca::project(&qb[a].matrix, &centred[a]);
             for j in 0..p[a] {
@@ -424,7 +416,7 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result
             Coder::Speck => 1,
             Coder::SpeckAdaptive => 2,
         },
-        quant_bits: cfg.quant_bits,
+        quant_bits: ctx.quant_bits,
         levels,
         step,
         side_step,

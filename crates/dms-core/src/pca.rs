@@ -84,13 +84,20 @@ pub fn trajectories(frames: &[[f32; 3]], n: usize, u: &Rotation) -> [DMatrix<f64
 pub fn mean_centre(t: &DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
     let (m, n) = t.shape();
     let mean: Vec<f64> = (0..m).map(|f| t.row(f).sum() / n.max(1) as f64).collect();
+    let centred = subtract_mean(t, &mean);
+    (mean, centred)
+}
+
+/// T - t_a 1^T: `mean[f]` off every entry of row f (the encoder also centres with the
+/// decoder's dequantized means).
+pub fn subtract_mean(t: &DMatrix<f64>, mean: &[f64]) -> DMatrix<f64> {
     let mut centred = t.clone();
-    for (f, &mu) in mean.iter().enumerate() {
-        for x in centred.row_mut(f).iter_mut() {
+    for mut col in centred.column_iter_mut() {
+        for (x, mu) in col.iter_mut().zip(mean) {
             *x -= mu;
         }
     }
-    (mean, centred)
+    centred
 }
 
 /// The trajectory matrices PCA works on, from the three centred axes (m x N each). Per axis
@@ -149,9 +156,9 @@ pub fn project(basis: &DMatrix<f64>, centred: &DMatrix<f64>) -> DMatrix<f64> {
 pub type Coefs<'a, T> = nalgebra::DMatrixView<'a, T, nalgebra::Dyn, nalgebra::Dyn>;
 
 /// A cluster's centred trajectories in the rotated frame, T_g = B_g S_g: three m x N matrices
-/// (per axis) or one 3m x N whose rows a m .. (a + 1) m are axis a (joint; [`axis`] gives
-/// either as m x N). [`unrotate`] adds the mean trajectories. The decoder runs it in f32: the
-/// output is f32, and single precision halves the product's time and memory.
+/// (per axis) or one 3m x N whose rows a m .. (a + 1) m are axis a (joint). [`unrotate`] adds
+/// the mean trajectories. The decoder runs it in f32: the output is f32, and single precision
+/// halves the product's time and memory.
 pub fn reconstruct<T: nalgebra::RealField + Copy>(bases: &[DMatrix<T>; 3], coefs: &[Coefs<'_, T>; 3], m: usize, joint: bool) -> Vec<DMatrix<T>> {
     let n = coefs[0].ncols();
     let product = |g: usize, rows: usize| {
@@ -165,15 +172,6 @@ pub fn reconstruct<T: nalgebra::RealField + Copy>(bases: &[DMatrix<T>; 3], coefs
         vec![product(0, 3 * m)]
     } else {
         (0..3).map(|a| product(a, m)).collect()
-    }
-}
-
-/// Axis `a` (m x N) of what [`reconstruct`] returns.
-pub fn axis<T: nalgebra::Scalar>(t: &[DMatrix<T>], m: usize, a: usize) -> nalgebra::DMatrixView<'_, T> {
-    if t.len() == 1 {
-        t[0].rows(a * m, m)
-    } else {
-        t[a].rows(0, m)
     }
 }
 
@@ -264,6 +262,15 @@ fn fix_sign(col: &[f64]) -> Vec<f64> {
 mod tests {
     use super::*;
     use crate::synth;
+
+    /// Axis `a` (m x N) of what [`reconstruct`] returns.
+    fn axis(t: &[DMatrix<f64>], m: usize, a: usize) -> nalgebra::DMatrixView<'_, f64> {
+        if t.len() == 1 {
+            t[0].rows(a * m, m)
+        } else {
+            t[a].rows(0, m)
+        }
+    }
 
     #[test]
     fn rotation_is_orthonormal_proper() {
