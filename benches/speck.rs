@@ -60,7 +60,7 @@ fn bench(c: &mut Criterion) {
                 for p in &planes {
                     let _ = d.decode_plane(black_box(p));
                 }
-                d.reconstruct(&mut out);
+                out.copy_from_slice(d.estimates());
             })
         });
         if total == 1_000_000 {
@@ -76,7 +76,7 @@ fn bench(c: &mut Criterion) {
                     for p in &planes {
                         let _ = d.decode_plane(black_box(p));
                     }
-                    d.reconstruct(&mut out);
+                    out.copy_from_slice(d.estimates());
                 })
             });
         }
