@@ -186,8 +186,7 @@ impl Model {
         // x is vertex-major, so group g's p_g x N coefficients are a view with column stride c.
         let starts = [0, p[0], p[0] + p[1]];
         let coefs = std::array::from_fn(|g| pca::Coefs::from_slice_with_strides(x.get(starts[g]..).unwrap_or(&[]), p[g], n, 1, c));
-        let t = pca::reconstruct(&bases, &coefs, m, self.header.joint);
-        pca::unrotate(&t, &cl.means, &cl.rotation, out);
+        pca::synthesize(&bases, &coefs, &cl.means, &cl.rotation, self.header.joint, out);
     }
 
     /// The current estimate of cluster `k`'s PCA coefficient signals: N x c, vertex-major

@@ -155,45 +155,102 @@ pub fn project(basis: &DMatrix<f64>, centred: &DMatrix<f64>) -> DMatrix<f64> {
 /// Coefficients of one group as the decoder holds them: p x N, any strides.
 pub type Coefs<'a, T> = nalgebra::DMatrixView<'a, T, nalgebra::Dyn, nalgebra::Dyn>;
 
-/// A cluster's centred trajectories in the rotated frame, T_g = B_g S_g: three m x N matrices
-/// (per axis) or one 3m x N whose rows a m .. (a + 1) m are axis a (joint). [`unrotate`] adds
-/// the mean trajectories. The decoder runs it in f32: the output is f32, and single precision
-/// halves the product's time and memory.
-pub fn reconstruct<T: nalgebra::RealField + Copy>(bases: &[DMatrix<T>; 3], coefs: &[Coefs<'_, T>; 3], m: usize, joint: bool) -> Vec<DMatrix<T>> {
+/// Vertices per block of [`synthesize`]: a block's trajectories (3m x 256 f32, 680 KB for
+/// m = 222) stay in L2 between the product and the un-rotation that reads them.
+const VERTEX_BLOCK: usize = 256;
+
+/// The decoder's synthesis of a cluster: centred trajectories in the rotated frame,
+/// T_g = B_g S_g (one 3m x N product whose rows a m .. (a + 1) m are axis a when `joint`, else
+/// three m x N), plus the mean trajectories, rotated back, V = U^T (T + t_a), into frame-major
+/// f32 positions `out` (m N of them).
+///
+/// In f32 (the output is f32; single precision halves the product's time and memory), by
+/// blocks of frames x vertices so that no full-size T exists, and the frames split across the
+/// available cores (one thread where there are none, as on wasm32). A group whose basis does
+/// not match its coefficients (not received yet) contributes zero.
+pub fn synthesize(bases: &[DMatrix<f32>; 3], coefs: &[Coefs<'_, f32>; 3], means: &[Vec<f64>; 3], u: &Rotation, joint: bool, out: &mut [[f32; 3]]) {
+    let m = means[0].len();
     let n = coefs[0].ncols();
-    let product = |g: usize, rows: usize| {
-        if bases[g].nrows() != rows || bases[g].ncols() == 0 || bases[g].ncols() != coefs[g].nrows() {
-            DMatrix::zeros(rows, n)
-        } else {
-            &bases[g] * coefs[g]
-        }
-    };
-    if joint {
-        vec![product(0, 3 * m)]
+    if m == 0 || n == 0 || out.len() < m * n || means.iter().any(|mu| mu.len() != m) {
+        return;
+    }
+    let rows = group_rows(m, joint);
+    let live: [bool; 3] = std::array::from_fn(|g| {
+        bases[g].nrows() == rows[g] && bases[g].ncols() > 0 && bases[g].ncols() == coefs[g].nrows() && coefs[g].ncols() == n
+    });
+    let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).min(m);
+    let per = m.div_ceil(threads);
+    let run = |f0: usize, out: &mut [[f32; 3]]| synthesize_frames(bases, coefs, &live, means, u, joint, f0..(f0 + per).min(m), out);
+    if threads <= 1 {
+        run(0, &mut out[..m * n]);
     } else {
-        (0..3).map(|a| product(a, m)).collect()
+        std::thread::scope(|s| {
+            let mut chunks = out[..m * n].chunks_mut(per * n).enumerate();
+            let first = chunks.next();
+            for (t, chunk) in chunks {
+                s.spawn(move || run(t * per, chunk));
+            }
+            if let Some((_, chunk)) = first {
+                run(0, chunk);
+            }
+        });
     }
 }
 
-/// Adds the mean trajectories to centred trajectories (as [`reconstruct`] returns them, m
-/// frames) and rotates back, V = U^T (V' + t_a), into frame-major positions. One pass, tiled
-/// over vertices so that both the column-major trajectories and the frame-major output are read
-/// and written a cache line at a time.
-pub fn unrotate<T: nalgebra::Scalar + Copy + Into<f64>>(t: &[DMatrix<T>], means: &[Vec<f64>; 3], u: &Rotation, out: &mut [[f32; 3]]) {
-    const TILE: usize = 64;
-    let m = means[0].len();
-    let n = t[0].ncols();
-    // Axis a of vertex i at frame f is data[a][i * stride + offset[a] + f].
-    let stride = t[0].nrows();
-    let data: [&[T]; 3] = std::array::from_fn(|a| t[if t.len() == 1 { 0 } else { a }].as_slice());
-    let offset: [usize; 3] = std::array::from_fn(|a| if t.len() == 1 { a * m } else { 0 });
-    for i0 in (0..n).step_by(TILE) {
-        let i1 = (i0 + TILE).min(n);
-        for f in 0..m {
-            let mu = [means[0][f], means[1][f], means[2][f]];
-            for (i, o) in (i0..i1).zip(&mut out[f * n + i0..f * n + i1]) {
-                let v: [f64; 3] = std::array::from_fn(|a| data[a][i * stride + offset[a] + f].into() + mu[a]);
-                *o = std::array::from_fn(|b| (u[0][b] * v[0] + u[1][b] * v[1] + u[2][b] * v[2]) as f32);
+/// [`synthesize`] for the frames `fr` into `out` (those frames' positions).
+#[allow(clippy::too_many_arguments)]
+fn synthesize_frames(
+    bases: &[DMatrix<f32>; 3],
+    coefs: &[Coefs<'_, f32>; 3],
+    live: &[bool; 3],
+    means: &[Vec<f64>; 3],
+    u: &Rotation,
+    joint: bool,
+    fr: std::ops::Range<usize>,
+    out: &mut [[f32; 3]],
+) {
+    let (m, n, b) = (means[0].len(), coefs[0].ncols(), fr.len());
+    // This thread's rows of each basis: frames fr of every axis the group holds.
+    let axes: &[usize] = if joint { &[0, 1, 2] } else { &[0] };
+    let groups = if joint { 1 } else { 3 };
+    let sub: Vec<DMatrix<f32>> = (0..groups)
+        .map(|g| {
+            let src = &bases[g];
+            let mut d = DMatrix::zeros(axes.len() * b, if live[g] { src.ncols() } else { 0 });
+            for (k, &a) in axes.iter().enumerate() {
+                for c in 0..d.ncols() {
+                    for f in 0..b {
+                        d[(k * b + f, c)] = src[(a * m + fr.start + f, c)];
+                    }
+                }
+            }
+            d
+        })
+        .collect();
+    let mut t: Vec<DMatrix<f32>> = sub.iter().map(|d| DMatrix::zeros(d.nrows(), VERTEX_BLOCK)).collect();
+    for v0 in (0..n).step_by(VERTEX_BLOCK) {
+        let nb = VERTEX_BLOCK.min(n - v0);
+        for (g, (d, tg)) in sub.iter().zip(&mut t).enumerate() {
+            let mut tv = tg.columns_mut(0, nb);
+            if d.ncols() == 0 {
+                tv.fill(0.0);
+            } else {
+                tv.gemm(1.0, d, &coefs[g].columns(v0, nb), 0.0);
+            }
+        }
+        // Axis a of block vertex i at frame f is data[a][i * stride + offset[a] + f].
+        let stride = t[0].nrows();
+        let data: [&[f32]; 3] = std::array::from_fn(|a| t[if joint { 0 } else { a }].as_slice());
+        let offset: [usize; 3] = std::array::from_fn(|a| if joint { a * b } else { 0 });
+        // Sixteen vertices at a time: their 48 trajectory cache lines stay in L1 across frames.
+        for i0 in (0..nb).step_by(16) {
+            let i1 = (i0 + 16).min(nb);
+            for f in 0..b {
+                let mu = [means[0][fr.start + f], means[1][fr.start + f], means[2][fr.start + f]];
+                for (i, o) in (i0..i1).zip(&mut out[f * n + v0 + i0..f * n + v0 + i1]) {
+                    let v: [f64; 3] = std::array::from_fn(|a| f64::from(data[a][i * stride + offset[a] + f]) + mu[a]);
+                    *o = std::array::from_fn(|c| (u[0][c] * v[0] + u[1][c] * v[1] + u[2][c] * v[2]) as f32);
+                }
             }
         }
     }
@@ -263,7 +320,7 @@ mod tests {
     use super::*;
     use crate::synth;
 
-    /// Axis `a` (m x N) of what [`reconstruct`] returns.
+    /// Axis `a` (m x N) of the centred trajectories `t` (three m x N, or one 3m x N).
     fn axis(t: &[DMatrix<f64>], m: usize, a: usize) -> nalgebra::DMatrixView<'_, f64> {
         if t.len() == 1 {
             t[0].rows(a * m, m)
@@ -308,14 +365,17 @@ mod tests {
             for p in [0, 2, 5, 16] {
                 let bases = pcs.each_ref().map(|(b, _)| b.columns(0, p.min(b.ncols())).clone_owned());
                 let coefs: [DMatrix<f64>; 3] = std::array::from_fn(|g| project(&bases[g], &grp[g]));
-                let views = coefs.each_ref().map(|c| Coefs::from_slice_with_strides(c.as_slice(), c.nrows(), c.ncols(), 1, c.nrows()));
-                let r = reconstruct(&bases, &views, 16, joint);
+                let r: Vec<DMatrix<f64>> = (0..if joint { 1 } else { 3 }).map(|g| &bases[g] * &coefs[g]).collect();
                 let err: f64 = (0..3).map(|a| (axis(&r, 16, a) - &centred[a]).norm_squared()).sum();
                 let tail: f64 = pcs.iter().map(|(b, e)| e[p.min(b.ncols())..].iter().sum::<f64>()).sum();
                 assert!((err - tail).abs() <= 1e-9 * total.max(1e-30) + 1e-20, "joint {joint}, p={p}: {err} vs {tail}");
                 if p == 16 {
+                    // The decoder's f32 synthesis, in vertex blocks and frame ranges.
+                    let b32 = bases.each_ref().map(|b| b.map(|v| v as f32));
+                    let c32 = coefs.each_ref().map(|c| c.map(|v| v as f32));
+                    let views = c32.each_ref().map(|c| Coefs::from_slice_with_strides(c.as_slice(), c.nrows(), n, 1, c.nrows()));
                     let mut out = vec![[0.0f32; 3]; s.positions().len()];
-                    unrotate(&r, &means, &u, &mut out);
+                    synthesize(&b32, &views, &means, &u, joint, &mut out);
                     for (a, b) in out.iter().zip(s.positions()) {
                         for k in 0..3 {
                             assert!((a[k] - b[k]).abs() < 1e-5, "joint {joint}: {a:?} vs {b:?}");
