@@ -700,21 +700,21 @@ impl Projections {
         let mut total = 0.0;
         let mut col0 = 0;
         for a in 0..3 {
-            let mut cross = 0.0;
-            let mut energy = 0.0;
-            for j in 0..bases[a].ncols() {
-                let norm2 = bases[a].column(j).norm_squared();
-                let (mut cj, mut ej) = (0.0, 0.0);
-                for v in 0..n {
-                    let s = x[v * c + col0 + j];
-                    cj += g[a][(j, v)] * s;
-                    ej += s * s;
+            let p = bases[a].ncols();
+            // Vertex by vertex: column v of g and vertex v's signals are both contiguous.
+            let (mut cross, mut energy) = (vec![0.0; p], vec![0.0; p]);
+            for v in 0..n {
+                let gv = &g[a].as_slice()[v * p..(v + 1) * p];
+                let sv = &x[v * c + col0..v * c + col0 + p];
+                for (((cj, e), &gj), &s) in cross.iter_mut().zip(energy.iter_mut()).zip(gv).zip(sv) {
+                    *cj += gj * s;
+                    *e += s * s;
                 }
-                cross += cj;
-                energy += norm2 * ej;
             }
+            let cross: f64 = cross.iter().sum();
+            let energy: f64 = energy.iter().enumerate().map(|(j, e)| bases[a].column(j).norm_squared() * e).sum();
             total += truth.norm2[a] - 2.0 * cross + energy;
-            col0 += bases[a].ncols();
+            col0 += p;
         }
         total.max(0.0)
     }
