@@ -391,6 +391,37 @@ mod tests {
         }
     }
 
+    /// The threaded synthesis equals one thread doing every frame, and a group without its
+    /// basis (not received yet) adds nothing.
+    #[test]
+    fn synthesis_threads_and_missing_groups() {
+        let s = synth::twisting_cylinder(40, 12, 21);
+        let n = s.vertex_count();
+        let u = rotation(s.positions(), n);
+        let t = trajectories(s.positions(), n, &u);
+        let means: [Vec<f64>; 3] = std::array::from_fn(|a| mean_centre(&t[a]).0);
+        for joint in [false, true] {
+            let grp = groups(std::array::from_fn(|a| mean_centre(&t[a]).1), joint);
+            let bases: [DMatrix<f32>; 3] = std::array::from_fn(|g| principal(&grp[g]).0.columns(0, grp[g].nrows().min(4)).map(|v| v as f32));
+            let coefs: [DMatrix<f32>; 3] = std::array::from_fn(|g| bases[g].transpose() * grp[g].map(|v| v as f32));
+            let views = coefs.each_ref().map(|c| Coefs::from_slice_with_strides(c.as_slice(), c.nrows(), n, 1, c.nrows()));
+            let live = [true, !joint, !joint];
+            let (mut threaded, mut single) = (vec![[0.0f32; 3]; 21 * n], vec![[0.0f32; 3]; 21 * n]);
+            synthesize(&bases, &views, &means, &u, joint, &mut threaded);
+            synthesize_frames(&bases, &views, &live, &means, &u, joint, 0..21, &mut single);
+            assert_eq!(threaded, single, "joint {joint}");
+            // Group 0 missing: per axis, that axis falls back to its mean; jointly, everything does.
+            let empty = [DMatrix::zeros(bases[0].nrows(), 0), bases[1].clone(), bases[2].clone()];
+            let mut without = vec![[0.0f32; 3]; 21 * n];
+            synthesize(&empty, &views, &means, &u, joint, &mut without);
+            let only_means = [false, !joint, !joint];
+            let mut expect = vec![[0.0f32; 3]; 21 * n];
+            synthesize_frames(&bases, &views, &only_means, &means, &u, joint, 0..21, &mut expect);
+            assert_eq!(without, expect, "joint {joint}");
+            assert_ne!(without, threaded);
+        }
+    }
+
     #[test]
     fn gram_schmidt() {
         let mut b = DMatrix::from_row_slice(3, 2, &[1.0, 1.0, 0.0, 1.0, 0.0, 0.0]);
