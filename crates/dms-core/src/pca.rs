@@ -215,14 +215,10 @@ fn synthesize_frames(
     let groups = if joint { 1 } else { 3 };
     let sub: Vec<DMatrix<f32>> = (0..groups)
         .map(|g| {
-            let src = &bases[g];
-            let mut d = DMatrix::zeros(axes.len() * b, if live[g] { src.ncols() } else { 0 });
+            let cols = if live[g] { bases[g].ncols() } else { 0 };
+            let mut d = DMatrix::zeros(axes.len() * b, cols);
             for (k, &a) in axes.iter().enumerate() {
-                for c in 0..d.ncols() {
-                    for f in 0..b {
-                        d[(k * b + f, c)] = src[(a * m + fr.start + f, c)];
-                    }
-                }
+                d.view_mut((k * b, 0), (b, cols)).copy_from(&bases[g].view((a * m + fr.start, 0), (b, cols)));
             }
             d
         })
