@@ -148,18 +148,19 @@ impl<'a> Decoder<'a> {
         self.pos
     }
 
-    /// Branch-free in the decoded bit (selects, not jumps): SPECK's refinement bits and many
-    /// significance bits are close to 50/50, so a branch on them would mispredict half the time.
-    #[inline(always)]
+    #[inline]
     pub fn bit(&mut self, p: &mut Bit) -> bool {
         let bound = (self.range >> PROB_BITS) * p.0 as u32;
-        let bit = self.code >= bound;
-        let mask = (bit as u32).wrapping_neg();
-        self.code -= bound & mask;
-        self.range = (bound & !mask) | (self.range.wrapping_sub(bound) & mask);
-        let up = p.0 + ((PROB_ONE - p.0) >> MOVE_BITS);
-        let down = p.0 - (p.0 >> MOVE_BITS);
-        p.0 = if bit { down } else { up };
+        let bit = if self.code < bound {
+            self.range = bound;
+            p.0 += (PROB_ONE - p.0) >> MOVE_BITS;
+            false
+        } else {
+            self.code -= bound;
+            self.range -= bound;
+            p.0 -= p.0 >> MOVE_BITS;
+            true
+        };
         while self.range < TOP {
             self.range <<= 8;
             self.code = (self.code << 8) | self.next_byte() as u32;

@@ -451,7 +451,7 @@ impl<'a, 'm> AdaptiveReader<'a, 'm> {
 }
 
 impl BitSource for AdaptiveReader<'_, '_> {
-    #[inline(always)]
+    #[inline]
     fn get(&mut self, ctx: Ctx) -> Option<bool> {
         if self.dec.overrun() {
             return None;
