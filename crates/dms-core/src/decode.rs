@@ -35,6 +35,76 @@ enum GroupState {
     Plain { coefs: Option<Vec<i32>> },
 }
 
+/// A chunk to apply: its id (index in the file's chunk list), record and verified bytes.
+pub(crate) type Job<'a> = (usize, &'a ChunkRecord, &'a [u8]);
+
+impl GroupState {
+    fn is_next(&self, first: u8, rec: &ChunkRecord) -> bool {
+        match self {
+            GroupState::Speck { next_level, ended, .. } => !*ended && rec.level == first + *next_level,
+            GroupState::Plain { coefs } => coefs.is_none(),
+        }
+    }
+}
+
+/// What one chunk changes: its (cluster, band group) stream's state, and for band group 0 the
+/// cluster's basis columns. Streams borrow disjoint parts of the model, so they can be applied
+/// on separate threads ([`Model::apply_all`]).
+struct Stream<'a> {
+    state: &'a mut GroupState,
+    /// Only band group 0's units carry columns; `None` for the other groups.
+    columns: Option<&'a mut side::Columns>,
+    channels: &'a [usize],
+    first: u8,
+}
+
+impl Stream<'_> {
+    fn apply(&mut self, rec: &ChunkRecord, data: &[u8]) -> Result<(), ChunkProblem> {
+        match &mut *self.state {
+            GroupState::Speck { dec, next_level, ended } => {
+                if *ended {
+                    return Err(ChunkProblem::Ended);
+                }
+                if rec.level != self.first + *next_level {
+                    return Err(ChunkProblem::OutOfOrder);
+                }
+                for (u, unit) in container::split_units(data, rec.span).into_iter().enumerate() {
+                    // A damaged first unit rejects the chunk untouched; a later one (a cut in
+                    // a merged chunk) ends the stream after what was applied.
+                    let Some(plane) = take_columns(unit, self.columns.as_deref_mut()) else {
+                        if u == 0 {
+                            return Err(ChunkProblem::Corrupt);
+                        }
+                        *ended = true;
+                        break;
+                    };
+                    match dec.decode_plane(plane) {
+                        Ok(PlaneStatus::Complete) => {}
+                        Ok(PlaneStatus::Cut) => *ended = true,
+                        Err(_) => return Err(ChunkProblem::Corrupt),
+                    }
+                    *next_level += 1;
+                    if *ended {
+                        break;
+                    }
+                }
+            }
+            GroupState::Plain { coefs } => {
+                if coefs.is_some() {
+                    return Err(ChunkProblem::Ended);
+                }
+                let mut columns = self.columns.as_deref().cloned();
+                let plane = take_columns(data, columns.as_mut()).ok_or(ChunkProblem::Corrupt)?;
+                *coefs = Some(plain::decode(plane, self.channels).ok_or(ChunkProblem::Corrupt)?);
+                if let (Some(mine), Some(new)) = (self.columns.as_deref_mut(), columns) {
+                    *mine = new;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 pub(crate) struct ClusterState {
     pub rec: ClusterRecord,
     rotation: Rotation,
@@ -108,61 +178,100 @@ impl Model {
 
     /// Applies one chunk whose checksum has been verified.
     pub fn apply(&mut self, rec: &ChunkRecord, data: &[u8]) -> Result<(), ChunkProblem> {
-        let cl = self.clusters.get_mut(rec.cluster as usize).ok_or(ChunkProblem::Corrupt)?;
-        let first = cl.first_level;
-        let channels = cl.channels.get(rec.group as usize).ok_or(ChunkProblem::Corrupt)?;
-        let g = cl.groups.get_mut(rec.group as usize).ok_or(ChunkProblem::Corrupt)?;
-        match g {
-            GroupState::Speck { dec, next_level, ended } => {
-                if *ended {
-                    return Err(ChunkProblem::Ended);
-                }
-                if rec.level != first + *next_level {
-                    return Err(ChunkProblem::OutOfOrder);
-                }
-                for (u, unit) in container::split_units(data, rec.span).into_iter().enumerate() {
-                    // A damaged first unit rejects the chunk untouched; a later one (a cut in
-                    // a merged chunk) ends the stream after what was applied.
-                    let Some(plane) = take_columns(unit, &mut cl.columns, rec.group == 0) else {
-                        if u == 0 {
-                            return Err(ChunkProblem::Corrupt);
-                        }
-                        *ended = true;
-                        break;
-                    };
-                    match dec.decode_plane(plane) {
-                        Ok(PlaneStatus::Complete) => {}
-                        Ok(PlaneStatus::Cut) => *ended = true,
-                        Err(_) => return Err(ChunkProblem::Corrupt),
-                    }
-                    *next_level += 1;
-                    if *ended {
-                        break;
-                    }
-                }
-            }
-            GroupState::Plain { coefs } => {
-                if coefs.is_some() {
-                    return Err(ChunkProblem::Ended);
-                }
-                let mut columns = cl.columns.clone();
-                let plane = take_columns(data, &mut columns, rec.group == 0).ok_or(ChunkProblem::Corrupt)?;
-                *coefs = Some(plain::decode(plane, channels).ok_or(ChunkProblem::Corrupt)?);
-                cl.columns = columns;
-            }
-        }
-        cl.dirty = true;
-        Ok(())
+        let mut stream = self.stream(rec).ok_or(ChunkProblem::Corrupt)?;
+        stream.apply(rec, data)
     }
 
     /// Whether `rec` could be applied now (its predecessors are in).
     pub fn is_next(&self, rec: &ChunkRecord) -> bool {
         let Some(cl) = self.clusters.get(rec.cluster as usize) else { return false };
-        match cl.groups.get(rec.group as usize) {
-            Some(GroupState::Speck { next_level, ended, .. }) => !*ended && rec.level == cl.first_level + *next_level,
-            Some(GroupState::Plain { coefs }) => coefs.is_none(),
-            None => false,
+        cl.groups.get(rec.group as usize).is_some_and(|g| g.is_next(cl.first_level, rec))
+    }
+
+    /// Applies every job `(id, record, bytes)` (checksums verified) that comes next in its
+    /// stream, each stream's in level order, and returns the outcome of each job tried, by id.
+    /// Jobs that are not next (a predecessor is missing or was rejected) are not tried.
+    ///
+    /// The (cluster, band group) streams are independent, so they run on up to
+    /// `available_parallelism` threads (one where that is unknown, as on wasm32): a file with
+    /// two streams per cluster (`encode::TWO_STREAMS`) decodes on two cores.
+    pub fn apply_all(&mut self, jobs: &[Job<'_>]) -> Vec<(usize, Result<(), ChunkProblem>)> {
+        let mut per_stream: Vec<(Stream<'_>, Vec<Job<'_>>)> = Vec::new();
+        let mut by_cluster: Vec<Vec<Job<'_>>> = vec![Vec::new(); self.clusters.len()];
+        for &job in jobs {
+            if let Some(list) = by_cluster.get_mut(job.1.cluster as usize) {
+                list.push(job);
+            }
         }
+        for (cl, mine) in self.clusters.iter_mut().zip(by_cluster) {
+            if mine.is_empty() {
+                continue;
+            }
+            cl.dirty = true;
+            let mut columns = Some(&mut cl.columns);
+            for (g, (state, channels)) in cl.groups.iter_mut().zip(&cl.channels).enumerate() {
+                let mut chain: Vec<_> = mine.iter().filter(|j| j.1.group as usize == g).copied().collect();
+                chain.sort_by_key(|j| j.1.level);
+                let columns = if g == 0 { columns.take() } else { None };
+                if !chain.is_empty() {
+                    per_stream.push((Stream { state, columns, channels, first: cl.first_level }, chain));
+                }
+            }
+        }
+
+        let run = |work: &mut [(Stream<'_>, Vec<Job<'_>>)]| {
+            let mut done = Vec::new();
+            for (stream, chain) in work {
+                for &(id, rec, data) in chain.iter() {
+                    if stream.state.is_next(stream.first, rec) {
+                        done.push((id, stream.apply(rec, data)));
+                    }
+                }
+            }
+            done
+        };
+        let mut out = Vec::new();
+        let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).min(per_stream.len());
+        if threads <= 1 {
+            out.extend(run(&mut per_stream));
+        } else {
+            // Balance the threads by bytes: largest stream first, onto the lightest thread.
+            per_stream.sort_by_key(|(_, chain)| std::cmp::Reverse(chain.iter().map(|j| j.2.len()).sum::<usize>()));
+            let mut bins: Vec<(usize, Vec<_>)> = (0..threads).map(|_| (0, Vec::new())).collect();
+            for work in per_stream {
+                let bytes: usize = work.1.iter().map(|j| j.2.len()).sum();
+                if let Some(bin) = bins.iter_mut().min_by_key(|b| b.0) {
+                    bin.0 += bytes;
+                    bin.1.push(work);
+                }
+            }
+            std::thread::scope(|s| {
+                let mut bins = bins.into_iter();
+                let mine = bins.next();
+                let handles: Vec<_> = bins.map(|mut bin| s.spawn(move || run(&mut bin.1))).collect();
+                if let Some(mut bin) = mine {
+                    out.extend(run(&mut bin.1));
+                }
+                for h in handles {
+                    // A panic in a worker is a bug: re-raise it here rather than lose the results.
+                    out.extend(h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
+                }
+            });
+        }
+        out.sort_by_key(|r| r.0);
+        out
+    }
+
+    fn stream(&mut self, rec: &ChunkRecord) -> Option<Stream<'_>> {
+        let cl = self.clusters.get_mut(rec.cluster as usize)?;
+        cl.dirty = true;
+        let g = rec.group as usize;
+        Some(Stream {
+            state: cl.groups.get_mut(g)?,
+            columns: if g == 0 { Some(&mut cl.columns) } else { None },
+            channels: cl.channels.get(g)?,
+            first: cl.first_level,
+        })
     }
 
     /// The current basis of cluster `k` (rows x p_g per group; columns not received are zero).
@@ -257,8 +366,9 @@ impl Model {
 
 /// Reads a chunk unit's column blob (format.md, section 3) into `columns` and returns the
 /// plane bytes that follow, or `None` if the header or the columns are damaged or cut. Only the
-/// units of band group 0 carry columns; the others must have an empty blob.
-fn take_columns<'a>(unit: &'a [u8], columns: &mut side::Columns, group0: bool) -> Option<&'a [u8]> {
+/// units of band group 0 carry columns (`columns` is `None` for the others, whose blob must be
+/// empty).
+fn take_columns<'a>(unit: &'a [u8], columns: Option<&mut side::Columns>) -> Option<&'a [u8]> {
     let (head, rest) = unit.split_first_chunk::<10>()?;
     let now: [usize; 3] = std::array::from_fn(|a| u16::from_le_bytes([head[2 * a], head[2 * a + 1]]) as usize);
     let len = u32::from_le_bytes([head[6], head[7], head[8], head[9]]) as usize;
@@ -266,10 +376,10 @@ fn take_columns<'a>(unit: &'a [u8], columns: &mut side::Columns, group0: bool) -
         return None;
     }
     let (blob, plane) = rest.split_at(len);
-    if group0 {
-        columns.decode_unit(blob, now).ok()?;
-    } else if !blob.is_empty() {
-        return None;
+    match columns {
+        Some(columns) => columns.decode_unit(blob, now).ok()?,
+        None if !blob.is_empty() => return None,
+        None => {}
     }
     Some(plane)
 }

@@ -263,6 +263,11 @@ struct Analysis {
 }
 
 /// `factors[i]` scales cluster i's component threshold (missing: 1).
+/// From this many coefficients (N x c) on, a cluster is coded as two CSPECK streams, its
+/// finest band on its own (`transform::group_bands`), which decoders run on two cores. Below it
+/// the decode time saved is worth less than the second stream's index records.
+const TWO_STREAMS: usize = 1 << 20;
+
 fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result<Built, Error> {
     let seq = ctx.seq;
     let cfg = ctx.cfg;
@@ -299,7 +304,6 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result
     // 2. Per cluster: p, side info, coefficients, transform, quantization, coding.
     let band_lens = ctx.spatial.band_lens();
     let bands = band_lens.len();
-    let groups = if cfg.band_chunks { bands } else { 1 };
     let mut records = Vec::with_capacity(ranges.len());
     let mut sides = Vec::with_capacity(ranges.len());
     let mut pending = Vec::with_capacity(ranges.len());
@@ -330,6 +334,13 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result
             col0 += p[a];
         }
         let band_data = ctx.spatial.forward(&x, c);
+        let groups = if cfg.band_chunks {
+            bands
+        } else if n * c >= TWO_STREAMS && cfg.coder.is_embedded() {
+            bands.min(2)
+        } else {
+            1
+        };
         truth.push(Truth { norm2: std::array::from_fn(|a| centred[a].norm_squared()), centred });
         let mut group_coefs = Vec::with_capacity(groups);
         let mut group_channels = Vec::with_capacity(groups);

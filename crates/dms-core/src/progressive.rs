@@ -12,7 +12,7 @@
 
 use crate::config::Limits;
 use crate::container::{self, BaseLayer, ChunkRecord, Preamble, PREAMBLE_LEN};
-use crate::decode::{ChunkProblem, Model};
+use crate::decode::{ChunkProblem, Job, Model};
 use crate::error::{Error, FormatError, FormatErrorKind};
 use crate::sequence::Sequence;
 use crate::sparse::SparseBytes;
@@ -329,29 +329,34 @@ fn collect_chunks(r: &mut Ready, bytes: &mut SparseBytes, events: &mut Vec<Event
     }
 }
 
+/// Applies every held chunk that is next in its stream, and those that then follow, streams in
+/// parallel ([`Model::apply_all`]); events in file order.
 fn apply_held(r: &mut Ready, events: &mut Vec<Event>) {
-    loop {
-        let mut progress = false;
-        for i in 0..r.slots.len() {
-            let (Some(slot), Some(rec)) = (r.slots.get_mut(i), r.info.chunks.get(i)) else { continue };
-            let Slot::Held(data) = slot else { continue };
-            if !r.model.is_next(rec) {
-                continue;
+    let jobs: Vec<Job<'_>> = r
+        .slots
+        .iter()
+        .zip(&r.info.chunks)
+        .enumerate()
+        .filter_map(|(i, (slot, rec))| match slot {
+            Slot::Held(data) => Some((i, rec, data.as_slice())),
+            _ => None,
+        })
+        .collect();
+    if jobs.is_empty() {
+        return;
+    }
+    let outcomes = r.model.apply_all(&jobs);
+    for (i, outcome) in outcomes {
+        let (Some(slot), Some(rec)) = (r.slots.get_mut(i), r.info.chunks.get(i)) else { continue };
+        match outcome {
+            Ok(()) => {
+                *slot = Slot::Applied;
+                events.push(Event::ChunkApplied(chunk_id(i, rec)));
             }
-            match r.model.apply(rec, data) {
-                Ok(()) => {
-                    *slot = Slot::Applied;
-                    events.push(Event::ChunkApplied(chunk_id(i, rec)));
-                }
-                Err(reason) => {
-                    *slot = Slot::Bad;
-                    events.push(Event::ChunkRejected { id: chunk_id(i, rec), reason });
-                }
+            Err(reason) => {
+                *slot = Slot::Bad;
+                events.push(Event::ChunkRejected { id: chunk_id(i, rec), reason });
             }
-            progress = true;
-        }
-        if !progress {
-            break;
         }
     }
 }

@@ -132,11 +132,31 @@ fn scatter(band: &[f64], ids: &[u32], c: usize, x: &mut [f64]) {
     }
 }
 
-/// Which bands each group holds: one group of all bands, or one group per band.
+/// Which bands each of `groups` CSPECK streams holds (1 <= groups <= bands): the finest
+/// `groups - 1` bands one per stream, the coarser ones together in stream 0. One stream is the
+/// paper's; one per band lets a client fetch coarse bands first; two let a decoder run the
+/// finest band (about half of the bits) on a core of its own.
 pub(crate) fn group_bands(groups: usize, bands: usize) -> Vec<Vec<usize>> {
-    if groups <= 1 {
-        vec![(0..bands).collect()]
-    } else {
-        (0..bands).map(|b| vec![b]).collect()
+    let split = (bands + 1).saturating_sub(groups.max(1)).max(1).min(bands);
+    std::iter::once((0..split).collect()).chain((split..bands).map(|b| vec![b])).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::group_bands;
+
+    #[test]
+    fn band_groups_cover_every_band_once_finest_alone() {
+        assert_eq!(group_bands(1, 5), vec![vec![0, 1, 2, 3, 4]]);
+        assert_eq!(group_bands(2, 5), vec![vec![0, 1, 2, 3], vec![4]]);
+        assert_eq!(group_bands(5, 5), vec![vec![0], vec![1], vec![2], vec![3], vec![4]]);
+        assert_eq!(group_bands(1, 1), vec![vec![0]]);
+        for bands in 1..8 {
+            for groups in 1..=bands {
+                let g = group_bands(groups, bands);
+                assert_eq!(g.len(), groups);
+                assert_eq!(g.concat(), (0..bands).collect::<Vec<_>>());
+            }
+        }
     }
 }

@@ -156,3 +156,40 @@ fn budgets_are_met() {
     let reach = encode(&s, &EncoderConfig { budget: Some(Budget::Kg(kg(&s, &at_q) / 4.0)), ..coarse }).unwrap();
     assert!(kg(&s, &reach) <= kg(&s, &at_q) / 4.0 * 1.001);
 }
+
+/// The decoder applies independent (cluster, band group) streams on several threads when it
+/// holds their chunks at once (`feed` of a whole file). That must give exactly what applying
+/// the chunks one at a time gives: one CSPECK stream per band (band
+/// chunks), and the two streams (coarse bands, finest band) the encoder writes for a cluster of
+/// more than 2^20 coefficients.
+#[test]
+fn parallel_streams_decode_as_one_chunk_at_a_time() {
+    use dms_core::{ProgressiveDecoder, Transform};
+    let cases = [
+        ("band chunks", twisting_cylinder(14, 12, 30), EncoderConfig { band_chunks: true, ..Default::default() }, 4),
+        (
+            "two streams",
+            twisting_cylinder(128, 100, 40),
+            EncoderConfig { components: Components::Fixed(90), transform: Transform::Lifting { levels: 4 }, ..Default::default() },
+            2,
+        ),
+    ];
+    for (name, s, cfg, streams) in cases {
+        let bytes = encode(&s, &cfg).unwrap();
+        let mut whole = ProgressiveDecoder::new(Limits::default());
+        whole.feed(0, &bytes).unwrap();
+        let info = whole.info().unwrap().clone();
+        let groups: std::collections::BTreeSet<u8> = info.chunks.iter().map(|c| c.group).collect();
+        assert_eq!(groups.len(), streams, "{name}: groups {groups:?}");
+        let expected = whole.frames().unwrap().to_vec();
+        assert!(distortion(&s, &expected).kg < 0.05, "{name}");
+        // Base layer first, then the chunks in file order: each is applied as it arrives, alone.
+        let mut one = ProgressiveDecoder::new(Limits::default());
+        one.feed(0, &bytes[..info.base_len as usize]).unwrap();
+        for c in &info.chunks {
+            let (a, b) = (c.offset as usize, c.offset as usize + c.len as usize);
+            one.feed(a as u64, &bytes[a..b]).unwrap();
+        }
+        assert_eq!(one.frames().unwrap(), &expected[..], "{name}");
+    }
+}

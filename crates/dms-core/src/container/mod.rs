@@ -81,7 +81,7 @@ pub struct ClusterRecord {
     pub components: [u16; 3],
     /// Bit planes of this cluster's coefficients (its first level is `levels - planes`).
     pub planes: u8,
-    /// Band groups: 1 (all bands in one SPECK stream) or one per band.
+    /// Band groups, 1 to the band count (`transform::group_bands`): one CSPECK stream each.
     pub groups: u8,
 }
 

@@ -291,7 +291,7 @@ fn clus(c: &mut Cursor, h: &Header) -> Result<Vec<ClusterRecord>, FormatError> {
         if components.iter().zip(rows).any(|(&p, r)| p as u64 > r.min(h.vertices as u64)) {
             return Err(FormatError::invalid(at + 8, format!("components {components:?} exceed the groups' rows {rows:?} or N = {}", h.vertices)));
         }
-        if planes > h.levels || !(groups == 1 || groups as usize == bands) {
+        if planes > h.levels || groups == 0 || groups as usize > bands.max(1) {
             return Err(FormatError::invalid(at + 14, format!("planes {planes} (levels {}), groups {groups}", h.levels)));
         }
         next += len as u64;
