@@ -306,44 +306,82 @@ impl Model {
         let c: usize = cl.rec.components.iter().map(|&p| p as usize).sum();
         let bands = self.spatial.bands();
         let step = self.header.step;
-        let mut band_data: Vec<Option<Vec<f64>>> = vec![None; bands];
+        let ests: Vec<Option<std::borrow::Cow<[f64]>>> = cl
+            .groups
+            .iter()
+            .map(|state| match state {
+                GroupState::Speck { dec, .. } if dec.planes_decoded() > 0 => Some(dec.estimates().into()),
+                GroupState::Plain { coefs: Some(q) } => Some(q.iter().map(|&k| k as f64).collect()),
+                _ => None,
+            })
+            .collect();
+        // Per band: its estimates (c channels one after another) and dequantization scale.
+        let mut sources: Vec<Option<(&[f64], f64)>> = vec![None; bands];
         for (g, bs) in group_bands(cl.rec.groups as usize, bands).iter().enumerate() {
-            let (Some(state), Some(ch)) = (cl.groups.get(g), cl.channels.get(g)) else { continue };
+            let (Some(Some(est)), Some(ch)) = (ests.get(g), cl.channels.get(g)) else { continue };
             let total: usize = ch.iter().sum();
-            let est: std::borrow::Cow<[f64]> = match state {
-                GroupState::Speck { dec, .. } if dec.planes_decoded() > 0 => dec.estimates().into(),
-                GroupState::Plain { coefs: Some(q) } => q.iter().map(|&k| k as f64).collect(),
-                _ => continue,
-            };
             let needed: usize = bs.iter().map(|&b| self.band_lens.get(b).copied().unwrap_or(0) * c).sum();
             if c == 0 || est.len() < total.max(needed) {
                 continue;
             }
             let mut at = 0;
             for &b in bs {
-                let scale = step / self.weights.get(b).copied().unwrap_or(1.0);
                 let len = self.band_lens.get(b).copied().unwrap_or(0);
-                let mut x = vec![0.0f64; len * c];
-                // Channel-major to vertex-major, a tile of vertices at a time (cache lines).
-                for p0 in (0..len).step_by(64) {
-                    let p1 = (p0 + 64).min(len);
-                    for j in 0..c {
-                        let from = &est[at + j * len + p0..at + j * len + p1];
-                        for (pos, &e) in (p0..p1).zip(from) {
-                            x[pos * c + j] = e * scale;
-                        }
-                    }
+                if let Some(slot) = sources.get_mut(b) {
+                    *slot = Some((&est[at..at + len * c], step / self.weights.get(b).copied().unwrap_or(1.0)));
                 }
                 at += len * c;
-                if let Some(slot) = band_data.get_mut(b) {
-                    *slot = Some(x);
-                }
             }
         }
-        let mut x = if band_data.iter().any(Option::is_some) {
-            self.spatial.inverse(&band_data, n, c)
+        let any = sources.iter().any(Option::is_some);
+        // Channels j0..j1, vertex-major. Every transform acts on each channel alone, so blocks
+        // of channels go to separate threads and give bit for bit the whole-width result.
+        let block = |j0: usize, j1: usize| -> Vec<f64> {
+            let w = j1 - j0;
+            if !any {
+                return vec![0.0; n * w];
+            }
+            let band_data: Vec<Option<Vec<f64>>> = sources
+                .iter()
+                .zip(&self.band_lens)
+                .map(|(src, &len)| {
+                    src.map(|(est, scale)| {
+                        let mut x = vec![0.0f64; len * w];
+                        // Channel-major to vertex-major, a tile of vertices at a time (cache lines).
+                        for p0 in (0..len).step_by(64) {
+                            let p1 = (p0 + 64).min(len);
+                            for j in j0..j1 {
+                                let from = &est[j * len + p0..j * len + p1];
+                                for (pos, &e) in (p0..p1).zip(from) {
+                                    x[pos * w + j - j0] = e * scale;
+                                }
+                            }
+                        }
+                        x
+                    })
+                })
+                .collect();
+            self.spatial.inverse(&band_data, n, w)
+        };
+        let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).min(c / 32).max(1);
+        let mut x = if threads == 1 {
+            block(0, c)
         } else {
-            vec![0.0; n * c]
+            let per = c.div_ceil(threads);
+            let parts: Vec<(usize, Vec<f64>)> = std::thread::scope(|s| {
+                let handles: Vec<_> = (per..c).step_by(per).map(|j0| s.spawn(move || (j0, block(j0, (j0 + per).min(c))))).collect();
+                let mut parts = vec![(0, block(0, per))];
+                parts.extend(handles.into_iter().map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))));
+                parts
+            });
+            let mut x = vec![0.0; n * c];
+            for (j0, part) in &parts {
+                let w = part.len() / n.max(1);
+                for (row, from) in x.chunks_exact_mut(c).zip(part.chunks_exact(w.max(1))) {
+                    row[*j0..*j0 + w].copy_from_slice(from);
+                }
+            }
+            x
         };
         // Components whose basis column has not arrived contribute nothing.
         let mut col0 = 0;
