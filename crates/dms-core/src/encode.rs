@@ -262,12 +262,12 @@ struct Analysis {
     rms: [Vec<f64>; 3],
 }
 
-/// `factors[i]` scales cluster i's component threshold (missing: 1).
 /// From this many coefficients (N x c) on, a cluster is coded as two CSPECK streams, its
 /// finest band on its own (`transform::group_bands`), which decoders run on two cores. Below it
 /// the decode time saved is worth less than the second stream's index records.
 const TWO_STREAMS: usize = 1 << 20;
 
+/// `factors[i]` scales cluster i's component threshold (missing: 1).
 fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result<Built, Error> {
     let seq = ctx.seq;
     let cfg = ctx.cfg;
