@@ -262,9 +262,11 @@ struct Analysis {
     rms: [Vec<f64>; 3],
 }
 
-/// From this many coefficients (N x c) on, a cluster is coded as two CSPECK streams, its
-/// finest band on its own (`transform::group_bands`), which decoders run on two cores. Below it
-/// the decode time saved is worth less than the second stream's index records.
+/// From this many coefficients (N x c) on, a cluster of a file without a budget is coded as two
+/// CSPECK streams, its finest band on its own (`transform::group_bands`), which decoders run on
+/// two cores. Below it the decode time saved is worth less than the second stream's index
+/// records; a file cut to a budget decodes fast anyway, and there the second stream's cut costs
+/// error (samba at 1.21 bpfv: KG 0.1491 % with two streams, 0.147 % with one).
 const TWO_STREAMS: usize = 1 << 20;
 
 /// `factors[i]` scales cluster i's component threshold (missing: 1).
@@ -336,7 +338,7 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result
         let band_data = ctx.spatial.forward(&x, c);
         let groups = if cfg.band_chunks {
             bands
-        } else if n * c >= TWO_STREAMS && cfg.coder.is_embedded() {
+        } else if n * c >= TWO_STREAMS && cfg.coder.is_embedded() && cfg.budget.is_none() {
             bands.min(2)
         } else {
             1
