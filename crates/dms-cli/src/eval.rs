@@ -158,10 +158,10 @@ pub fn run(a: Args) -> Result<()> {
             .collect();
         let out = serde_json::json!({"input": a.input, "vertices": seq.vertex_count(), "frames": seq.frame_count(),
             "triangles": seq.faces().len(), "raw_bytes": raw, "rows": v});
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        say!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
-    println!(
+    say!(
         "{}: {} vertices x {} frames, {} triangles, raw geometry {} KB (rate counts the whole file)",
         a.input,
         seq.vertex_count(),
@@ -169,12 +169,12 @@ pub fn run(a: Args) -> Result<()> {
         seq.faces().len(),
         raw / 1024
     );
-    println!(
+    say!(
         "{:<14} {:<9} {:>10} {:>9} {:>9} {:>10} {:>10} {:>10} {:>9} {:>9} {:>9}",
         "mode", "setting", "KG(%)", "bpfv", "geo bpfv", "size(KB)", "ratio", "RMSE/diag", "max/diag", "enc(s)", "dec(s)"
     );
     for r in &rows {
-        println!(
+        say!(
             "{:<14} {:<9} {:>10.4} {:>9.4} {:>9.4} {:>10.1} {:>10} {:>10.2e} {:>9.2e} {:>9.3} {:>9.3}",
             r.mode,
             r.setting,

@@ -475,7 +475,7 @@ impl<'a> Report<'a> {
         streams.sort_unstable();
         streams.dedup();
         if on {
-            println!("{:>4}  {:<20} {:>10} {:>9} {:>7} {:>10} {:>8}", "step", "fetched", "bytes", "bpfv", "planes", "KG(%)", "time(s)");
+            say!("{:>4}  {:<20} {:>10} {:>9} {:>7} {:>10} {:>8}", "step", "fetched", "bytes", "bpfv", "planes", "KG(%)", "time(s)");
         }
         Report { on, start, original, streams, chunks: info.chunks.clone(), n: info.vertices, f: info.frames, step: 0 }
     }
@@ -502,7 +502,7 @@ impl<'a> Report<'a> {
             (Some(_), Some(_)) => "size?".to_string(),
             _ => "-".to_string(),
         };
-        println!(
+        say!(
             "{:>4}  {:<20} {:>10} {:>9.4} {:>7} {:>10} {:>8.3}",
             self.step,
             label,

@@ -68,31 +68,31 @@ pub fn run(a: Args) -> Result<()> {
                 .map(|c| serde_json::json!({"offset": c.offset, "length": c.len, "crc32": c.crc, "cluster": c.cluster, "group": c.group, "level": c.level, "kg_after": c.kg_after}))
                 .collect();
         }
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        say!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }
-    println!("{}: .dms {}.{}", a.input.display(), pre.major, pre.minor);
-    println!("  sequence      {n} vertices x {f} frames, {} triangles", h.triangles);
-    println!("  size          {} bytes = {:.4} bpfv (whole file)", pre.file_len, metrics::bpfv(pre.file_len, n, f));
-    println!("  base layer    {} bytes: connectivity {} ({:.2} bits/triangle), rotations and means {frame_side}",
+    say!("{}: .dms {}.{}", a.input.display(), pre.major, pre.minor);
+    say!("  sequence      {n} vertices x {f} frames, {} triangles", h.triangles);
+    say!("  size          {} bytes = {:.4} bpfv (whole file)", pre.file_len, metrics::bpfv(pre.file_len, n, f));
+    say!("  base layer    {} bytes: connectivity {} ({:.2} bits/triangle), rotations and means {frame_side}",
         pre.base_len, base.connectivity.len(), 8.0 * base.connectivity.len() as f64 / h.triangles.max(1) as f64);
-    println!("  side info     {side} bytes = {:.1} % of the file (basis columns {columns} bytes, in the chunks)",
+    say!("  side info     {side} bytes = {:.1} % of the file (basis columns {columns} bytes, in the chunks)",
         100.0 * side as f64 / pre.file_len as f64);
-    println!(
+    say!(
         "  coefficients  {} chunks, {chunk_bytes} bytes; coder {coder}, transform {transform}, {} trajectory PCA",
         base.chunks.len(),
         if h.joint { "joint" } else { "per-axis" }
     );
-    println!("  quantization  q = {}, step {:.3e} ({:.2e} of the bbox diagonal), {} levels", h.quant_bits, h.step, h.step / h.bbox_diagonal.max(f64::MIN_POSITIVE), h.levels);
-    println!("  KG error      {kg:.5} % (recorded by the encoder for the whole file)");
-    println!("  clusters      {}", base.clusters.len());
+    say!("  quantization  q = {}, step {:.3e} ({:.2e} of the bbox diagonal), {} levels", h.quant_bits, h.step, h.step / h.bbox_diagonal.max(f64::MIN_POSITIVE), h.levels);
+    say!("  KG error      {kg:.5} % (recorded by the encoder for the whole file)");
+    say!("  clusters      {}", base.clusters.len());
     for (k, c) in base.clusters.iter().enumerate() {
-        println!("    {k:>3}: frames {:>5}..{:<5} p = {:?}, {} planes", c.start, c.start + c.len, c.components, c.planes);
+        say!("    {k:>3}: frames {:>5}..{:<5} p = {:?}, {} planes", c.start, c.start + c.len, c.components, c.planes);
     }
     if a.chunks {
-        println!("  chunks (offset, bytes, cluster, group, level, KG after)");
+        say!("  chunks (offset, bytes, cluster, group, level, KG after)");
         for c in &base.chunks {
-            println!("    {:>10} {:>8} {:>4} {:>2} {:>3} {:.5}", c.offset, c.len, c.cluster, c.group, c.level, c.kg_after);
+            say!("    {:>10} {:>8} {:>4} {:>2} {:>3} {:.5}", c.offset, c.len, c.cluster, c.group, c.level, c.kg_after);
         }
     }
     Ok(())

@@ -4,6 +4,8 @@
 //! Outputs are written to a temporary name and renamed into place: an error never leaves a
 //! half-written file.
 
+#[macro_use]
+mod output;
 mod decode;
 mod encode;
 mod eval;
@@ -11,7 +13,6 @@ mod fetch;
 mod http;
 mod info;
 mod input;
-mod output;
 mod plot;
 
 use clap::{Parser, Subcommand};

@@ -63,3 +63,22 @@ impl Progress {
         }
     }
 }
+
+/// `println!` for reports: when stdout is closed early (`dms info f | head`) the program ends
+/// quietly with success instead of panicking; any other write error is reported, exit code 2.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout().lock(), $($arg)*) {
+            $crate::output::stdout_failed(e);
+        }
+    }};
+}
+
+pub fn stdout_failed(e: std::io::Error) -> ! {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        std::process::exit(0);
+    }
+    eprintln!("error: writing to stdout: {e}");
+    std::process::exit(2);
+}

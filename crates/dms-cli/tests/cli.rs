@@ -116,3 +116,27 @@ fn failures_exit_2_with_a_clear_message_and_no_output() {
     fails(&dms(&["info", s(&objs.join("1.obj"))]), "bad magic");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// `dms info f --chunks | head -1`: a reader that closes the pipe early ends the report quietly
+/// (exit 0), not with a panic.
+#[cfg(unix)]
+#[test]
+fn closed_stdout_ends_quietly() {
+    use std::io::Read;
+    use std::process::Stdio;
+    let d = tmp("pipe");
+    let out = d.join("grid.dms");
+    ok(&dms(&["encode", "builtin:grid", "-o", s(&out), "--quiet"]));
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dms"))
+        .args(["info", s(&out), "--chunks"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take()); // the reader goes away before the first line is written
+    let mut err = String::new();
+    child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    let status = child.wait().unwrap();
+    assert!(status.success(), "exit {status:?}, stderr {err:?}");
+    assert!(!err.contains("panicked"), "{err}");
+}
