@@ -20,7 +20,7 @@
 
 use crate::decode::write_sequence;
 use crate::http::{self, HttpError, Opened, Part, Retry, Source};
-use crate::output::Progress;
+use crate::output::{self, Progress};
 use anyhow::{anyhow, bail, Context, Result};
 use dms_core::container::{self, ChunkRecord, PREAMBLE_LEN};
 use dms_core::{metrics, ChunkProblem, Event, FileInfo, Limits, ProgressiveDecoder, Sequence};
@@ -474,9 +474,8 @@ impl<'a> Report<'a> {
         let mut streams: Vec<(u16, u8)> = info.chunks.iter().map(|c| (c.cluster, c.group)).collect();
         streams.sort_unstable();
         streams.dedup();
-        if on {
-            say!("{:>4}  {:<20} {:>10} {:>9} {:>7} {:>10} {:>8}", "step", "fetched", "bytes", "bpfv", "planes", "KG(%)", "time(s)");
-        }
+        // The table is a side channel: if its reader goes away, the download goes on unreported.
+        let on = on && output::line(format_args!("{:>4}  {:<20} {:>10} {:>9} {:>7} {:>10} {:>8}", "step", "fetched", "bytes", "bpfv", "planes", "KG(%)", "time(s)"));
         Report { on, start, original, streams, chunks: info.chunks.clone(), n: info.vertices, f: info.frames, step: 0 }
     }
 
@@ -502,7 +501,7 @@ impl<'a> Report<'a> {
             (Some(_), Some(_)) => "size?".to_string(),
             _ => "-".to_string(),
         };
-        say!(
+        self.on = output::line(format_args!(
             "{:>4}  {:<20} {:>10} {:>9.4} {:>7} {:>10} {:>8.3}",
             self.step,
             label,
@@ -511,7 +510,7 @@ impl<'a> Report<'a> {
             planes,
             kg,
             self.start.elapsed().as_secs_f64()
-        );
+        ));
         self.step += 1;
     }
 }

@@ -64,21 +64,26 @@ impl Progress {
     }
 }
 
-/// `println!` for reports: when stdout is closed early (`dms info f | head`) the program ends
-/// quietly with success instead of panicking; any other write error is reported, exit code 2.
+/// `println!` for reports whose output is the job (`info`, `eval`): when stdout is closed early
+/// (`dms info f | head`) the program ends quietly with success instead of panicking.
 macro_rules! say {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        if let Err(e) = writeln!(std::io::stdout().lock(), $($arg)*) {
-            $crate::output::stdout_failed(e);
+    ($($arg:tt)*) => {
+        if !$crate::output::line(format_args!($($arg)*)) {
+            std::process::exit(0);
         }
-    }};
+    };
 }
 
-pub fn stdout_failed(e: std::io::Error) -> ! {
-    if e.kind() == std::io::ErrorKind::BrokenPipe {
-        std::process::exit(0);
+/// Writes one line to stdout; `false` once stdout is closed (a reader that went away). Any other
+/// write error is reported, exit code 2.
+pub fn line(args: std::fmt::Arguments) -> bool {
+    use std::io::Write as _;
+    match writeln!(std::io::stdout().lock(), "{args}") {
+        Ok(()) => true,
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => false,
+        Err(e) => {
+            eprintln!("error: writing to stdout: {e}");
+            std::process::exit(2);
+        }
     }
-    eprintln!("error: writing to stdout: {e}");
-    std::process::exit(2);
 }

@@ -146,3 +146,29 @@ fn chunk_corrupted_on_the_server_is_reported() {
     fetch(&format!("{}/v1/sequences/bad", s.base), &out, &["--budget", &c.offset.to_string()]);
     same(&read_pc2(&out), &local(&f, &[0, 1]));
 }
+
+/// `dms fetch URL --report | head`: the table's reader going away must not cut the download.
+#[cfg(unix)]
+#[test]
+fn fetch_report_into_a_closed_pipe_still_completes() {
+    use std::io::Read;
+    let tmp = TempDir::new("pipe");
+    let root = tmp.join("seqs");
+    std::fs::create_dir_all(&root).unwrap();
+    let one = encode(1);
+    std::fs::write(root.join("cyl.dms"), &one).unwrap();
+    let s = Server::start(&root);
+    let out = tmp.join("full.pc2");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dms"))
+        .args(["fetch", &format!("{}/v1/sequences/cyl", s.base), "-o", out.to_str().unwrap(), "--report"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let mut err = String::new();
+    child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    assert!(child.wait().unwrap().success(), "{err}");
+    let n = info_of(&one).chunks.len();
+    same(&read_pc2(&out), &local(&one, &(0..n).collect::<Vec<_>>()));
+}
