@@ -53,6 +53,16 @@ fn encode(clusters: usize) -> Vec<u8> {
     dms_core::encode(&dms_core::synth::twisting_cylinder(24, 20, 40), &cfg).unwrap()
 }
 
+/// A dms-server over `files` written into `tmp/seqs`.
+fn serve(tmp: &TempDir, files: &[(&str, &[u8])]) -> Server {
+    let root = tmp.join("seqs");
+    std::fs::create_dir_all(&root).unwrap();
+    for (name, bytes) in files {
+        std::fs::write(root.join(name), bytes).unwrap();
+    }
+    Server::start(&root)
+}
+
 fn info_of(f: &[u8]) -> FileInfo {
     let mut d = ProgressiveDecoder::new(Limits::default());
     d.feed(0, f).unwrap();
@@ -91,13 +101,9 @@ fn same(got: &[[f32; 3]], want: &[[f32; 3]]) {
 #[test]
 fn fetch_from_dms_server_equals_local_decode() {
     let tmp = TempDir::new("server");
-    let root = tmp.join("seqs");
-    std::fs::create_dir_all(&root).unwrap();
     let one = encode(1);
     let three = encode(3);
-    std::fs::write(root.join("cyl.dms"), &one).unwrap();
-    std::fs::write(root.join("cyl3.dms"), &three).unwrap();
-    let s = Server::start(&root);
+    let s = serve(&tmp, &[("cyl.dms", &one), ("cyl3.dms", &three)]);
 
     // Full fetch through the manifest URL.
     let out = tmp.join("full.pc2");
@@ -126,14 +132,11 @@ fn fetch_from_dms_server_equals_local_decode() {
 #[test]
 fn chunk_corrupted_on_the_server_is_reported() {
     let tmp = TempDir::new("server-corrupt");
-    let root = tmp.join("seqs");
-    std::fs::create_dir_all(&root).unwrap();
     let mut f = encode(1);
     let info = info_of(&f);
     let c = info.chunks[2];
     f[(c.offset + 3) as usize] ^= 0x40;
-    std::fs::write(root.join("bad.dms"), &f).unwrap();
-    let s = Server::start(&root);
+    let s = serve(&tmp, &[("bad.dms", &f)]);
     let out = tmp.join("bad.pc2");
     let r = dms(&["fetch", &format!("{}/v1/sequences/bad", s.base), "-o", out.to_str().unwrap(), "--retries", "2", "--backoff-ms", "1"]);
     assert_eq!(r.status.code(), Some(2));
@@ -153,11 +156,8 @@ fn chunk_corrupted_on_the_server_is_reported() {
 fn fetch_report_into_a_closed_pipe_still_completes() {
     use std::io::Read;
     let tmp = TempDir::new("pipe");
-    let root = tmp.join("seqs");
-    std::fs::create_dir_all(&root).unwrap();
     let one = encode(1);
-    std::fs::write(root.join("cyl.dms"), &one).unwrap();
-    let s = Server::start(&root);
+    let s = serve(&tmp, &[("cyl.dms", &one)]);
     let out = tmp.join("full.pc2");
     let mut child = Command::new(env!("CARGO_BIN_EXE_dms"))
         .args(["fetch", &format!("{}/v1/sequences/cyl", s.base), "-o", out.to_str().unwrap(), "--report"])
