@@ -316,6 +316,15 @@ mod tests {
     use super::*;
     use crate::synth;
 
+    /// A twisting cylinder, its vertex count, its rotation U and its rotated trajectories.
+    fn cylinder(rings: usize, segments: usize, frames: usize) -> (crate::Sequence, usize, Rotation, [DMatrix<f64>; 3]) {
+        let s = synth::twisting_cylinder(rings, segments, frames);
+        let n = s.vertex_count();
+        let u = rotation(s.positions(), n);
+        let t = trajectories(s.positions(), n, &u);
+        (s, n, u, t)
+    }
+
     /// Axis `a` (m x N) of the centred trajectories `t` (three m x N, or one 3m x N).
     fn axis(t: &[DMatrix<f64>], m: usize, a: usize) -> nalgebra::DMatrixView<'_, f64> {
         if t.len() == 1 {
@@ -341,10 +350,7 @@ mod tests {
 
     #[test]
     fn full_rank_pca_is_exact_and_truncation_error_is_eigen_tail() {
-        let s = synth::twisting_cylinder(10, 12, 16);
-        let n = s.vertex_count();
-        let u = rotation(s.positions(), n);
-        let t = trajectories(s.positions(), n, &u);
+        let (s, n, u, t) = cylinder(10, 12, 16);
         for joint in [false, true] {
             let (mut means, mut centred): (Vec<Vec<f64>>, Vec<DMatrix<f64>>) = (Vec::new(), Vec::new());
             for ta in &t {
@@ -391,10 +397,7 @@ mod tests {
     /// basis (not received yet) adds nothing.
     #[test]
     fn synthesis_threads_and_missing_groups() {
-        let s = synth::twisting_cylinder(40, 12, 21);
-        let n = s.vertex_count();
-        let u = rotation(s.positions(), n);
-        let t = trajectories(s.positions(), n, &u);
+        let (_, n, u, t) = cylinder(40, 12, 21);
         let means: [Vec<f64>; 3] = std::array::from_fn(|a| mean_centre(&t[a]).0);
         for joint in [false, true] {
             let grp = groups(std::array::from_fn(|a| mean_centre(&t[a]).1), joint);
