@@ -60,7 +60,9 @@ pub enum Coder {
     Speck,
     /// CSPECK with its symbols range coded by adaptive context models (carried from plane to
     /// plane of a stream): the same embedding, 5-7 % smaller (cow, lifting: 0.72 / 0.28 / 0.096
-    /// % KG at 1.21 / 2.68 / 5.74 bpfv against 0.77 / 0.31 / 0.108 with raw bits). The default.
+    /// % KG at 1.21 / 2.68 / 5.74 bpfv against 0.77 / 0.31 / 0.108 with raw bits), and every
+    /// significance bit conditioned on the same vertices of the previous PCA signals (1.5-5 %
+    /// lower KG at equal rate; `speck::Lists::siblings`). The default.
     SpeckAdaptive,
 }
 

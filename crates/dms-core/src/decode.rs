@@ -157,7 +157,11 @@ impl Model {
                     if h.coder == 0 {
                         GroupState::Plain { coefs: None }
                     } else {
-                        let coder = if h.coder == 2 { speck::Coder::Adaptive } else { speck::Coder::Raw };
+                        let coder = match h.coder {
+                            1 => speck::Coder::Raw,
+                            2 => speck::Coder::Adaptive,
+                            _ => speck::Coder::Siblings,
+                        };
                         GroupState::Speck { dec: speck::Decoder::with_coder(ch, rec.planes, coder), next_level: 0, ended: false }
                     }
                 })

@@ -367,7 +367,7 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result
             Coder::SpeckAdaptive => group_coefs
                 .iter()
                 .zip(&group_channels)
-                .map(|(q, ch)| speck::encode_coded(q, ch, nbp, speck::Coder::Adaptive))
+                .map(|(q, ch)| speck::encode_coded(q, ch, nbp, speck::Coder::Siblings))
                 .collect(),
             Coder::Range => group_coefs.iter().zip(&group_channels).map(|(q, ch)| vec![plain::encode(q, ch)]).collect(),
         };
@@ -427,7 +427,7 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result
         coder: match cfg.coder {
             Coder::Range => 0,
             Coder::Speck => 1,
-            Coder::SpeckAdaptive => 2,
+            Coder::SpeckAdaptive => 3,
         },
         quant_bits: ctx.quant_bits,
         levels,

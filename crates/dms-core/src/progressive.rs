@@ -38,7 +38,7 @@ pub struct FileInfo {
     pub base_len: u64,
     pub file_len: u64,
     pub chunks: Vec<ChunkRecord>,
-    /// The encoder's coefficient coder: `"speck"` or `"range"`.
+    /// The encoder's coefficient coder ([`coder_name`]).
     pub coder: &'static str,
     pub transform: &'static str,
 }
@@ -386,6 +386,7 @@ pub fn coder_name(id: u8) -> &'static str {
     match id {
         0 => "range",
         1 => "speck",
+        2 => "speck-adaptive-2.0",
         _ => "speck-adaptive",
     }
 }

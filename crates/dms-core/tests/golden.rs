@@ -13,7 +13,9 @@ fn data(name: &str) -> PathBuf {
 fn fixtures() -> Vec<(&'static str, EncoderConfig)> {
     vec![
         ("cylinder-lifting.dms", EncoderConfig { trajectories: Some(Trajectories::PerAxis), ..Default::default() }),
+        // Written by 2.0 (coder 2: adaptive contexts); the same configuration now writes coder 3.
         ("cylinder-joint.dms", EncoderConfig::default()),
+        ("cylinder-siblings.dms", EncoderConfig::default()),
         ("cylinder-sgwt.dms", EncoderConfig { transform: Transform::Sgwt(SgwtConfig::default()), ..Default::default() }),
         ("cylinder-range.dms", EncoderConfig { coder: dms_core::Coder::Range, quant_bits: 10, ..Default::default() }),
     ]
@@ -59,6 +61,17 @@ fn v2_fixtures_decode_to_their_recorded_output() {
         let worst = dec.positions().iter().zip(want.positions()).flat_map(|(a, b)| (0..3).map(move |k| (a[k] - b[k]).abs())).fold(0.0f32, f32::max);
         assert!(worst < 1e-5, "{name}: decoded output moved by {worst}");
     }
+}
+
+/// Both adaptive CSPECK coders stay covered: 2.0's (coder 2) and 2.1's sibling contexts (3).
+#[test]
+fn fixtures_cover_every_coder() {
+    let coder = |name: &str| {
+        let bytes = std::fs::read(data(name)).unwrap();
+        dms_core::container::parse_head(&bytes, &Limits::default()).unwrap().1.header.coder
+    };
+    let got: Vec<u8> = fixtures().iter().map(|(name, _)| coder(name)).collect();
+    assert_eq!(got, [2, 2, 3, 2, 0]);
 }
 
 #[test]

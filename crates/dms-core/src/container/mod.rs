@@ -18,7 +18,7 @@ pub use write::write;
 /// First four bytes of every `.dms` file (0x89 keeps text tools from taking it for text).
 pub const MAGIC: [u8; 4] = [0x89, b'D', b'M', b'S'];
 pub const MAJOR: u16 = 2;
-pub const MINOR: u16 = 0;
+pub const MINOR: u16 = 1;
 pub const PREAMBLE_LEN: usize = 32;
 pub const CHUNK_RECORD_LEN: usize = 28;
 pub const CLUSTER_RECORD_LEN: usize = 16;
@@ -54,7 +54,8 @@ pub struct Header {
     pub vertices: u32,
     pub frames: u32,
     pub triangles: u32,
-    /// 0 = range, 1 = speck.
+    /// 0 = range, 1 = CSPECK raw bits, 2 = CSPECK adaptive (format 2.0), 3 = CSPECK adaptive
+    /// with sibling contexts (2.1).
     pub coder: u8,
     pub quant_bits: u8,
     /// Q: number of bit-plane levels of the whole stream (level 0 has threshold 2^(Q-1)).

@@ -199,7 +199,7 @@ fn head(c: &mut Cursor, limits: &Limits) -> Result<Header, Error> {
     limit("frames", frames as u64, limits.max_frames)?;
     limit("triangles", triangles as u64, limits.max_triangles)?;
     limit("positions (vertices x frames)", vertices as u64 * frames as u64, limits.max_positions)?;
-    if coder > 2 || levels > 32 || !(1..=24).contains(&quant_bits) {
+    if coder > 3 || levels > 32 || !(1..=24).contains(&quant_bits) {
         return Err(FormatError::invalid(at + 12, format!("coder {coder}, levels {levels}, quant bits {quant_bits}")).into());
     }
     if !(step.is_finite() && step > 0.0 && side_step.is_finite() && side_step >= step && bbox_diagonal.is_finite() && bbox_diagonal >= 0.0) {

@@ -8,7 +8,7 @@
 
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
 
-use super::{AdaptiveReader, BitSource, Coder, Ctx, Layout, Lists, Models, RawReader, Set};
+use super::{AdaptiveReader, BitSource, Coder, Ctx, Layout, Lists, Models, RawReader, Run, Set};
 
 /// How a plane's data ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -70,7 +70,7 @@ impl Decoder {
     pub fn with_coder(channels: &[usize], nbp: u8, coder: Coder) -> Decoder {
         let layout = Layout::new(channels);
         Decoder {
-            lists: Lists::new(&layout),
+            lists: Lists::new(&layout, coder == Coder::Siblings),
             est: vec![0.0; layout.total],
             nbp,
             decoded: 0,
@@ -91,7 +91,7 @@ impl Decoder {
     pub fn decode_plane(&mut self, bytes: &[u8]) -> Result<PlaneStatus, DecodeError> {
         match self.coder {
             Coder::Raw => self.decode_plane_with(&mut RawReader::new(bytes)),
-            Coder::Adaptive => {
+            Coder::Adaptive | Coder::Siblings => {
                 // The models live in the decoder across planes; lend them to the reader.
                 let mut models = std::mem::take(&mut self.models);
                 let status = self.decode_plane_with(&mut AdaptiveReader::new(bytes, &mut models));
@@ -188,8 +188,9 @@ impl Decoder {
             let mut keep = 0;
             for j in 0..list.len() {
                 let Some(&s) = list.get(j) else { break };
-                if r.get(Ctx::LisSig(c as u8))? {
-                    self.code_set(s, p, start, r)?;
+                let run = self.lists.run_of(s.start);
+                if r.get(Ctx::LisSig { class: c as u8, sib: self.lists.siblings(run, s) })? {
+                    self.code_set(s, (p, run), start, r)?;
                 } else {
                     if let Some(slot) = list.get_mut(keep) {
                         *slot = s;
@@ -205,23 +206,24 @@ impl Decoder {
         Some(())
     }
 
-    fn code_set<R: BitSource>(&mut self, s: Set, p: u8, start: f64, r: &mut R) -> Option<()> {
+    /// `at`: the plane and the run of `s` ([`Lists::run_of`]).
+    fn code_set<R: BitSource>(&mut self, s: Set, at: (u8, Run), start: f64, r: &mut R) -> Option<()> {
         let (a, b) = s.split();
-        let a_sig = self.code_child(a, p, false, false, start, r)?;
-        self.code_child(b, p, true, !a_sig, start, r)?;
+        let a_sig = self.code_child(a, at, false, false, start, r)?;
+        self.code_child(b, at, true, !a_sig, start, r)?;
         Some(())
     }
 
     fn code_child<R: BitSource>(
         &mut self,
         s: Set,
-        p: u8,
+        at: (u8, Run),
         second: bool,
         known: bool,
         start: f64,
         r: &mut R,
     ) -> Option<bool> {
-        let sig = known || r.get(Ctx::ChildSig { class: s.class() as u8, second })?;
+        let sig = known || r.get(Ctx::ChildSig { class: s.class() as u8, second, sib: self.lists.siblings(at.1, s) })?;
         if s.len == 1 {
             if sig {
                 self.new_significant(s.start, start, r)?;
@@ -229,7 +231,7 @@ impl Decoder {
                 self.lists.lip.set(s.start);
             }
         } else if sig {
-            self.code_set(s, p, start, r)?;
+            self.code_set(s, at, start, r)?;
         } else if let Some(l) = self.lists.lis.get_mut(s.class()) {
             l.push(s);
         }
@@ -243,7 +245,7 @@ impl Decoder {
         if let Some(e) = self.est.get_mut(i as usize) {
             *e = if neg { -start } else { start };
         }
-        self.lists.lsp_new.push(i);
+        self.lists.found(i);
         Some(())
     }
 

@@ -5,7 +5,7 @@
 //! distinct split point, so `N` bytes hold the whole tree); a single coefficient is tested on
 //! its magnitude directly.
 
-use super::{bit_len, plane_count, AdaptiveWriter, BitMask, BitSink, Coder, Ctx, Layout, Lists, RawWriter, Set};
+use super::{bit_len, plane_count, AdaptiveWriter, BitMask, BitSink, Coder, Ctx, Layout, Lists, RawWriter, Run, Set};
 
 /// Encodes `coefs` (all channels concatenated, lengths `channels`) into `nbp` bit planes.
 ///
@@ -31,6 +31,7 @@ pub fn encode_coded(coefs: &[i32], channels: &[usize], nbp: u8, coder: Coder) ->
     match coder {
         Coder::Raw => encode(coefs, channels, nbp),
         Coder::Adaptive => encode_with(coefs, channels, nbp, AdaptiveWriter::default()).0,
+        Coder::Siblings => encode_with(coefs, channels, nbp, AdaptiveWriter { siblings: true, ..Default::default() }).0,
     }
 }
 
@@ -81,7 +82,7 @@ impl<S: BitSink> Encoder<S> {
                 build(&mag, &mut tree, Set { start, len });
             }
         }
-        Encoder { mag, neg, tree, lists: Lists::new(layout), sink }
+        Encoder { mag, neg, tree, lists: Lists::new(layout, sink.siblings()), sink }
     }
 
     /// Bit length of the largest magnitude in `s`: significant at plane `p` iff `> p`.
@@ -117,9 +118,10 @@ impl<S: BitSink> Encoder<S> {
             for j in 0..list.len() {
                 let s = list[j];
                 let sig = self.set_bits(s) > p;
-                self.sink.put(sig, Ctx::LisSig(c as u8));
+                let run = self.lists.run_of(s.start);
+                self.sink.put(sig, Ctx::LisSig { class: c as u8, sib: self.lists.siblings(run, s) });
                 if sig {
-                    self.code_set(s, p);
+                    self.code_set(s, p, run);
                 } else {
                     list[keep] = s;
                     keep += 1;
@@ -132,18 +134,18 @@ impl<S: BitSink> Encoder<S> {
 
     /// A significant set: split it and code both halves now. If the first half is
     /// insignificant the second must be significant, so its significance bit is not sent.
-    fn code_set(&mut self, s: Set, p: u8) {
+    fn code_set(&mut self, s: Set, p: u8, run: Run) {
         let (a, b) = s.split();
-        let a_sig = self.code_child(a, p, false, false);
-        self.code_child(b, p, true, !a_sig);
+        let a_sig = self.code_child(a, p, false, false, run);
+        self.code_child(b, p, true, !a_sig, run);
     }
 
     /// Codes a half just split off (`second`: the second half); `known` = significance
     /// inferred. Returns its significance.
-    fn code_child(&mut self, s: Set, p: u8, second: bool, known: bool) -> bool {
+    fn code_child(&mut self, s: Set, p: u8, second: bool, known: bool, run: Run) -> bool {
         let sig = known || self.set_bits(s) > p;
         if !known {
-            self.sink.put(sig, Ctx::ChildSig { class: s.class() as u8, second });
+            self.sink.put(sig, Ctx::ChildSig { class: s.class() as u8, second, sib: self.lists.siblings(run, s) });
         }
         if s.len == 1 {
             if sig {
@@ -152,7 +154,7 @@ impl<S: BitSink> Encoder<S> {
                 self.lists.lip.set(s.start);
             }
         } else if sig {
-            self.code_set(s, p);
+            self.code_set(s, p, run);
         } else {
             self.lists.lis[s.class()].push(s);
         }
@@ -162,7 +164,7 @@ impl<S: BitSink> Encoder<S> {
     #[inline]
     fn new_significant(&mut self, i: u32) {
         self.sink.put(self.neg.get(i), Ctx::Sign);
-        self.lists.lsp_new.push(i);
+        self.lists.found(i);
     }
 
     /// Bit `p` of every coefficient significant since an earlier plane, in index order.

@@ -46,7 +46,8 @@
 //! and the new-significant list are `Vec`s reused from plane to plane.
 //!
 //! Bits go raw by default; [`Coder::Adaptive`] sends the same symbols through the adaptive
-//! range coder of `entropy.rs` (opt-in; see its measurements).
+//! range coder of `entropy.rs` (opt-in; see its measurements), and [`Coder::Siblings`] also
+//! conditions every significance bit on the sibling channels (see [`Lists::siblings`]).
 
 mod decode;
 mod encode;
@@ -191,16 +192,32 @@ pub struct Lists {
     pub lsp_new: Vec<u32>,
     /// Insignificant sets by size class (`lis[c]` holds sets of class `c`; `lis[0]` unused).
     pub lis: Vec<Vec<Set>>,
+    /// Every coefficient found significant so far, this plane's included.
+    sig: BitMask,
+    /// Runs of consecutive channels of one length, `(start, channel length)`, when the sibling
+    /// contexts are on (else empty).
+    runs: Vec<(u32, u32)>,
 }
 
 impl Lists {
     /// The initial lists: one root per non-empty channel (length-1 channels go to the LIP).
-    pub fn new(layout: &Layout) -> Lists {
+    /// `siblings`: keep what [`Lists::siblings`] needs (else it always answers 0).
+    pub fn new(layout: &Layout, siblings: bool) -> Lists {
+        let mut runs: Vec<(u32, u32)> = Vec::new();
+        if siblings {
+            for &(start, len) in layout.channels.iter().filter(|c| c.1 > 0) {
+                if runs.last().is_none_or(|&(_, l)| l != len) {
+                    runs.push((start, len));
+                }
+            }
+        }
         let mut lists = Lists {
             lip: BitMask::new(layout.total),
             lsp: BitMask::new(layout.total),
             lsp_new: Vec::new(),
             lis: vec![Vec::new(); CLASSES],
+            sig: BitMask::new(if siblings { layout.total } else { 0 }),
+            runs,
         };
         for &(start, len) in &layout.channels {
             match len {
@@ -217,6 +234,70 @@ impl Lists {
         lists
     }
 
+    /// Coefficient `i` was found significant in this plane's sorting pass.
+    #[inline]
+    pub fn found(&mut self, i: u32) {
+        self.lsp_new.push(i);
+        self.sig.set(i);
+    }
+
+    /// The sibling context of set `s` (a coefficient when `s.len == 1`) of run `run`
+    /// ([`Lists::run_of`]), in `0..SIBLING_CTX`, for the significance bits of the LIS sets and
+    /// of the halves of split sets.
+    ///
+    /// The layout puts the signals of a band one after the other (`transform.rs`), so the
+    /// channel before a channel of the same length is the same band of the previous PCA signal,
+    /// and the same interval there covers the same vertices. Large coefficients cluster on the
+    /// same vertices across signals (where the motion is hard to predict from the neighbours),
+    /// so each of the up to three previous signals tells, by whether that interval already holds
+    /// a significant coefficient, how likely `s` is to be significant: bit k of the context
+    /// minus one is signal `j - 1 - k`. 0 when `s` is in the first signal of its band or the
+    /// contexts are off. Measured (KG % at 1.21 / 2.68 / 5.74 bpfv, `dms encode --bpfv`): cow
+    /// 0.3909 / 0.1481 / 0.0350 -> 0.3847 / 0.1452 / 0.0338, horse-gallop 0.259 / 0.0705 /
+    /// 0.0127 -> 0.2506 / 0.0673 / 0.0115, samba 0.1469 / 0.0554 / 0.0168 -> 0.1453 / 0.0549 /
+    /// 0.0165; jump's full-quality file 1.0 % smaller, its CSPECK decode 15-20 % slower. With
+    /// one previous signal cow gained half as much (0.3875 / 0.1466) and jump decoded 8 %
+    /// slower; the same context on the LIP bits gained cow 0.1 % for a lookup per LIP entry.
+    #[inline(always)]
+    pub fn siblings(&self, run: Run, s: Set) -> u8 {
+        let into = s.start.wrapping_sub(run.start);
+        if run.len == 0 || into < run.len {
+            return 0;
+        }
+        let mut ctx = 1;
+        let mut back = run.len;
+        for k in 0..3 {
+            ctx += u8::from(self.any_significant(s.start - back, s.len)) << k;
+            back += run.len;
+            if back > into {
+                break;
+            }
+        }
+        ctx
+    }
+
+    /// The run of equal-length channels holding coefficient `i` (`len == 0`: none, or the
+    /// sibling contexts are off).
+    pub fn run_of(&self, i: u32) -> Run {
+        let k = self.runs.partition_point(|r| r.0 <= i);
+        let (start, len) = k.checked_sub(1).and_then(|k| self.runs.get(k)).copied().unwrap_or((0, 0));
+        Run { start, len }
+    }
+
+    /// Whether `sig` has a coefficient in `start .. start + len` (`len >= 1`).
+    #[inline(always)]
+    fn any_significant(&self, start: u32, len: u32) -> bool {
+        let words = &self.sig.words;
+        let word = |w: u32| words.get(w as usize).copied().unwrap_or(0);
+        let (first, last) = (start / 64, (start + len - 1) / 64);
+        let head = u64::MAX << (start % 64);
+        let tail = u64::MAX >> (63 - (start + len - 1) % 64);
+        if first == last {
+            return word(first) & head & tail != 0;
+        }
+        word(first) & head != 0 || (first + 1..last).any(|w| word(w) != 0) || word(last) & tail != 0
+    }
+
     /// End of a plane: the coefficients found significant in it join the refined ones.
     pub fn merge_new(&mut self) {
         for &i in &self.lsp_new {
@@ -226,16 +307,28 @@ impl Lists {
     }
 }
 
-/// What a coded bit means, for a context-adaptive coder (raw coders ignore it).
+/// A run of consecutive channels of length `len` from `start` ([`Lists::run_of`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Run {
+    pub start: u32,
+    pub len: u32,
+}
+
+/// Sibling contexts ([`Lists::siblings`]): none, then three previous signals' bits.
+pub const SIBLING_CTX: usize = 9;
+
+/// What a coded bit means, for a context-adaptive coder (raw coders ignore it). `sib` is the
+/// sibling context ([`Lists::siblings`]; always 0 unless [`Coder::Siblings`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Ctx {
-    /// Significance of a coefficient waiting in the LIP since an earlier plane.
+    /// Significance of a coefficient waiting in the LIP since an earlier plane (no sibling
+    /// context: it gained cow 0.1 % of KG and cost a run lookup for every LIP entry).
     LipSig,
     /// Significance of a set waiting in the LIS since an earlier plane, by size class.
-    LisSig(u8),
+    LisSig { class: u8, sib: u8 },
     /// Significance of a half just split off a significant set (class 0: a coefficient);
     /// `second`: the second half (coded only when the first half was significant).
-    ChildSig { class: u8, second: bool },
+    ChildSig { class: u8, second: bool, sib: u8 },
     /// Sign of a newly significant coefficient (1 = negative).
     Sign,
     /// Refinement bit.
@@ -247,6 +340,10 @@ pub trait BitSink {
     fn put(&mut self, bit: bool, ctx: Ctx);
     /// Ends the current plane: flushes, pads to a byte and returns its bytes.
     fn finish_plane(&mut self) -> Vec<u8>;
+    /// Whether the sink codes with sibling contexts (the encoder computes them only then).
+    fn siblings(&self) -> bool {
+        false
+    }
 }
 
 /// Where the decoder's bits come from. `None` means the data ended: the pass stops there.
@@ -375,6 +472,9 @@ pub enum Coder {
     /// decaying multi-channel vectors of 50K-300K coefficients, ~1% at N = 4096 (see
     /// `tests::adaptive_context_gain`). A cut loses the symbols of the last ~4 bytes.
     Adaptive,
+    /// [`Coder::Adaptive`] with every significance bit also conditioned on the sibling
+    /// channels ([`Lists::siblings`]): the default since format 2.1 (container coder 3).
+    Siblings,
 }
 
 /// The adaptive probabilities, one per context. Both sides start from the same state and
@@ -382,9 +482,10 @@ pub enum Coder {
 #[derive(Clone, Debug)]
 pub struct Models {
     lip: Bit,
-    lis: [Bit; CLASSES],
-    /// `[first half, second half]` by class.
-    child: [[Bit; CLASSES]; 2],
+    /// By sibling context and class.
+    lis: [[Bit; CLASSES]; SIBLING_CTX],
+    /// By sibling context, `[first half, second half]` and class.
+    child: [[[Bit; CLASSES]; 2]; SIBLING_CTX],
     refine: Bit,
 }
 
@@ -392,8 +493,8 @@ impl Default for Models {
     fn default() -> Self {
         Models {
             lip: Bit::default(),
-            lis: [Bit::default(); CLASSES],
-            child: [[Bit::default(); CLASSES]; 2],
+            lis: [[Bit::default(); CLASSES]; SIBLING_CTX],
+            child: [[[Bit::default(); CLASSES]; 2]; SIBLING_CTX],
             refine: Bit::default(),
         }
     }
@@ -405,8 +506,10 @@ impl Models {
     fn get(&mut self, ctx: Ctx) -> Option<&mut Bit> {
         match ctx {
             Ctx::LipSig => Some(&mut self.lip),
-            Ctx::LisSig(c) => self.lis.get_mut(usize::from(c)),
-            Ctx::ChildSig { class, second } => self.child.get_mut(usize::from(second))?.get_mut(usize::from(class)),
+            Ctx::LisSig { class, sib } => self.lis.get_mut(usize::from(sib))?.get_mut(usize::from(class)),
+            Ctx::ChildSig { class, second, sib } => {
+                self.child.get_mut(usize::from(sib))?.get_mut(usize::from(second))?.get_mut(usize::from(class))
+            }
             Ctx::Refine => Some(&mut self.refine),
             Ctx::Sign => None,
         }
@@ -418,6 +521,8 @@ impl Models {
 pub struct AdaptiveWriter {
     enc: RangeEncoder,
     models: Models,
+    /// [`Coder::Siblings`] (else [`Coder::Adaptive`]).
+    pub siblings: bool,
 }
 
 impl BitSink for AdaptiveWriter {
@@ -431,6 +536,10 @@ impl BitSink for AdaptiveWriter {
 
     fn finish_plane(&mut self) -> Vec<u8> {
         std::mem::take(&mut self.enc).finish()
+    }
+
+    fn siblings(&self) -> bool {
+        self.siblings
     }
 }
 
@@ -796,7 +905,7 @@ mod tests {
             let n = rng.below(700) as usize;
             let ch = layout(&mut rng, n);
             let nbp = rng.below(48) as u8;
-            let coder = if round % 3 == 2 { Coder::Adaptive } else { Coder::Raw };
+            let coder = [Coder::Raw, Coder::Adaptive, Coder::Siblings][round % 3];
             let mut d = Decoder::with_coder(&ch, nbp, coder);
             for _ in 0..usize::from(nbp) + 2 {
                 let cap = if rng.below(4) == 0 { 2000 } else { 40 };
@@ -874,27 +983,29 @@ mod tests {
             out.copy_from_slice(d.estimates());
             dec = dec.min(t.elapsed().as_secs_f64());
         }
-        let (mut aenc, mut adec) = (f64::MAX, f64::MAX);
-        let mut abytes = 0;
-        for _ in 0..3 {
-            let t = std::time::Instant::now();
-            let ap = encode_coded(&coefs, &ch, nbp, Coder::Adaptive);
-            aenc = aenc.min(t.elapsed().as_secs_f64());
-            abytes = ap.iter().map(Vec::len).sum::<usize>();
-            let t = std::time::Instant::now();
-            let mut d = Decoder::with_coder(&ch, nbp, Coder::Adaptive);
-            for p in &ap {
-                assert_eq!(d.decode_plane(p), Ok(PlaneStatus::Complete));
+        for coder in [Coder::Adaptive, Coder::Siblings] {
+            let (mut aenc, mut adec) = (f64::MAX, f64::MAX);
+            let mut abytes = 0;
+            for _ in 0..3 {
+                let t = std::time::Instant::now();
+                let ap = encode_coded(&coefs, &ch, nbp, coder);
+                aenc = aenc.min(t.elapsed().as_secs_f64());
+                abytes = ap.iter().map(Vec::len).sum::<usize>();
+                let t = std::time::Instant::now();
+                let mut d = Decoder::with_coder(&ch, nbp, coder);
+                for p in &ap {
+                    assert_eq!(d.decode_plane(p), Ok(PlaneStatus::Complete));
+                }
+                out.copy_from_slice(d.estimates());
+                adec = adec.min(t.elapsed().as_secs_f64());
             }
-            out.copy_from_slice(d.estimates());
-            adec = adec.min(t.elapsed().as_secs_f64());
+            println!(
+                "{coder:?}: {:.3} bits/coef: encode {:.1} Mcoef/s, decode {:.1} Mcoef/s",
+                abytes as f64 * 8.0 / n as f64,
+                n as f64 / aenc / 1e6,
+                n as f64 / adec / 1e6
+            );
         }
-        println!(
-            "adaptive: {:.3} bits/coef: encode {:.1} Mcoef/s, decode {:.1} Mcoef/s",
-            abytes as f64 * 8.0 / n as f64,
-            n as f64 / aenc / 1e6,
-            n as f64 / adec / 1e6
-        );
         let bits: usize = planes.iter().map(Vec::len).sum::<usize>() * 8;
         println!(
             "{n} coefs, {nbp} planes, {:.3} bits/coef: encode {:.1} Mcoef/s, decode {:.1} Mcoef/s",
@@ -949,25 +1060,67 @@ mod tests {
         }
     }
 
-    /// The adaptive coder: lossless, and every byte prefix of every plane decodes with no
+    /// Bands of `signals` channels of one length each (as `transform.rs` lays them out), the
+    /// magnitudes of every signal following one envelope over positions when `shared` (large
+    /// coefficients on the same vertices in every signal), else one envelope per signal.
+    fn bands(rng: &mut Rng, lens: &[usize], signals: usize, shared: bool) -> (Vec<i32>, Vec<usize>) {
+        let mut coefs = Vec::new();
+        let mut ch = Vec::new();
+        for &len in lens {
+            // Hot positions: runs of 6..=37 (neighbouring vertices) covering about 15 %.
+            let mask = |rng: &mut Rng| sparse_clustered(rng, len, 0.15, 1e9).iter().map(|&h| h != 0).collect::<Vec<bool>>();
+            let mut hot = mask(rng);
+            for j in 0..signals {
+                if !shared {
+                    hot = mask(rng);
+                }
+                let scale = 400.0 * (-(j as f64) / 6.0).exp();
+                coefs.extend(hot.iter().map(|&h| (rng.laplace(if h { scale } else { scale / 300.0 })).round() as i32));
+                ch.push(len);
+            }
+        }
+        (coefs, ch)
+    }
+
+    /// The sibling contexts pay where large coefficients share positions across signals, and
+    /// cost (almost) nothing where they do not.
+    #[test]
+    fn sibling_contexts_pay_on_shared_positions() {
+        let mut rng = Rng(77);
+        for shared in [true, false] {
+            let (coefs, ch) = bands(&mut rng, &[700, 2100, 6300], 16, shared);
+            let nbp = plane_count(&coefs);
+            let size = |coder| encode_coded(&coefs, &ch, nbp, coder).iter().map(Vec::len).sum::<usize>() as f64;
+            let gain = size(Coder::Siblings) / size(Coder::Adaptive) - 1.0;
+            println!("shared {shared}: siblings {:+.2} % against adaptive", 100.0 * gain);
+            if shared {
+                assert!(gain < -0.02, "{gain}");
+            } else {
+                assert!(gain < 0.01, "{gain}");
+            }
+        }
+    }
+
+    /// The adaptive coders: lossless, and every byte prefix of every plane decodes with no
     /// spurious value and never worse than the plane before; `Complete` on a short chunk only
     /// when all its symbols were decodable anyway (then the estimate is the full plane's).
     #[test]
     fn adaptive_lossless_and_every_byte_prefix() {
         let mut rng = Rng(31337);
-        for round in 0..9 {
+        for round in 0..12 {
             let n = 1 + rng.below(2500) as usize;
-            let coefs = match round % 3 {
-                0 => decaying(&mut rng, n, 800.0),
-                1 => uniform(&mut rng, n, 1000),
-                _ => sparse_clustered(&mut rng, n, 0.1, 20.0),
+            let (coefs, ch) = match round % 4 {
+                0 => (decaying(&mut rng, n, 800.0), layout(&mut rng, n)),
+                1 => (uniform(&mut rng, n, 1000), layout(&mut rng, n)),
+                2 => (sparse_clustered(&mut rng, n, 0.1, 20.0), layout(&mut rng, n)),
+                _ => bands(&mut rng, &[1 + n / 40, n / 10], 8, true),
             };
-            let ch = layout(&mut rng, n);
-            let nbp = plane_count(&coefs) + (round as u8 % 2);
-            let planes = encode_coded(&coefs, &ch, nbp, Coder::Adaptive);
-            assert_eq!(planes, encode_coded(&coefs, &ch, nbp, Coder::Adaptive));
+            let coder = if round % 2 == 0 { Coder::Siblings } else { Coder::Adaptive };
+            let nbp = plane_count(&coefs) + (round as u8 % 3).min(1);
+            let planes = encode_coded(&coefs, &ch, nbp, coder);
+            assert_eq!(planes, encode_coded(&coefs, &ch, nbp, coder));
             assert_eq!(encode_coded(&coefs, &ch, nbp, Coder::Raw), encode(&coefs, &ch, nbp));
-            let mut dec = Decoder::with_coder(&ch, nbp, Coder::Adaptive);
+            let mut dec = Decoder::with_coder(&ch, nbp, coder);
             for buf in &planes {
                 let before = sq_err(&estimate(&dec), &coefs);
                 let mut full = dec.clone();
