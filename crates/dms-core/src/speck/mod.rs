@@ -181,6 +181,19 @@ impl BitMask {
     }
 }
 
+/// Whether any bit `a..=b` of `words` is set, for ranges of a few words.
+#[inline(always)]
+fn any_bit(words: &[u64], a: u32, b: u32) -> bool {
+    let word = |w: u32| words.get(w as usize).copied().unwrap_or(0);
+    let (first, last) = (a / 64, b / 64);
+    let head = u64::MAX << (a % 64);
+    let tail = u64::MAX >> (63 - b % 64);
+    if first == last {
+        return word(first) & head & tail != 0;
+    }
+    word(first) & head != 0 || (first + 1..last).any(|w| word(w) != 0) || word(last) & tail != 0
+}
+
 /// The SPECK lists, identical on both sides at every step.
 #[derive(Clone, Debug)]
 pub struct Lists {
@@ -192,8 +205,10 @@ pub struct Lists {
     pub lsp_new: Vec<u32>,
     /// Insignificant sets by size class (`lis[c]` holds sets of class `c`; `lis[0]` unused).
     pub lis: Vec<Vec<Set>>,
-    /// Every coefficient found significant so far, this plane's included.
+    /// Every coefficient found significant so far, this plane's included, and which words of
+    /// it are nonzero (so that a set's siblings are tested in O(1) words, not O(len / 64)).
     sig: BitMask,
+    sig_words: BitMask,
     /// Runs of consecutive channels of one length, `(start, channel length)`, when the sibling
     /// contexts are on (else empty).
     runs: Vec<(u32, u32)>,
@@ -217,6 +232,7 @@ impl Lists {
             lsp_new: Vec::new(),
             lis: vec![Vec::new(); CLASSES],
             sig: BitMask::new(if siblings { layout.total } else { 0 }),
+            sig_words: BitMask::new(if siblings { layout.total.div_ceil(64) } else { 0 }),
             runs,
         };
         for &(start, len) in &layout.channels {
@@ -239,6 +255,7 @@ impl Lists {
     pub fn found(&mut self, i: u32) {
         self.lsp_new.push(i);
         self.sig.set(i);
+        self.sig_words.set(i / 64);
     }
 
     /// The sibling context of set `s` (a coefficient when `s.len == 1`) of run `run`
@@ -284,18 +301,17 @@ impl Lists {
         Run { start, len }
     }
 
-    /// Whether `sig` has a coefficient in `start .. start + len` (`len >= 1`).
+    /// Whether `sig` has a coefficient in `start .. start + len` (`len >= 1`): the two end
+    /// words of `sig`, and `sig_words` for the words between.
     #[inline(always)]
     fn any_significant(&self, start: u32, len: u32) -> bool {
-        let words = &self.sig.words;
-        let word = |w: u32| words.get(w as usize).copied().unwrap_or(0);
         let (first, last) = (start / 64, (start + len - 1) / 64);
-        let head = u64::MAX << (start % 64);
-        let tail = u64::MAX >> (63 - (start + len - 1) % 64);
-        if first == last {
-            return word(first) & head & tail != 0;
+        if last <= first + 1 {
+            return any_bit(&self.sig.words, start, start + len - 1);
         }
-        word(first) & head != 0 || (first + 1..last).any(|w| word(w) != 0) || word(last) & tail != 0
+        any_bit(&self.sig.words, start, first * 64 + 63)
+            || any_bit(&self.sig.words, last * 64, start + len - 1)
+            || any_bit(&self.sig_words.words, first + 1, last - 1)
     }
 
     /// End of a plane: the coefficients found significant in it join the refined ones.
