@@ -47,7 +47,7 @@
 //!
 //! Bits go raw by default; [`Coder::Adaptive`] sends the same symbols through the adaptive
 //! range coder of `entropy.rs` (opt-in; see its measurements), and [`Coder::Siblings`] also
-//! conditions every significance bit on the sibling channels (see [`Lists::siblings`]).
+//! conditions the sets' significance bits on the sibling channels (see [`Lists::siblings`]).
 
 mod decode;
 mod encode;
@@ -272,8 +272,8 @@ impl Lists {
     /// contexts are off. Measured (KG % at 1.21 / 2.68 / 5.74 bpfv, `dms encode --bpfv`): cow
     /// 0.3909 / 0.1481 / 0.0350 -> 0.3847 / 0.1452 / 0.0338, horse-gallop 0.259 / 0.0705 /
     /// 0.0127 -> 0.2506 / 0.0673 / 0.0115, samba 0.1469 / 0.0554 / 0.0168 -> 0.1453 / 0.0549 /
-    /// 0.0165; jump's full-quality file 1.0 % smaller, its CSPECK decode 15-20 % slower. With
-    /// one previous signal cow gained half as much (0.3875 / 0.1466) and jump decoded 8 %
+    /// 0.0165; jump's full-quality file 1.0 % smaller; samba and jump decode about 15 % slower.
+    /// With one previous signal cow gained half as much (0.3875 / 0.1466) and jump decoded 8 %
     /// slower; the same context on the LIP bits gained cow 0.1 % for a lookup per LIP entry.
     #[inline(always)]
     pub fn siblings(&self, run: Run, s: Set) -> u8 {
@@ -488,7 +488,7 @@ pub enum Coder {
     /// decaying multi-channel vectors of 50K-300K coefficients, ~1% at N = 4096 (see
     /// `tests::adaptive_context_gain`). A cut loses the symbols of the last ~4 bytes.
     Adaptive,
-    /// [`Coder::Adaptive`] with every significance bit also conditioned on the sibling
+    /// [`Coder::Adaptive`] with the significance bits of sets also conditioned on the sibling
     /// channels ([`Lists::siblings`]): the default since format 2.1 (container coder 3).
     Siblings,
 }
