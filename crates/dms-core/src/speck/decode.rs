@@ -8,7 +8,7 @@
 
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
 
-use super::{AdaptiveReader, BitSource, Coder, Ctx, Layout, Lists, Models, RawReader, Run, Set};
+use super::{sibling_bits, AdaptiveReader, BitSource, Coder, Ctx, Layout, Lists, Models, RawReader, Run, Set, ALL_SIBLINGS};
 
 /// How a plane's data ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -189,8 +189,9 @@ impl Decoder {
             for j in 0..list.len() {
                 let Some(&s) = list.get(j) else { break };
                 let run = self.lists.run_of(s.start);
-                if r.get(Ctx::LisSig { class: c as u8, sib: self.lists.siblings(run, s) })? {
-                    self.code_set(s, (p, run), start, r)?;
+                let sib = self.lists.siblings(run, s, ALL_SIBLINGS);
+                if r.get(Ctx::LisSig { class: c as u8, sib })? {
+                    self.code_set(s, (p, run, sibling_bits(sib)), start, r)?;
                 } else {
                     if let Some(slot) = list.get_mut(keep) {
                         *slot = s;
@@ -206,8 +207,9 @@ impl Decoder {
         Some(())
     }
 
-    /// `at`: the plane and the run of `s` ([`Lists::run_of`]).
-    fn code_set<R: BitSource>(&mut self, s: Set, at: (u8, Run), start: f64, r: &mut R) -> Option<()> {
+    /// `at`: the plane, the run of `s` and the sibling bits its halves can have
+    /// ([`Lists::siblings`]).
+    fn code_set<R: BitSource>(&mut self, s: Set, at: (u8, Run, u8), start: f64, r: &mut R) -> Option<()> {
         let (a, b) = s.split();
         let a_sig = self.code_child(a, at, false, false, start, r)?;
         self.code_child(b, at, true, !a_sig, start, r)?;
@@ -217,13 +219,18 @@ impl Decoder {
     fn code_child<R: BitSource>(
         &mut self,
         s: Set,
-        at: (u8, Run),
+        (p, run, maybe): (u8, Run, u8),
         second: bool,
         known: bool,
         start: f64,
         r: &mut R,
     ) -> Option<bool> {
-        let sig = known || r.get(Ctx::ChildSig { class: s.class() as u8, second, sib: self.lists.siblings(at.1, s) })?;
+        let mut below = maybe;
+        let sig = known || {
+            let sib = self.lists.siblings(run, s, maybe);
+            below = sibling_bits(sib);
+            r.get(Ctx::ChildSig { class: s.class() as u8, second, sib })?
+        };
         if s.len == 1 {
             if sig {
                 self.new_significant(s.start, start, r)?;
@@ -231,7 +238,7 @@ impl Decoder {
                 self.lists.lip.set(s.start);
             }
         } else if sig {
-            self.code_set(s, at, start, r)?;
+            self.code_set(s, (p, run, below), start, r)?;
         } else if let Some(l) = self.lists.lis.get_mut(s.class()) {
             l.push(s);
         }

@@ -5,7 +5,7 @@
 //! distinct split point, so `N` bytes hold the whole tree); a single coefficient is tested on
 //! its magnitude directly.
 
-use super::{bit_len, plane_count, AdaptiveWriter, BitMask, BitSink, Coder, Ctx, Layout, Lists, RawWriter, Run, Set};
+use super::{bit_len, plane_count, sibling_bits, AdaptiveWriter, BitMask, BitSink, Coder, Ctx, Layout, Lists, RawWriter, Run, Set, ALL_SIBLINGS};
 
 /// Encodes `coefs` (all channels concatenated, lengths `channels`) into `nbp` bit planes.
 ///
@@ -119,9 +119,10 @@ impl<S: BitSink> Encoder<S> {
                 let s = list[j];
                 let sig = self.set_bits(s) > p;
                 let run = self.lists.run_of(s.start);
-                self.sink.put(sig, Ctx::LisSig { class: c as u8, sib: self.lists.siblings(run, s) });
+                let sib = self.lists.siblings(run, s, ALL_SIBLINGS);
+                self.sink.put(sig, Ctx::LisSig { class: c as u8, sib });
                 if sig {
-                    self.code_set(s, p, run);
+                    self.code_set(s, p, (run, sibling_bits(sib)));
                 } else {
                     list[keep] = s;
                     keep += 1;
@@ -134,18 +135,22 @@ impl<S: BitSink> Encoder<S> {
 
     /// A significant set: split it and code both halves now. If the first half is
     /// insignificant the second must be significant, so its significance bit is not sent.
-    fn code_set(&mut self, s: Set, p: u8, run: Run) {
+    /// `at`: the run of `s` and the sibling bits its halves can have ([`Lists::siblings`]).
+    fn code_set(&mut self, s: Set, p: u8, at: (Run, u8)) {
         let (a, b) = s.split();
-        let a_sig = self.code_child(a, p, false, false, run);
-        self.code_child(b, p, true, !a_sig, run);
+        let a_sig = self.code_child(a, p, false, false, at);
+        self.code_child(b, p, true, !a_sig, at);
     }
 
     /// Codes a half just split off (`second`: the second half); `known` = significance
     /// inferred. Returns its significance.
-    fn code_child(&mut self, s: Set, p: u8, second: bool, known: bool, run: Run) -> bool {
+    fn code_child(&mut self, s: Set, p: u8, second: bool, known: bool, (run, maybe): (Run, u8)) -> bool {
         let sig = known || self.set_bits(s) > p;
+        let mut below = maybe;
         if !known {
-            self.sink.put(sig, Ctx::ChildSig { class: s.class() as u8, second, sib: self.lists.siblings(run, s) });
+            let sib = self.lists.siblings(run, s, maybe);
+            self.sink.put(sig, Ctx::ChildSig { class: s.class() as u8, second, sib });
+            below = sibling_bits(sib);
         }
         if s.len == 1 {
             if sig {
@@ -154,7 +159,7 @@ impl<S: BitSink> Encoder<S> {
                 self.lists.lip.set(s.start);
             }
         } else if sig {
-            self.code_set(s, p, run);
+            self.code_set(s, p, (run, below));
         } else {
             self.lists.lis[s.class()].push(s);
         }

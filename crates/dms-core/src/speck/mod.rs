@@ -275,8 +275,12 @@ impl Lists {
     /// 0.0165; jump's full-quality file 1.0 % smaller; samba and jump decode about 15 % slower.
     /// With one previous signal cow gained half as much (0.3875 / 0.1466) and jump decoded 8 %
     /// slower; the same context on the LIP bits gained cow 0.1 % for a lookup per LIP entry.
+    ///
+    /// `maybe`: the bits that can be 1, those of the set `s` was split from (`ALL_SIBLINGS` for
+    /// an LIS set): a set's siblings lie inside its parent's, and nothing in other channels
+    /// changes while a set is split, so a 0 there needs no test.
     #[inline(always)]
-    pub fn siblings(&self, run: Run, s: Set) -> u8 {
+    pub fn siblings(&self, run: Run, s: Set, maybe: u8) -> u8 {
         let into = s.start.wrapping_sub(run.start);
         if run.len == 0 || into < run.len {
             return 0;
@@ -284,7 +288,7 @@ impl Lists {
         let mut ctx = 1;
         let mut back = run.len;
         for k in 0..3 {
-            ctx += u8::from(self.any_significant(s.start - back, s.len)) << k;
+            ctx += u8::from(maybe & (1 << k) != 0 && self.any_significant(s.start - back, s.len)) << k;
             back += run.len;
             if back > into {
                 break;
@@ -332,6 +336,15 @@ pub struct Run {
 
 /// Sibling contexts ([`Lists::siblings`]): none, then three previous signals' bits.
 pub const SIBLING_CTX: usize = 9;
+
+/// [`Lists::siblings`]'s `maybe` when nothing is known.
+pub const ALL_SIBLINGS: u8 = 0b111;
+
+/// The `maybe` bits for the halves of a set with sibling context `ctx`.
+#[inline(always)]
+pub fn sibling_bits(ctx: u8) -> u8 {
+    ctx.saturating_sub(1)
+}
 
 /// What a coded bit means, for a context-adaptive coder (raw coders ignore it). `sib` is the
 /// sibling context ([`Lists::siblings`]; always 0 unless [`Coder::Siblings`]).
