@@ -272,9 +272,9 @@ impl Lists {
     /// contexts are off. Measured (KG % at 1.21 / 2.68 / 5.74 bpfv, `dms encode --bpfv`): cow
     /// 0.3909 / 0.1481 / 0.0350 -> 0.3847 / 0.1452 / 0.0338, horse-gallop 0.259 / 0.0705 /
     /// 0.0127 -> 0.2506 / 0.0673 / 0.0115, samba 0.1469 / 0.0554 / 0.0168 -> 0.1453 / 0.0549 /
-    /// 0.0165; jump's full-quality file 1.0 % smaller; samba and jump decode about 15 % slower.
-    /// With one previous signal cow gained half as much (0.3875 / 0.1466) and jump decoded 8 %
-    /// slower; the same context on the LIP bits gained cow 0.1 % for a lookup per LIP entry.
+    /// 0.0165; jump's full-quality file 1.0 % smaller; jump decodes about 20 % slower, samba as
+    /// fast. With one previous signal cow gained half as much (0.3875 / 0.1466); the same
+    /// context on the LIP bits gained cow 0.1 % for a lookup per LIP entry.
     ///
     /// `maybe`: the bits that can be 1, those of the set `s` was split from (`ALL_SIBLINGS` for
     /// an LIS set): a set's siblings lie inside its parent's, and nothing in other channels
