@@ -179,19 +179,19 @@ impl BitMask {
     pub fn get(&self, i: u32) -> bool {
         self.words.get((i / 64) as usize).is_some_and(|w| (w >> (i % 64)) & 1 != 0)
     }
-}
 
-/// Whether any bit `a..=b` of `words` is set, for ranges of a few words.
-#[inline(always)]
-fn any_bit(words: &[u64], a: u32, b: u32) -> bool {
-    let word = |w: u32| words.get(w as usize).copied().unwrap_or(0);
-    let (first, last) = (a / 64, b / 64);
-    let head = u64::MAX << (a % 64);
-    let tail = u64::MAX >> (63 - b % 64);
-    if first == last {
-        return word(first) & head & tail != 0;
+    /// Whether any index `a..=b` is set, for ranges of a few words.
+    #[inline(always)]
+    pub fn any(&self, a: u32, b: u32) -> bool {
+        let word = |w: u32| self.words.get(w as usize).copied().unwrap_or(0);
+        let (first, last) = (a / 64, b / 64);
+        let head = u64::MAX << (a % 64);
+        let tail = u64::MAX >> (63 - b % 64);
+        if first == last {
+            return word(first) & head & tail != 0;
+        }
+        word(first) & head != 0 || (first + 1..last).any(|w| word(w) != 0) || word(last) & tail != 0
     }
-    word(first) & head != 0 || (first + 1..last).any(|w| word(w) != 0) || word(last) & tail != 0
 }
 
 /// The SPECK lists, identical on both sides at every step.
@@ -209,20 +209,19 @@ pub struct Lists {
     /// it are nonzero (so that a set's siblings are tested in O(1) words, not O(len / 64)).
     sig: BitMask,
     sig_words: BitMask,
-    /// Runs of consecutive channels of one length, `(start, channel length)`, when the sibling
-    /// contexts are on (else empty).
-    runs: Vec<(u32, u32)>,
+    /// Runs of consecutive channels of one length, when the sibling contexts are on (else empty).
+    runs: Vec<Run>,
 }
 
 impl Lists {
     /// The initial lists: one root per non-empty channel (length-1 channels go to the LIP).
     /// `siblings`: keep what [`Lists::siblings`] needs (else it always answers 0).
     pub fn new(layout: &Layout, siblings: bool) -> Lists {
-        let mut runs: Vec<(u32, u32)> = Vec::new();
+        let mut runs: Vec<Run> = Vec::new();
         if siblings {
             for &(start, len) in layout.channels.iter().filter(|c| c.1 > 0) {
-                if runs.last().is_none_or(|&(_, l)| l != len) {
-                    runs.push((start, len));
+                if runs.last().is_none_or(|r| r.len != len) {
+                    runs.push(Run { start, len });
                 }
             }
         }
@@ -300,9 +299,8 @@ impl Lists {
     /// The run of equal-length channels holding coefficient `i` (`len == 0`: none, or the
     /// sibling contexts are off).
     pub fn run_of(&self, i: u32) -> Run {
-        let k = self.runs.partition_point(|r| r.0 <= i);
-        let (start, len) = k.checked_sub(1).and_then(|k| self.runs.get(k)).copied().unwrap_or((0, 0));
-        Run { start, len }
+        let k = self.runs.partition_point(|r| r.start <= i);
+        k.checked_sub(1).and_then(|k| self.runs.get(k)).copied().unwrap_or(Run { start: 0, len: 0 })
     }
 
     /// Whether `sig` has a coefficient in `start .. start + len` (`len >= 1`): the two end
@@ -311,11 +309,9 @@ impl Lists {
     fn any_significant(&self, start: u32, len: u32) -> bool {
         let (first, last) = (start / 64, (start + len - 1) / 64);
         if last <= first + 1 {
-            return any_bit(&self.sig.words, start, start + len - 1);
+            return self.sig.any(start, start + len - 1);
         }
-        any_bit(&self.sig.words, start, first * 64 + 63)
-            || any_bit(&self.sig.words, last * 64, start + len - 1)
-            || any_bit(&self.sig_words.words, first + 1, last - 1)
+        self.sig.any(start, first * 64 + 63) || self.sig.any(last * 64, start + len - 1) || self.sig_words.any(first + 1, last - 1)
     }
 
     /// End of a plane: the coefficients found significant in it join the refined ones.
