@@ -111,7 +111,11 @@ impl Candidate {
 /// not guessed: a descending scan in steps of two while the result improves, then the
 /// neighbours of the best.
 fn search_levels(ctx: &Context, k: usize) -> Result<Candidate, Error> {
-    let top = ctx.quant_bits + 2;
+    // Every level the stream has (at least q + 2, the top before `stream_levels`).
+    let top = {
+        let (analyses, step) = analyse(ctx, k);
+        (ctx.quant_bits + 2).max(stream_levels(ctx, &analyses, step) as u8)
+    };
     let mut tried: Vec<(u8, Candidate)> = Vec::new();
     let eval = |l: u8, tried: &mut Vec<(u8, Candidate)>| -> Result<(), Error> {
         if l >= 1 && l <= top && !tried.iter().any(|t| t.0 == l) {
@@ -269,14 +273,12 @@ struct Analysis {
 /// error (samba at 1.21 bpfv: KG 0.1491 % with two streams, 0.147 % with one).
 const TWO_STREAMS: usize = 1 << 20;
 
-/// `factors[i]` scales cluster i's component threshold (missing: 1).
-fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result<Built, Error> {
+/// Step 1 of [`build`]: rotation and trajectory PCA per cluster, and the quantization step,
+/// which follows the largest PCA coefficient (q of [`Context::quant_bits`]).
+fn analyse(ctx: &Context, k: usize) -> (Vec<Analysis>, f64) {
     let seq = ctx.seq;
-    let cfg = ctx.cfg;
     let n = seq.vertex_count();
     let ranges = ctx.ranges(k);
-
-    // 1. Rotation and trajectory PCA per cluster; the step follows the largest coefficient.
     let mut max_coef = 0.0f64;
     let mut analyses = Vec::with_capacity(ranges.len());
     for r in &ranges {
@@ -299,18 +301,77 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result
     }
     let q = ctx.quant_bits as i32;
     let step = if max_coef > 0.0 { max_coef / f64::powi(2.0, q) } else { seq.bbox_diagonal().max(1.0) * 1e-9 };
+    (analyses, step)
+}
+
+/// The number of bit-plane levels the stream will have: the bit length of the largest weighted
+/// coefficient, estimated with the unquantized bases of the components that can reach the top
+/// plane. It exceeds q + 1 by the transform's largest band weight (4 lifting levels: 19 levels
+/// at q = 16 on cow; 6 levels: 22). The level search and the side info's design follow it, so
+/// that deep transforms can be designed for their last levels: with q + 1 assumed instead, 6
+/// lifting levels at `--bpfv 1.21` on cow found no design that fit, raised q to 24 and ended
+/// at KG 0.79 % (0.39 % now).
+fn stream_levels(ctx: &Context, analyses: &[Analysis], step: f64) -> i32 {
+    let n = ctx.seq.vertex_count();
+    let mut top = 0.0f64;
+    for an in analyses {
+        let centred = pca::groups(std::array::from_fn(|a| pca::subtract_mean(&an.traj[a], &an.means[a])), ctx.joint);
+        let p: [usize; 3] = std::array::from_fn(|g| {
+            let rms = &an.rms[g];
+            rms.iter().take(32.min(an.bases[g].ncols())).take_while(|&&r| r > 0.0 && r >= rms[0] / 64.0).count()
+        });
+        let bases: [DMatrix<f64>; 3] = std::array::from_fn(|g| an.bases[g].columns(0, p[g]).clone_owned());
+        let (x, c) = signals(bases.each_ref(), &centred, n);
+        if c == 0 {
+            continue;
+        }
+        for (b, band) in ctx.spatial.forward(&x, c).iter().enumerate() {
+            let w = ctx.weights[b] as f64 / step;
+            top = band.iter().fold(top, |m, &y| m.max((y * w).abs().round()));
+        }
+    }
+    speck::bit_len(top.min(f64::from(u32::MAX)) as u32) as i32
+}
+
+/// The PCA coefficients of `centred` on `bases` (per group), N x c vertex-major with c the
+/// total column count (`x[v * c + j]`, group 0's components first), and c.
+fn signals(bases: [&DMatrix<f64>; 3], centred: &[DMatrix<f64>; 3], n: usize) -> (Vec<f64>, usize) {
+    let c: usize = bases.iter().map(|b| b.ncols()).sum();
+    let mut x = vec![0.0f64; n * c];
+    let mut col0 = 0;
+    for g in 0..3 {
+        let s = pca::project(bases[g], &centred[g]);
+        for j in 0..bases[g].ncols() {
+            for v in 0..n {
+                x[v * c + col0 + j] = s[(j, v)];
+            }
+        }
+        col0 += bases[g].ncols();
+    }
+    (x, c)
+}
+
+/// `factors[i]` scales cluster i's component threshold (missing: 1).
+fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result<Built, Error> {
+    let seq = ctx.seq;
+    let cfg = ctx.cfg;
+    let n = seq.vertex_count();
+    let (analyses, step) = analyse(ctx, k);
+    let q = ctx.quant_bits as i32;
     // Bits below the kept planes are never sent: size p and side info for the coarsest step used.
-    let kept_levels = planes.map_or(q + 1, |p| (p as i32).min(q + 1));
-    let side_step = step * f64::powi(2.0, q + 1 - kept_levels);
+    // The side info is at its finest for the last three levels (measured with 4 lifting levels).
+    let design = (q + 1).max(stream_levels(ctx, &analyses, step) - 2);
+    let kept_levels = planes.map_or(design, |p| (p as i32).min(design));
+    let side_step = step * f64::powi(2.0, design - kept_levels);
 
     // 2. Per cluster: p, side info, coefficients, transform, quantization, coding.
     let band_lens = ctx.spatial.band_lens();
     let bands = band_lens.len();
-    let mut records = Vec::with_capacity(ranges.len());
-    let mut sides = Vec::with_capacity(ranges.len());
-    let mut pending = Vec::with_capacity(ranges.len());
-    let mut nbps = Vec::with_capacity(ranges.len());
-    let mut truth = Vec::with_capacity(ranges.len());
+    let mut records = Vec::with_capacity(analyses.len());
+    let mut sides = Vec::with_capacity(analyses.len());
+    let mut pending = Vec::with_capacity(analyses.len());
+    let mut nbps = Vec::with_capacity(analyses.len());
+    let mut truth = Vec::with_capacity(analyses.len());
     for (i, an) in analyses.iter().enumerate() {
         let m = an.range.len();
         let threshold = side_step * factors.get(i).copied().unwrap_or(1.0);
@@ -322,19 +383,8 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result
         let qb: [side::QuantBasis; 3] = std::array::from_fn(|a| side::quantize_basis(&bases[a], &rms[a], side_step));
 
         // Coefficients against the decoder's (quantized) mean and basis.
-        let c: usize = p.iter().sum();
-        let mut x = vec![0.0f64; n * c];
-        let mut col0 = 0;
         let centred = pca::groups(std::array::from_fn(|a| pca::subtract_mean(&an.traj[a], &dq_means[a])), ctx.joint);
-        for a in 0..3 {
-            let s = pca::project(&qb[a].matrix, &centred[a]);
-            for j in 0..p[a] {
-                for v in 0..n {
-                    x[v * c + col0 + j] = s[(j, v)];
-                }
-            }
-            col0 += p[a];
-        }
+        let (x, c) = signals(qb.each_ref().map(|b| &b.matrix), &centred, n);
         let band_data = ctx.spatial.forward(&x, c);
         let groups = if cfg.band_chunks {
             bands

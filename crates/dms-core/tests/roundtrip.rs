@@ -157,6 +157,30 @@ fn budgets_are_met() {
     assert!(kg(&s, &reach) <= kg(&s, &at_q) / 4.0 * 1.001);
 }
 
+/// A budget is designed for at every transform depth: the coarse bands' weights give the
+/// stream more bit-plane levels than q + 1 (the 40 x 30 cylinder: 20 at q = 16), and the level
+/// search and side-info design follow the stream's own count (`encode::stream_levels`). With
+/// q + 2 as the search's top, no design reached a budget just under the full file: the encoder
+/// raised q (finer step, larger side info), and 6 lifting levels on cow at 1.21 bpfv ended at
+/// KG 0.79 % instead of 0.39 %.
+#[test]
+fn budgets_below_the_full_file_keep_q_at_every_lifting_depth() {
+    use dms_core::{Budget, Transform};
+    let s = twisting_cylinder(40, 30, 60);
+    let q_of = |bytes: &[u8]| dms_core::container::parse_head(bytes, &Limits::default()).unwrap().1.header.quant_bits;
+    for levels in [3, 4, 6] {
+        let lifting = EncoderConfig { transform: Transform::Lifting { levels }, ..Default::default() };
+        let full = encode(&s, &lifting).unwrap();
+        for share in [0.3, 0.9] {
+            let b = (full.len() as f64 * share) as u64;
+            let bytes = encode(&s, &EncoderConfig { budget: Some(Budget::Bytes(b)), ..lifting.clone() }).unwrap();
+            eprintln!("{levels} lifting levels, {share} of the full file: q = {}, KG {:.4} %", q_of(&bytes), kg(&s, &bytes));
+            assert!(bytes.len() as u64 <= b && bytes.len() as f64 > 0.99 * b as f64, "{levels} levels: {} of {b} bytes", bytes.len());
+            assert_eq!(q_of(&bytes), q_of(&full), "{levels} levels, {share} of the full file");
+        }
+    }
+}
+
 /// The decoder applies independent (cluster, band group) streams on several threads when it
 /// holds their chunks at once (`feed` of a whole file). That must give exactly what applying
 /// the chunks one at a time gives: one CSPECK stream per band (band
