@@ -108,13 +108,15 @@ impl Candidate {
 
 /// Under a budget, how many bit-plane levels to design the stream for: more levels make the
 /// side info and the kept components finer (and larger), fewer leave rate unused. Measured,
-/// not guessed: a descending scan in steps of two while the result improves, then the
-/// neighbours of the best.
+/// not guessed: a descending scan from q + 2 in steps of two while the result improves, then
+/// the neighbours of the best, then every level above q + 2 the stream has ([`stream_levels`]:
+/// deep transforms) and the neighbours of the best again. (Scanning from the stream's top
+/// instead takes another path through a bumpy curve: cow at 2.68 bpfv 0.1496 % against 0.1452 %.)
 fn search_levels(ctx: &Context, k: usize) -> Result<Candidate, Error> {
-    // Every level the stream has (at least q + 2, the top before `stream_levels`).
+    let start = ctx.quant_bits + 2;
     let top = {
         let (analyses, step) = analyse(ctx, k);
-        (ctx.quant_bits + 2).max(stream_levels(ctx, &analyses, step) as u8)
+        start.max(stream_levels(ctx, &analyses, step) as u8)
     };
     let mut tried: Vec<(u8, Candidate)> = Vec::new();
     let eval = |l: u8, tried: &mut Vec<(u8, Candidate)>| -> Result<(), Error> {
@@ -137,7 +139,7 @@ fn search_levels(ctx: &Context, k: usize) -> Result<Candidate, Error> {
         }
         tried[b].0
     };
-    let mut l = top;
+    let mut l = start;
     let mut worse = 0;
     while l >= 2 && worse < 2 {
         eval(l, &mut tried)?;
@@ -145,9 +147,16 @@ fn search_levels(ctx: &Context, k: usize) -> Result<Candidate, Error> {
         worse = if !feasible || best_level(&tried) == l { 0 } else { worse + 1 };
         l -= 2;
     }
-    let b = best_level(&tried);
-    eval(b + 1, &mut tried)?;
-    eval(b.saturating_sub(1), &mut tried)?;
+    let neighbours = |tried: &mut Vec<(u8, Candidate)>| -> Result<(), Error> {
+        let b = best_level(tried);
+        eval(b + 1, tried)?;
+        eval(b.saturating_sub(1), tried)
+    };
+    neighbours(&mut tried)?;
+    for l in start + 1..=top {
+        eval(l, &mut tried)?;
+    }
+    neighbours(&mut tried)?;
     let b = best_level(&tried);
     let feasible = tried.iter().any(|t| t.0 == b && !t.1.bytes.is_empty());
     // The winner again, with every chunk's KG in its index (or, if nothing fits, the error).
