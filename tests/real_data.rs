@@ -78,4 +78,10 @@ fn cow_prefixes_of_a_full_quality_file() {
             assert!(kg < 1.55, "5 % prefix: KG {kg} %");
         }
     }
+    // The paper's full-quality cow file (Table 2, sm = 8: 11.1178 bpfv, 823 294 bytes) is 1.58x
+    // ours; 5 % of it is 41 164 bytes, and that prefix of ours must decode to the 1 %.
+    let len = (11.1178 * (2904.0 * 204.0) / 8.0 * 0.05) as usize;
+    let kg = distortion(&seq, decode_prefix(&bytes[..len], &Limits::default()).unwrap().positions()).kg;
+    eprintln!("cow full quality: prefix of 5 % of the paper's sm = 8 file ({len} bytes, {:.3} bpfv): KG {kg:.4} %", bpfv(len as u64, 2904, 204));
+    assert!(kg <= 1.0, "5 % of the paper's sm = 8 file: KG {kg} %");
 }

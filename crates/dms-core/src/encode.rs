@@ -109,15 +109,12 @@ impl Candidate {
 /// Under a budget, how many bit-plane levels to design the stream for: more levels make the
 /// side info and the kept components finer (and larger), fewer leave rate unused. Measured,
 /// not guessed: a descending scan from q + 2 in steps of two while the result improves, then
-/// the neighbours of the best, then every level above q + 2 the stream has ([`stream_levels`]:
+/// the neighbours of the best, then every level above q + 2 the stream has ([`Analyses::levels`]:
 /// deep transforms) and the neighbours of the best again. (Scanning from the stream's top
 /// instead takes another path through a bumpy curve: cow at 2.68 bpfv 0.1496 % against 0.1452 %.)
 fn search_levels(ctx: &Context, k: usize) -> Result<Candidate, Error> {
     let start = ctx.quant_bits + 2;
-    let top = {
-        let (analyses, step) = analyse(ctx, k);
-        start.max(stream_levels(ctx, &analyses, step) as u8)
-    };
+    let top = start.max(analyse(ctx, k).levels(ctx) as u8);
     let mut tried: Vec<(u8, Candidate)> = Vec::new();
     let eval = |l: u8, tried: &mut Vec<(u8, Candidate)>| -> Result<(), Error> {
         if l >= 1 && l <= top && !tried.iter().any(|t| t.0 == l) {
@@ -207,6 +204,8 @@ struct Context<'a> {
     joint: bool,
     /// q in use: `cfg.quant_bits`, raised by [`encode`] for a budget it cannot use.
     quant_bits: u8,
+    /// The last [`analyse`] result.
+    analysed: std::cell::RefCell<Option<std::rc::Rc<Analyses>>>,
 }
 
 impl<'a> Context<'a> {
@@ -237,6 +236,7 @@ impl<'a> Context<'a> {
             connectivity: connectivity::encode(n, seq.faces()),
             joint: cfg.trajectories.unwrap_or_else(|| cfg.transform.default_trajectories()) == Trajectories::Joint,
             quant_bits: cfg.quant_bits,
+            analysed: Default::default(),
         })
     }
 
@@ -282,14 +282,47 @@ struct Analysis {
 /// error (samba at 1.21 bpfv: KG 0.1491 % with two streams, 0.147 % with one).
 const TWO_STREAMS: usize = 1 << 20;
 
-/// Step 1 of [`build`]: rotation and trajectory PCA per cluster, and the quantization step,
-/// which follows the largest PCA coefficient (q of [`Context::quant_bits`]).
-fn analyse(ctx: &Context, k: usize) -> (Vec<Analysis>, f64) {
+/// Step 1 of [`build`], for one cluster count: rotation and trajectory PCA per cluster, the
+/// largest PCA coefficient (the step is it / 2^q) and the largest weighted transform
+/// coefficient (the stream's level count). The same for every candidate of a search, so
+/// [`analyse`] keeps the last one: the PCAs were 35 % of a budgeted encode's time.
+struct Analyses {
+    k: usize,
+    clusters: Vec<Analysis>,
+    max_coef: f64,
+    /// Largest |transform coefficient x band weight|, estimated with the unquantized bases of
+    /// the components that can reach the top plane.
+    max_weighted: f64,
+}
+
+impl Analyses {
+    /// The quantization step at q.
+    fn step(&self, ctx: &Context) -> f64 {
+        let q = ctx.quant_bits as i32;
+        if self.max_coef > 0.0 { self.max_coef / f64::powi(2.0, q) } else { ctx.seq.bbox_diagonal().max(1.0) * 1e-9 }
+    }
+
+    /// The number of bit-plane levels the stream will have at q: the bit length of the largest
+    /// weighted coefficient. It exceeds q + 1 by the transform's largest band weight (4 lifting
+    /// levels: 19 levels at q = 16 on cow; 6 levels: 22). The level search and the side info's
+    /// design follow it, so that deep transforms can be designed for their last levels: with
+    /// q + 1 assumed instead, 6 lifting levels at `--bpfv 1.21` on cow found no design that fit,
+    /// raised q to 24 and ended at KG 0.79 % (0.39 % now).
+    fn levels(&self, ctx: &Context) -> i32 {
+        speck::bit_len((self.max_weighted / self.step(ctx)).round().min(f64::from(u32::MAX)) as u32) as i32
+    }
+}
+
+fn analyse(ctx: &Context, k: usize) -> std::rc::Rc<Analyses> {
+    if let Some(a) = ctx.analysed.borrow().as_ref().filter(|a| a.k == k) {
+        return a.clone();
+    }
     let seq = ctx.seq;
     let n = seq.vertex_count();
     let ranges = ctx.ranges(k);
     let mut max_coef = 0.0f64;
-    let mut analyses = Vec::with_capacity(ranges.len());
+    let mut max_weighted = 0.0f64;
+    let mut clusters = Vec::with_capacity(ranges.len());
     for r in &ranges {
         let frames = &seq.positions()[r.start * n..r.end * n];
         // The decoder gets U_k as f32: rotate with exactly that.
@@ -306,40 +339,23 @@ fn analyse(ctx: &Context, k: usize) -> (Vec<Analysis>, f64) {
             rms[g] = eigenvalues.iter().map(|l| (l / n as f64).sqrt()).collect();
             bases[g] = basis;
         }
-        analyses.push(Analysis { range: r.clone(), rotation, traj, means, bases, rms });
-    }
-    let q = ctx.quant_bits as i32;
-    let step = if max_coef > 0.0 { max_coef / f64::powi(2.0, q) } else { seq.bbox_diagonal().max(1.0) * 1e-9 };
-    (analyses, step)
-}
-
-/// The number of bit-plane levels the stream will have: the bit length of the largest weighted
-/// coefficient, estimated with the unquantized bases of the components that can reach the top
-/// plane. It exceeds q + 1 by the transform's largest band weight (4 lifting levels: 19 levels
-/// at q = 16 on cow; 6 levels: 22). The level search and the side info's design follow it, so
-/// that deep transforms can be designed for their last levels: with q + 1 assumed instead, 6
-/// lifting levels at `--bpfv 1.21` on cow found no design that fit, raised q to 24 and ended
-/// at KG 0.79 % (0.39 % now).
-fn stream_levels(ctx: &Context, analyses: &[Analysis], step: f64) -> i32 {
-    let n = ctx.seq.vertex_count();
-    let mut top = 0.0f64;
-    for an in analyses {
-        let centred = pca::groups(std::array::from_fn(|a| pca::subtract_mean(&an.traj[a], &an.means[a])), ctx.joint);
-        let p: [usize; 3] = std::array::from_fn(|g| {
-            let rms = &an.rms[g];
-            rms.iter().take(32.min(an.bases[g].ncols())).take_while(|&&r| r > 0.0 && r >= rms[0] / 64.0).count()
+        // The components that can reach the top plane, through the transform.
+        let top: [DMatrix<f64>; 3] = std::array::from_fn(|g| {
+            let p = rms[g].iter().take(32.min(bases[g].ncols())).take_while(|&&r| r > 0.0 && r >= rms[g][0] / 64.0).count();
+            bases[g].columns(0, p).clone_owned()
         });
-        let bases: [DMatrix<f64>; 3] = std::array::from_fn(|g| an.bases[g].columns(0, p[g]).clone_owned());
-        let (x, c) = signals(bases.each_ref(), &centred, n);
-        if c == 0 {
-            continue;
+        let (x, c) = signals(top.each_ref(), &groups, n);
+        if c > 0 {
+            for (b, band) in ctx.spatial.forward(&x, c).iter().enumerate() {
+                let w = ctx.weights[b] as f64;
+                max_weighted = band.iter().fold(max_weighted, |m, &y| m.max((y * w).abs()));
+            }
         }
-        for (b, band) in ctx.spatial.forward(&x, c).iter().enumerate() {
-            let w = ctx.weights[b] as f64 / step;
-            top = band.iter().fold(top, |m, &y| m.max((y * w).abs().round()));
-        }
+        clusters.push(Analysis { range: r.clone(), rotation, traj, means, bases, rms });
     }
-    speck::bit_len(top.min(f64::from(u32::MAX)) as u32) as i32
+    let a = std::rc::Rc::new(Analyses { k, clusters, max_coef, max_weighted });
+    *ctx.analysed.borrow_mut() = Some(a.clone());
+    a
 }
 
 /// The PCA coefficients of `centred` on `bases` (per group), N x c vertex-major with c the
@@ -365,11 +381,12 @@ fn build(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64]) -> Result
     let seq = ctx.seq;
     let cfg = ctx.cfg;
     let n = seq.vertex_count();
-    let (analyses, step) = analyse(ctx, k);
+    let analysed = analyse(ctx, k);
+    let (analyses, step) = (&analysed.clusters, analysed.step(ctx));
     let q = ctx.quant_bits as i32;
     // Bits below the kept planes are never sent: size p and side info for the coarsest step used.
     // The side info is at its finest for the last three levels (measured with 4 lifting levels).
-    let design = (q + 1).max(stream_levels(ctx, &analyses, step) - 2);
+    let design = (q + 1).max(analysed.levels(ctx) - 2);
     let kept_levels = planes.map_or(design, |p| (p as i32).min(design));
     let side_step = step * f64::powi(2.0, design - kept_levels);
 
