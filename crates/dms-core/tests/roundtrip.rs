@@ -181,6 +181,25 @@ fn budgets_below_the_full_file_keep_q_at_every_lifting_depth() {
     }
 }
 
+/// `Clusters::Auto` under a budget keeps the best of the cluster counts it tries, each coded as
+/// `Clusters::Fixed(k)` codes it (the encoder keeps the PCAs of one cluster count at a time for
+/// the candidates of a search). On this cylinder K = 1 wins by far, as on every real sequence.
+#[test]
+fn auto_cluster_count_is_the_best_fixed_count() {
+    use dms_core::Budget;
+    let s = twisting_cylinder(16, 12, 60);
+    let full = encode(&s, &EncoderConfig::default()).unwrap().len() as u64;
+    let at = |clusters| EncoderConfig { clusters, min_cluster_len: 8, budget: Some(Budget::Bytes(full / 3)), ..Default::default() };
+    let auto = encode(&s, &at(Clusters::Auto)).unwrap();
+    let fixed: Vec<(usize, Vec<u8>)> = [1, 2, 3, 4, 6, 8].into_iter().map(|k| (k, encode(&s, &at(Clusters::Fixed(k))).unwrap())).collect();
+    for (k, f) in &fixed {
+        eprintln!("K = {k}: {} bytes, KG {:.4} %", f.len(), kg(&s, f));
+    }
+    assert!(fixed.iter().any(|(_, f)| *f == auto), "the auto file is none of the fixed-K files");
+    let best = fixed.iter().map(|(_, f)| kg(&s, f)).fold(f64::INFINITY, f64::min);
+    assert!(kg(&s, &auto) <= best * (1.0 + 1e-9), "auto KG {} above the best fixed K's {best}", kg(&s, &auto));
+}
+
 /// The decoder applies independent (cluster, band group) streams on several threads when it
 /// holds their chunks at once (`feed` of a whole file). That must give exactly what applying
 /// the chunks one at a time gives: one CSPECK stream per band (band
