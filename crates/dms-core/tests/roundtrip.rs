@@ -159,7 +159,7 @@ fn budgets_are_met() {
 
 /// A budget is designed for at every transform depth: the coarse bands' weights give the
 /// stream more bit-plane levels than q + 1 (the 40 x 30 cylinder: 20 at q = 16), and the level
-/// search and side-info design follow the stream's own count (`encode::stream_levels`). With
+/// search and side-info design follow the stream's own count (`encode::Analyses::levels`). With
 /// q + 2 as the search's top, no design reached a budget just under the full file: the encoder
 /// raised q (finer step, larger side info), and 6 lifting levels on cow at 1.21 bpfv ended at
 /// KG 0.79 % instead of 0.39 %.
