@@ -7,7 +7,7 @@
 //! cargo bench --bench codec -- samba   (one sequence)
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
-use dms_core::{decode, encode, io, synth, EncoderConfig, Limits, ProgressiveDecoder, Sequence, SgwtConfig, Transform};
+use dms_core::{decode, encode, io, synth, Budget, EncoderConfig, Limits, ProgressiveDecoder, Sequence, SgwtConfig, Transform};
 use std::time::Duration;
 
 fn modes() -> Vec<(&'static str, EncoderConfig)> {
@@ -23,6 +23,11 @@ fn bench_sequence(c: &mut Criterion, name: &str, seq: &Sequence, with_encode: bo
     for (mode, cfg) in modes() {
         if with_encode {
             g.bench_function(format!("encode/{mode}"), |b| b.iter(|| encode(seq, &cfg).unwrap()));
+        }
+        if with_encode && mode == "lifting" {
+            // Under a budget the encoder designs a dozen candidates (`encode::search_levels`).
+            let budget = EncoderConfig { budget: Some(Budget::Bpfv(1.21)), ..cfg.clone() };
+            g.bench_function("encode-1.21bpfv/lifting", |b| b.iter(|| encode(seq, &budget).unwrap()));
         }
         let bytes = encode(seq, &cfg).unwrap();
         g.bench_function(format!("decode/{mode}"), |b| b.iter(|| decode(&bytes, &Limits::default()).unwrap()));
