@@ -98,7 +98,7 @@ pub struct EncoderConfig {
     pub transform: Transform,
     pub coder: Coder,
     /// q: the quantization step is max |PCA coefficient| / 2^q. Under a budget that the finest
-    /// step cannot use (`Budget` above the file at level q + 2), the encoder raises q by 2s.
+    /// step cannot use (`Budget` above the file with every level at q), the encoder raises q by 2s.
     pub quant_bits: u8,
     /// Keep only the first N bit planes (the paper's sm). `None` keeps all.
     pub planes: Option<u8>,
