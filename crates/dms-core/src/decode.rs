@@ -30,6 +30,7 @@ pub enum ChunkProblem {
 
 // One per (cluster, band group): the size difference does not matter.
 #[allow(clippy::large_enum_variant)]
+#[derive(Clone)]
 enum GroupState {
     Speck { dec: speck::Decoder, next_level: u8, ended: bool },
     Plain { coefs: Option<Vec<i32>> },
@@ -105,6 +106,7 @@ impl Stream<'_> {
     }
 }
 
+#[derive(Clone)]
 pub(crate) struct ClusterState {
     pub rec: ClusterRecord,
     rotation: Rotation,

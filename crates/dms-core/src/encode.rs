@@ -619,9 +619,10 @@ fn finish(ctx: &Context, mut built: Built, index: Index) -> Result<Candidate, Er
         let keep: Vec<bool> = built.base.chunks.iter().map(|c| c.level < planes).collect();
         retain(&mut built, &keep);
     }
-    if index == Index::Full {
-        make_monotone(seq, &mut built)?;
-    }
+    // Full: every chunk's KG is measured here and stays valid for the chunks a budget keeps
+    // whole; `cut` marks a last chunk cut short, `known` the whole file's KG once measured.
+    let kg0 = if index == Index::Full { make_monotone(seq, &mut built)? } else { f64::NAN };
+    let (mut cut, mut known) = (false, None);
     let budget = match cfg.budget {
         Some(Budget::Bpfv(r)) => Some(Budget::Bytes((r * (seq.vertex_count() * seq.frame_count()) as f64 / 8.0).floor() as u64)),
         b => b,
@@ -655,65 +656,76 @@ fn finish(ctx: &Context, mut built: Built, index: Index) -> Result<Candidate, Er
                 built.chunks[keep].truncate(len);
                 built.base.chunks[keep].len = len as u32;
                 keep += 1;
+                cut = true;
             }
             let mask: Vec<bool> = (0..built.chunks.len()).map(|i| i < keep).collect();
             retain(&mut built, &mask);
         }
         Some(Budget::Kg(target)) => {
-            // KG never rises along the file order, so the shortest prefix that meets the
-            // target is found by bisection over the number of chunks.
-            let (mut lo, mut hi) = (0usize, built.chunks.len());
-            if prefix_kg(seq, &built, hi)? > target {
-                lo = hi;
+            // The shortest prefix that meets the target: chunk by chunk in file order.
+            let mut replay = Replay::new(seq, &built)?;
+            while replay.kg(&built) > target && replay.applied < built.chunks.len() {
+                replay.apply(&built, replay.applied, None)?;
             }
-            while lo < hi {
-                let mid = (lo + hi) / 2;
-                if prefix_kg(seq, &built, mid)? <= target {
-                    hi = mid;
-                } else {
-                    lo = mid + 1;
-                }
-            }
+            let lo = replay.applied;
             let mask: Vec<bool> = (0..built.chunks.len()).map(|i| i < lo).collect();
             retain(&mut built, &mask);
+            known = Some(replay.kg(&built));
             // The last chunk is an embedded stream: keep its shortest prefix that still meets
             // the target (to 1/256 of the chunk), as a byte budget would cut it.
-            if lo > 0 && prefix_kg(seq, &built, lo)? <= target {
+            if lo > 0 && known.is_some_and(|kg| kg <= target) {
                 let last = lo - 1;
-                let full = built.chunks[last].clone();
-                let (mut short, mut long) = (plane_start(&full, built.base.chunks[last].span), full.len());
-                let tolerance = (full.len() / 256).max(16);
+                // Cuts of the last chunk start from the state before it (replayed again rather
+                // than copied at every chunk of the scan: the copy is the whole coefficient state).
+                let mut replay = Replay::new(seq, &built)?;
+                for i in 0..last {
+                    replay.apply(&built, i, None)?;
+                }
+                let before = replay.snapshot(&built);
+                let full = built.chunks[last].len();
+                let (mut short, mut long) = (plane_start(&built.chunks[last], built.base.chunks[last].span), full);
+                let tolerance = (full / 256).max(16);
                 while long - short > tolerance {
                     let mid = (short + long) / 2;
-                    built.chunks[last].truncate(mid);
-                    built.base.chunks[last].len = mid as u32;
-                    if prefix_kg(seq, &built, lo)? <= target {
-                        long = mid;
+                    replay.restore(&before);
+                    replay.apply(&built, last, Some(mid))?;
+                    let kg = replay.kg(&built);
+                    if kg <= target {
+                        (long, known) = (mid, Some(kg));
                     } else {
                         short = mid;
-                        built.chunks[last].clone_from(&full);
                     }
                 }
-                built.chunks[last].clone_from(&full);
-                built.chunks[last].truncate(long);
-                built.base.chunks[last].len = long as u32;
+                if long < full {
+                    built.chunks[last].truncate(long);
+                    built.base.chunks[last].len = long as u32;
+                    cut = true;
+                }
             }
         }
         _ => {}
     }
+    let n = built.chunks.len();
+    // The error of the whole file, unless the budget's search measured it or nothing changed.
+    let whole = |built: &Built| match known {
+        Some(kg) => Ok(kg),
+        None => prefix_kg(seq, built, n),
+    };
     match index {
-        Index::Full => {
-            let kg0 = measure(seq, &mut built)?;
-            // A chunk cut by the byte budget may raise the error: then it goes.
-            let n = built.chunks.len();
+        Index::Full if n >= 1 => {
+            if cut {
+                built.base.chunks[n - 1].kg_after = whole(&built)? as f32;
+            }
+            // A chunk cut by the budget may raise the error: then it goes.
             let before = if n >= 2 { built.base.chunks[n - 2].kg_after } else { kg0 as f32 };
-            if n >= 1 && built.base.chunks[n - 1].kg_after > before {
+            if built.base.chunks[n - 1].kg_after > before {
                 built.chunks.pop();
                 built.base.chunks.pop();
             }
         }
+        Index::Full => {}
         Index::Last => {
-            let kg = prefix_kg(seq, &built, built.chunks.len())?;
+            let kg = whole(&built)?;
             if let Some(last) = built.base.chunks.last_mut() {
                 last.kg_after = kg as f32;
             }
@@ -742,19 +754,77 @@ fn retain(built: &mut Built, keep: &[bool]) {
 /// Runs the decoder's model over the chunks in file order and records the KG error after each.
 /// Returns the KG error before the first chunk (the base layer alone).
 fn measure(seq: &Sequence, built: &mut Built) -> Result<f64, Error> {
-    let mut model = Model::new(&built.base, &Limits::default())?;
-    let dev2 = deviation2(seq).max(f64::MIN_POSITIVE);
-    let mut cache = Projections::default();
-    let mut err: Vec<f64> = (0..model.clusters.len()).map(|k| cache.error(built, &mut model, k)).collect();
-    let kg0 = 100.0 * (err.iter().sum::<f64>() / dev2).sqrt();
+    let mut replay = Replay::new(seq, built)?;
+    let kg0 = replay.kg(built);
     for i in 0..built.chunks.len() {
-        let rec = built.base.chunks[i];
-        model.apply(&rec, &built.chunks[i]).map_err(crate::error::FormatError::from)?;
-        let k = rec.cluster as usize;
-        err[k] = cache.error(built, &mut model, k);
-        built.base.chunks[i].kg_after = (100.0 * (err.iter().sum::<f64>() / dev2).sqrt()) as f32;
+        replay.apply(built, i, None)?;
+        built.base.chunks[i].kg_after = replay.kg(built) as f32;
     }
     Ok(kg0)
+}
+
+/// The decoder's model fed with a file's chunks in order, and the KG error of what it holds:
+/// one pass serves every prefix (no prefix is replayed from the base layer). Errors are
+/// computed when asked for: each needs B^T t again once a chunk has changed the basis.
+struct Replay {
+    model: Model,
+    cache: Projections,
+    /// Squared error per cluster, `None` once a chunk has changed the cluster.
+    err: Vec<Option<f64>>,
+    dev2: f64,
+    /// Chunks applied so far.
+    applied: usize,
+}
+
+/// A [`Replay`] before its next chunk, to try several cuts of that chunk.
+struct Snapshot {
+    cluster: usize,
+    state: Option<crate::decode::ClusterState>,
+    err: Option<f64>,
+    applied: usize,
+}
+
+impl Replay {
+    fn new(seq: &Sequence, built: &Built) -> Result<Replay, Error> {
+        let model = Model::new(&built.base, &Limits::default())?;
+        let err = vec![None; model.clusters.len()];
+        Ok(Replay { model, cache: Projections::default(), err, dev2: deviation2(seq).max(f64::MIN_POSITIVE), applied: 0 })
+    }
+
+    /// The KG error (percent) of the chunks applied so far.
+    fn kg(&mut self, built: &Built) -> f64 {
+        let mut total = 0.0;
+        for k in 0..self.err.len() {
+            total += *self.err[k].get_or_insert_with(|| self.cache.error(built, &mut self.model, k));
+        }
+        100.0 * (total / self.dev2).sqrt()
+    }
+
+    /// Applies chunk `i` (the next one), or its first `len` bytes.
+    fn apply(&mut self, built: &Built, i: usize, len: Option<usize>) -> Result<(), Error> {
+        let mut rec = built.base.chunks[i];
+        let data = &built.chunks[i][..len.unwrap_or(built.chunks[i].len())];
+        rec.len = data.len() as u32;
+        self.model.apply(&rec, data).map_err(crate::error::FormatError::from)?;
+        self.err[rec.cluster as usize] = None;
+        self.applied = i + 1;
+        Ok(())
+    }
+
+    /// The state that the next chunk's cluster has before it.
+    fn snapshot(&self, built: &Built) -> Snapshot {
+        let cluster = built.base.chunks.get(self.applied).map_or(0, |r| r.cluster as usize);
+        let state = self.model.clusters.get(cluster).cloned();
+        Snapshot { cluster, state, err: self.err.get(cluster).copied().flatten(), applied: self.applied }
+    }
+
+    fn restore(&mut self, s: &Snapshot) {
+        if let Some(state) = &s.state {
+            self.model.clusters[s.cluster] = state.clone();
+            self.err[s.cluster] = s.err;
+        }
+        self.applied = s.applied;
+    }
 }
 
 /// The squared error of a cluster's reconstruction, computed without reconstructing it.
@@ -814,15 +884,17 @@ impl Projections {
 /// at the first planes of short clusters) a plane raises the signal error. Such a chunk is
 /// merged with the next chunk of its stream, so no boundary shows the rise; a last chunk that
 /// raises the error is dropped (it only makes things worse).
-fn make_monotone(seq: &Sequence, built: &mut Built) -> Result<(), Error> {
-    for _ in 0..=built.chunks.len() {
-        let mut prev = measure(seq, built)? as f32;
+fn make_monotone(seq: &Sequence, built: &mut Built) -> Result<f64, Error> {
+    // Every pass removes a chunk, and a file without chunks passes.
+    loop {
+        let kg0 = measure(seq, built)?;
+        let mut prev = kg0 as f32;
         let bad = built.base.chunks.iter().position(|c| {
             let rise = c.kg_after > prev;
             prev = c.kg_after;
             rise
         });
-        let Some(i) = bad else { return Ok(()) };
+        let Some(i) = bad else { return Ok(kg0) };
         let rec = built.base.chunks[i];
         let next = (i + 1..built.chunks.len())
             .find(|&j| built.base.chunks[j].cluster == rec.cluster && built.base.chunks[j].group == rec.group);
@@ -838,18 +910,15 @@ fn make_monotone(seq: &Sequence, built: &mut Built) -> Result<(), Error> {
         built.chunks.remove(i);
         built.base.chunks.remove(i);
     }
-    Ok(())
 }
 
 /// KG error (percent) after the first `count` chunks.
 fn prefix_kg(seq: &Sequence, built: &Built, count: usize) -> Result<f64, Error> {
-    let mut model = Model::new(&built.base, &Limits::default())?;
-    for (rec, data) in built.base.chunks.iter().zip(&built.chunks).take(count) {
-        model.apply(rec, data).map_err(crate::error::FormatError::from)?;
+    let mut replay = Replay::new(seq, built)?;
+    for i in 0..count {
+        replay.apply(built, i, None)?;
     }
-    let mut cache = Projections::default();
-    let total: f64 = (0..model.clusters.len()).map(|k| cache.error(built, &mut model, k)).sum();
-    Ok(100.0 * (total / deviation2(seq).max(f64::MIN_POSITIVE)).sqrt())
+    Ok(replay.kg(built))
 }
 
 /// ||A - E(A)||_F^2 with per-frame centroids (the KG denominator).

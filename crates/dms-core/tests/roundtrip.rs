@@ -133,6 +133,20 @@ fn budgets_are_met() {
         let bytes = encode(&s, &cfg).unwrap();
         let e = kg(&s, &bytes);
         eprintln!("{budget:?}: {} bytes, KG {e:.4}", bytes.len());
+        // The index records what a decode of every chunk boundary measures, the cut last
+        // chunk included (the encoder measures the budget's cut once, not the whole file again).
+        let mut d = dms_core::ProgressiveDecoder::new(dms_core::Limits::default());
+        d.feed(0, &bytes).unwrap();
+        let mut last = f32::INFINITY;
+        for c in &d.info().unwrap().chunks.clone() {
+            let end = (c.offset + c.len as u64) as usize;
+            let at = dms_core::decode_prefix(&bytes[..end], &dms_core::Limits::default()).unwrap();
+            let measured = dms_core::metrics::distortion(&s, at.positions()).kg;
+            assert!((measured - c.kg_after as f64).abs() < 1e-3 * measured.max(1e-3), "{budget:?}: index {} measured {measured}", c.kg_after);
+            assert!(c.kg_after <= last, "{budget:?}: KG rose at {c:?}");
+            last = c.kg_after;
+        }
+        assert!((e - last as f64).abs() < 1e-3 * e, "{budget:?}: the last record {last} is the file's {e}");
         match budget {
             Budget::Bytes(b) => assert!(bytes.len() as u64 <= b && bytes.len() as u64 > b * 9 / 10),
             Budget::Bpfv(r) => assert!(bpfv(bytes.len() as u64, s.vertex_count(), s.frame_count()) <= r && bytes.len() as f64 > 0.9 * r * n / 8.0),
