@@ -40,7 +40,8 @@ pub fn run(a: Args) -> Result<()> {
         container::TransformSpec::Sgwt { scales, order, k, lambda_max, .. } => {
             format!("sgwt (J={scales}, K={k}, order {order}, lambda_max {lambda_max:.4})")
         }
-        container::TransformSpec::Lifting { levels } => format!("lifting ({levels} levels)"),
+        container::TransformSpec::Lifting { levels, staged: true } => format!("lifting ({levels} levels, staged prediction)"),
+        container::TransformSpec::Lifting { levels, staged: false } => format!("lifting ({levels} levels)"),
     };
     let coder = dms_core::coder_name(h.coder);
     let kg = base.chunks.last().map_or(f64::NAN, |c| c.kg_after as f64);

@@ -220,7 +220,7 @@ impl<'a> Context<'a> {
                 k: s.k,
                 lambda_max: sgwt_lambda_max(n, seq.faces()),
             },
-            Transform::Lifting { levels } => TransformSpec::Lifting { levels },
+            Transform::Lifting { levels } => TransformSpec::Lifting { levels, staged: true },
         };
         let spatial = Spatial::new(&spec, n, seq.faces())?;
         // Stored as f32 and used as stored on both sides.

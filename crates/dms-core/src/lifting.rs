@@ -9,7 +9,15 @@
 //! 1. split: even = a greedy maximal independent set taken in locality order; odd = the rest.
 //!    Every odd vertex then has at least one even neighbour (maximality), and the coarse set is
 //!    about a quarter of the vertices on triangle meshes;
-//! 2. predict: d_o = x_o - mean of x_e over the even neighbours e of o;
+//! 2. predict: d_o = x_o - mean of x_e over the even neighbours e of o. With
+//!    [`Predict::Staged`] (the default since format 2.2) an odd vertex with a single even
+//!    neighbour, whose prediction would be that one value, is predicted from the mean over its
+//!    even neighbour and its odd neighbours that have two or more even neighbours (their values,
+//!    which the inverse restores first). Measured, KG % at 1.21 / 2.68 / 5.74 bpfv (`dms encode
+//!    --bpfv R`): cow 0.3847 / 0.1452 / 0.0338 -> 0.3738 / 0.1415 / 0.0326, horse-gallop 0.2506 /
+//!    0.0673 / 0.0117 -> 0.2265 / 0.0620 / 0.0109, samba 0.1453 / 0.0549 / 0.0165 -> 0.1338 /
+//!    0.0517 / 0.0155. Three stages (odds with 2 even neighbours also from those with 3 or more)
+//!    gave cow 0.3794 at 1.21, and weighting the even neighbour twice 0.3737: not kept;
 //! 3. update: x_e += 1/2 * mean of d_o over the odd neighbours o of e (keeps the coarse
 //!    signal's local average, so the coarse band is a smoothed, not aliased, signal);
 //! 4. the next level works on the evens, two evens being neighbours when they share an odd
@@ -21,15 +29,28 @@
 
 use crate::graph::Laplacian;
 
-/// One level: odd vertices with their even neighbours (predict) and evens with their odd
-/// neighbours (update), as CSR lists of vertex ids.
+/// How odd vertices are predicted (module docs, step 2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Predict {
+    /// From their even neighbours only (formats up to 2.1).
+    Even,
+    /// Odds with one even neighbour also from their better-supported odd neighbours (2.2).
+    Staged,
+}
+
+/// Vertices that are lifted together, each with the neighbours it reads (CSR lists of ids).
+struct Step {
+    set: Vec<u32>,
+    ptr: Vec<u32>,
+    nbr: Vec<u32>,
+}
+
+/// One level: the odd vertices (in band order), their prediction steps in the order the inverse
+/// runs them, and the evens with their odd neighbours (update).
 struct Level {
     odd: Vec<u32>,
-    odd_ptr: Vec<u32>,
-    odd_nbr: Vec<u32>,
-    even: Vec<u32>,
-    even_ptr: Vec<u32>,
-    even_nbr: Vec<u32>,
+    predict: Vec<Step>,
+    update: Step,
 }
 
 /// The lifting structure of one mesh.
@@ -43,7 +64,7 @@ pub struct Lifting {
 impl Lifting {
     /// Builds up to `levels` levels; stops early when the coarse set stops shrinking.
     /// `order` is the locality order of all N vertices (graph::locality_order).
-    pub fn new(graph: &Laplacian, order: &[u32], levels: usize) -> Lifting {
+    pub fn new(graph: &Laplacian, order: &[u32], levels: usize, predict: Predict) -> Lifting {
         let n = graph.n();
         let mut rank = vec![0u32; n];
         for (k, &v) in order.iter().enumerate() {
@@ -72,18 +93,39 @@ impl Lifting {
             if odd.is_empty() || even.len() * 10 > active.len() * 9 {
                 break;
             }
-            let csr = |set: &[u32], want_even: bool| {
+            let step = |set: Vec<u32>, reads: &dyn Fn(u32) -> bool| {
                 let mut ptr = Vec::with_capacity(set.len() + 1);
                 let mut nbr = Vec::new();
                 ptr.push(0u32);
-                for &v in set {
-                    nbr.extend(adj[v as usize].iter().copied().filter(|&u| is_even[u as usize] == want_even));
+                for &v in &set {
+                    nbr.extend(adj[v as usize].iter().copied().filter(|&u| reads(u)));
                     ptr.push(nbr.len() as u32);
                 }
-                (ptr, nbr)
+                Step { set, ptr, nbr }
             };
-            let (odd_ptr, odd_nbr) = csr(&odd, true);
-            let (even_ptr, even_nbr) = csr(&even, false);
+            // Staged: `lone` odds (one even neighbour) read the evens and the other odds.
+            let even_count = |v: u32| adj[v as usize].iter().filter(|&&u| is_even[u as usize]).count();
+            let lone: Vec<bool> = match predict {
+                Predict::Even => vec![false; n],
+                Predict::Staged => {
+                    let mut lone = vec![false; n];
+                    for &o in &odd {
+                        lone[o as usize] = even_count(o) < 2;
+                    }
+                    lone
+                }
+            };
+            let mut helps = vec![false; n];
+            for &o in &odd {
+                helps[o as usize] = !lone[o as usize];
+            }
+            let is_odd = |u: u32| helps[u as usize];
+            let mut steps = vec![step(odd.iter().copied().filter(|&o| !lone[o as usize]).collect(), &|u| is_even[u as usize])];
+            let lonely: Vec<u32> = odd.iter().copied().filter(|&o| lone[o as usize]).collect();
+            if !lonely.is_empty() {
+                steps.push(step(lonely, &|u| is_even[u as usize] || is_odd(u)));
+            }
+            let update = step(even.clone(), &|u| !is_even[u as usize]);
             // Coarse graph: evens sharing an odd neighbour.
             let mut next: Vec<Vec<u32>> = vec![Vec::new(); n];
             for &o in &odd {
@@ -100,7 +142,7 @@ impl Lifting {
                 list.sort_unstable_by_key(|&u| rank[u as usize]);
                 list.dedup();
             }
-            built.push(Level { odd, odd_ptr, odd_nbr, even: even.clone(), even_ptr, even_nbr });
+            built.push(Level { odd, predict: steps, update });
             adj = next;
             active = even;
         }
@@ -125,8 +167,11 @@ impl Lifting {
     pub fn forward(&self, x: &mut [f64], c: usize) {
         debug_assert_eq!(x.len(), self.n * c);
         for l in &self.levels {
-            lift(x, c, &l.odd, &l.odd_ptr, &l.odd_nbr, -1.0); // predict
-            lift(x, c, &l.even, &l.even_ptr, &l.even_nbr, 0.5); // update
+            // Later steps read the values of earlier ones' vertices: predict them first.
+            for s in l.predict.iter().rev() {
+                lift(x, c, s, -1.0);
+            }
+            lift(x, c, &l.update, 0.5);
         }
     }
 
@@ -134,8 +179,10 @@ impl Lifting {
     pub fn inverse(&self, x: &mut [f64], c: usize) {
         debug_assert_eq!(x.len(), self.n * c);
         for l in self.levels.iter().rev() {
-            lift(x, c, &l.even, &l.even_ptr, &l.even_nbr, -0.5);
-            lift(x, c, &l.odd, &l.odd_ptr, &l.odd_nbr, 1.0);
+            lift(x, c, &l.update, -0.5);
+            for s in &l.predict {
+                lift(x, c, s, 1.0);
+            }
         }
     }
 
@@ -164,12 +211,12 @@ impl Lifting {
     }
 }
 
-/// One lifting step: every vertex of `set` gets `factor` times the mean of its listed
-/// neighbours (CSR `ptr`/`nbr`) added; vertices without neighbours are left alone.
-fn lift(x: &mut [f64], c: usize, set: &[u32], ptr: &[u32], nbr: &[u32], factor: f64) {
+/// One lifting step: every vertex of the step gets `factor` times the mean of its listed
+/// neighbours added; vertices without neighbours are left alone.
+fn lift(x: &mut [f64], c: usize, s: &Step, factor: f64) {
     let mut acc = vec![0.0f64; c];
-    for (i, &v) in set.iter().enumerate() {
-        let nb = &nbr[ptr[i] as usize..ptr[i + 1] as usize];
+    for (i, &v) in s.set.iter().enumerate() {
+        let nb = &s.nbr[s.ptr[i] as usize..s.ptr[i + 1] as usize];
         if nb.is_empty() {
             continue;
         }
@@ -211,23 +258,43 @@ mod tests {
     fn round_trip_is_exact_to_rounding() {
         let s = synth::twisting_cylinder(20, 16, 1);
         let (l, order) = setup(&s);
-        let t = Lifting::new(&l, &order, 4);
-        assert_eq!(t.band_lens().iter().sum::<usize>(), s.vertex_count());
-        assert!(t.band_lens().len() >= 4, "{:?}", t.band_lens());
-        let c = 3;
-        let x0: Vec<f64> = (0..s.vertex_count() * c).map(|i| ((i * 7919) % 101) as f64 - 50.0).collect();
-        let mut x = x0.clone();
-        t.forward(&mut x, c);
-        t.inverse(&mut x, c);
-        let err = x.iter().zip(&x0).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-        assert!(err < 1e-12, "{err}");
+        for predict in [Predict::Even, Predict::Staged] {
+            let t = Lifting::new(&l, &order, 4, predict);
+            assert_eq!(t.band_lens().iter().sum::<usize>(), s.vertex_count());
+            assert!(t.band_lens().len() >= 4, "{:?}", t.band_lens());
+            let c = 3;
+            let x0: Vec<f64> = (0..s.vertex_count() * c).map(|i| ((i * 7919) % 101) as f64 - 50.0).collect();
+            let mut x = x0.clone();
+            t.forward(&mut x, c);
+            t.inverse(&mut x, c);
+            let err = x.iter().zip(&x0).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            assert!(err < 1e-12, "{predict:?}: {err}");
+        }
+    }
+
+    /// The staged prediction changes only how odds are predicted: same bands, and on a smooth
+    /// signal smaller details than the prediction from even neighbours alone.
+    #[test]
+    fn staged_prediction_leaves_smaller_details() {
+        let s = synth::waving_grid(40, 40, 1);
+        let (l, order) = setup(&s);
+        let (even, staged) = (Lifting::new(&l, &order, 3, Predict::Even), Lifting::new(&l, &order, 3, Predict::Staged));
+        assert_eq!(even.bands, staged.bands);
+        let detail = |t: &Lifting| {
+            let mut x: Vec<f64> = s.frame(0).iter().map(|p| p[2] as f64).collect();
+            t.forward(&mut x, 1);
+            (1..t.bands.len()).flat_map(|b| t.band(b).iter().map(|&v| x[v as usize].powi(2)).collect::<Vec<_>>()).sum::<f64>()
+        };
+        let (de, ds) = (detail(&even), detail(&staged));
+        // Measured 0.289 against 0.297: a regular grid has few odds with one even neighbour.
+        assert!(ds < 0.99 * de, "staged {ds} vs even {de}");
     }
 
     #[test]
     fn bands_partition_vertices_and_coarse_is_small() {
         let s = synth::waving_grid(30, 30, 1);
         let (l, order) = setup(&s);
-        let t = Lifting::new(&l, &order, 4);
+        let t = Lifting::new(&l, &order, 4, Predict::Staged);
         let mut seen = vec![false; s.vertex_count()];
         for b in 0..t.band_lens().len() {
             for &v in t.band(b) {
@@ -244,7 +311,7 @@ mod tests {
     fn smooth_signals_have_small_details() {
         let s = synth::waving_grid(40, 40, 1);
         let (l, order) = setup(&s);
-        let t = Lifting::new(&l, &order, 3);
+        let t = Lifting::new(&l, &order, 3, Predict::Staged);
         let mut x: Vec<f64> = s.frame(0).iter().map(|p| p[2] as f64).collect();
         let energy: f64 = x.iter().map(|v| v * v).sum();
         t.forward(&mut x, 1);
@@ -258,7 +325,7 @@ mod tests {
         let faces = vec![[0, 1, 2], [3, 4, 5]];
         let l = Laplacian::from_faces(7, &faces);
         let order: Vec<u32> = (0..7).collect();
-        let t = Lifting::new(&l, &order, 4);
+        let t = Lifting::new(&l, &order, 4, Predict::Staged);
         let mut x: Vec<f64> = (0..7).map(|v| v as f64).collect();
         let x0 = x.clone();
         t.forward(&mut x, 1);

@@ -9,7 +9,7 @@
 
 use crate::container::TransformSpec;
 use crate::graph::{self, Laplacian};
-use crate::lifting::Lifting;
+use crate::lifting::{Lifting, Predict};
 use crate::sgwt::{Sgwt, SgwtParams};
 
 /// The transform with everything it precomputes from connectivity.
@@ -32,9 +32,10 @@ impl Spatial {
                 let sgwt = Sgwt::new(lambda_max, &params)?;
                 Spatial::Sgwt { lap, sgwt: Box::new(sgwt), order }
             }
-            TransformSpec::Lifting { levels } => {
+            TransformSpec::Lifting { levels, staged } => {
                 let lap = Laplacian::from_faces(n, faces);
-                Spatial::Lifting(Lifting::new(&lap, &order, levels as usize))
+                let predict = if staged { Predict::Staged } else { Predict::Even };
+                Spatial::Lifting(Lifting::new(&lap, &order, levels as usize, predict))
             }
         })
     }

@@ -18,6 +18,8 @@ fn fixtures() -> Vec<(&'static str, EncoderConfig)> {
         ("cylinder-siblings.dms", EncoderConfig::default()),
         ("cylinder-sgwt.dms", EncoderConfig { transform: Transform::Sgwt(SgwtConfig::default()), ..Default::default() }),
         ("cylinder-range.dms", EncoderConfig { coder: dms_core::Coder::Range, quant_bits: 10, ..Default::default() }),
+        // Written by 2.2: the staged lifting prediction (transform 3); earlier lifting files are 2.
+        ("cylinder-staged.dms", EncoderConfig::default()),
     ]
 }
 
@@ -63,15 +65,25 @@ fn v2_fixtures_decode_to_their_recorded_output() {
     }
 }
 
-/// Both adaptive CSPECK coders stay covered: 2.0's (coder 2) and 2.1's sibling contexts (3).
+/// Both adaptive CSPECK coders stay covered, 2.0's (coder 2) and 2.1's sibling contexts (3),
+/// and both lifting predictions, from even neighbours (up to 2.1) and staged (2.2).
 #[test]
-fn fixtures_cover_every_coder() {
-    let coder = |name: &str| {
+fn fixtures_cover_every_coder_and_transform() {
+    use dms_core::container::TransformSpec;
+    let header = |name: &str| {
         let bytes = std::fs::read(data(name)).unwrap();
-        dms_core::container::parse_head(&bytes, &Limits::default()).unwrap().1.header.coder
+        dms_core::container::parse_head(&bytes, &Limits::default()).unwrap().1.header
     };
-    let got: Vec<u8> = fixtures().iter().map(|(name, _)| coder(name)).collect();
-    assert_eq!(got, [2, 2, 3, 2, 0]);
+    let got: Vec<u8> = fixtures().iter().map(|(name, _)| header(name).coder).collect();
+    assert_eq!(got, [2, 2, 3, 2, 0, 3]);
+    let staged: Vec<Option<bool>> = fixtures()
+        .iter()
+        .map(|(name, _)| match header(name).transform {
+            TransformSpec::Lifting { staged, .. } => Some(staged),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(staged, [Some(false), Some(false), Some(false), None, Some(false), Some(true)]);
 }
 
 #[test]

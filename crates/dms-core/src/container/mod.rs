@@ -18,7 +18,7 @@ pub use write::write;
 /// First four bytes of every `.dms` file (0x89 keeps text tools from taking it for text).
 pub const MAGIC: [u8; 4] = [0x89, b'D', b'M', b'S'];
 pub const MAJOR: u16 = 2;
-pub const MINOR: u16 = 1;
+pub const MINOR: u16 = 2;
 pub const PREAMBLE_LEN: usize = 32;
 pub const CHUNK_RECORD_LEN: usize = 28;
 pub const CLUSTER_RECORD_LEN: usize = 16;
@@ -45,7 +45,9 @@ pub struct Preamble {
 pub enum TransformSpec {
     None,
     Sgwt { scales: u8, order: u16, dual_order: u16, k: f64, lambda_max: f64 },
-    Lifting { levels: u8 },
+    /// `staged`: transform 3, the staged prediction of format 2.2 (`lifting::Predict`); 2 is
+    /// the prediction from even neighbours only.
+    Lifting { levels: u8, staged: bool },
 }
 
 /// The HEAD section.

@@ -227,13 +227,13 @@ fn head(c: &mut Cursor, limits: &Limits) -> Result<Header, Error> {
             }
             TransformSpec::Sgwt { scales, order, dual_order, k, lambda_max }
         }
-        2 => {
+        2 | 3 => {
             let levels = c.u8()?;
             let _ = c.array::<7>()?;
             if !(1..=16).contains(&levels) {
                 return Err(FormatError::invalid(at + 40, format!("lifting levels {levels} (expected 1..=16)")).into());
             }
-            TransformSpec::Lifting { levels }
+            TransformSpec::Lifting { levels, staged: transform == 3 }
         }
         t => return Err(FormatError::invalid(at + 12, format!("unknown transform {t}")).into()),
     };
@@ -248,7 +248,7 @@ fn head(c: &mut Cursor, limits: &Limits) -> Result<Header, Error> {
     let max_bands = match transform {
         TransformSpec::None => 1,
         TransformSpec::Sgwt { scales, .. } => scales as usize + 1,
-        TransformSpec::Lifting { levels } => levels as usize + 1,
+        TransformSpec::Lifting { levels, .. } => levels as usize + 1,
     };
     if bands == 0 || bands > max_bands {
         return Err(FormatError::invalid(wat, format!("{bands} bands (expected 1..={max_bands})")).into());

@@ -16,7 +16,8 @@ fn head(h: &Header) -> Vec<u8> {
     let transform = match h.transform {
         TransformSpec::None => 0u8,
         TransformSpec::Sgwt { .. } => 1,
-        TransformSpec::Lifting { .. } => 2,
+        TransformSpec::Lifting { staged: false, .. } => 2,
+        TransformSpec::Lifting { staged: true, .. } => 3,
     };
     b.extend_from_slice(&[transform, h.coder, h.quant_bits, h.levels]);
     b.extend_from_slice(&h.step.to_le_bytes());
@@ -30,7 +31,7 @@ fn head(h: &Header) -> Vec<u8> {
         b.extend_from_slice(&k.to_le_bytes());
         b.extend_from_slice(&lambda_max.to_le_bytes());
     }
-    if let TransformSpec::Lifting { levels } = h.transform {
+    if let TransformSpec::Lifting { levels, .. } = h.transform {
         b.extend_from_slice(&[levels, 0, 0, 0, 0, 0, 0, 0]);
     }
     b.extend_from_slice(&[h.weights.len() as u8, h.joint as u8, 0, 0]);
