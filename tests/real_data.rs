@@ -72,13 +72,13 @@ fn cow_prefixes_of_a_full_quality_file() {
         assert!(kg < last, "KG must fall as the prefix grows");
         last = kg;
         if pct == 5.0 {
-            // Measured 1.468 % (joint PCA, 526 689-byte file); a dedicated encode of the same
-            // 26 334 bytes reaches 1.402 %, so the gap to the 1 % is low-rate efficiency,
+            // Measured 1.441 % (format 2.2, 514 394-byte file); a dedicated encode of the same
+            // 25 719 bytes reaches the same, so the gap to the 1 % is low-rate efficiency,
             // not the embedding.
-            assert!(kg < 1.55, "5 % prefix: KG {kg} %");
+            assert!(kg < 1.5, "5 % prefix: KG {kg} %");
         }
     }
-    // The paper's full-quality cow file (Table 2, sm = 8: 11.1178 bpfv, 823 294 bytes) is 1.58x
+    // The paper's full-quality cow file (Table 2, sm = 8: 11.1178 bpfv, 823 294 bytes) is 1.6x
     // ours; 5 % of it is 41 164 bytes, and that prefix of ours must decode to the 1 %.
     let len = (11.1178 * (2904.0 * 204.0) / 8.0 * 0.05) as usize;
     let kg = distortion(&seq, decode_prefix(&bytes[..len], &Limits::default()).unwrap().positions()).kg;
