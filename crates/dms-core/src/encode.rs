@@ -206,6 +206,8 @@ struct Context<'a> {
     quant_bits: u8,
     /// The last [`analyse`] result.
     analysed: std::cell::RefCell<Option<std::rc::Rc<Analyses>>>,
+    /// The KG denominator ([`deviation2`], at least the smallest positive f64).
+    dev2: f64,
 }
 
 impl<'a> Context<'a> {
@@ -237,6 +239,7 @@ impl<'a> Context<'a> {
             joint: cfg.trajectories.unwrap_or_else(|| cfg.transform.default_trajectories()) == Trajectories::Joint,
             quant_bits: cfg.quant_bits,
             analysed: Default::default(),
+            dev2: deviation2(seq).max(f64::MIN_POSITIVE),
         })
     }
 
@@ -621,7 +624,7 @@ fn finish(ctx: &Context, mut built: Built, index: Index) -> Result<Candidate, Er
     }
     // Full: every chunk's KG is measured here and stays valid for the chunks a budget keeps
     // whole; `cut` marks a last chunk cut short, `known` the whole file's KG once measured.
-    let kg0 = if index == Index::Full { make_monotone(seq, &mut built)? } else { f64::NAN };
+    let kg0 = if index == Index::Full { make_monotone(ctx, &mut built)? } else { f64::NAN };
     let (mut cut, mut known) = (false, None);
     let budget = match cfg.budget {
         Some(Budget::Bpfv(r)) => Some(Budget::Bytes((r * (seq.vertex_count() * seq.frame_count()) as f64 / 8.0).floor() as u64)),
@@ -663,7 +666,7 @@ fn finish(ctx: &Context, mut built: Built, index: Index) -> Result<Candidate, Er
         }
         Some(Budget::Kg(target)) => {
             // The shortest prefix that meets the target: chunk by chunk in file order.
-            let mut replay = Replay::new(seq, &built)?;
+            let mut replay = Replay::new(ctx, &built)?;
             while replay.kg(&built) > target && replay.applied < built.chunks.len() {
                 replay.apply(&built, replay.applied, None)?;
             }
@@ -677,7 +680,7 @@ fn finish(ctx: &Context, mut built: Built, index: Index) -> Result<Candidate, Er
                 let last = lo - 1;
                 // Cuts of the last chunk start from the state before it (replayed again rather
                 // than copied at every chunk of the scan: the copy is the whole coefficient state).
-                let mut replay = Replay::new(seq, &built)?;
+                let mut replay = Replay::new(ctx, &built)?;
                 for i in 0..last {
                     replay.apply(&built, i, None)?;
                 }
@@ -709,7 +712,7 @@ fn finish(ctx: &Context, mut built: Built, index: Index) -> Result<Candidate, Er
     // The error of the whole file, unless the budget's search measured it or nothing changed.
     let whole = |built: &Built| match known {
         Some(kg) => Ok(kg),
-        None => prefix_kg(seq, built, n),
+        None => prefix_kg(ctx, built, n),
     };
     match index {
         Index::Full if n >= 1 => {
@@ -753,8 +756,8 @@ fn retain(built: &mut Built, keep: &[bool]) {
 
 /// Runs the decoder's model over the chunks in file order and records the KG error after each.
 /// Returns the KG error before the first chunk (the base layer alone).
-fn measure(seq: &Sequence, built: &mut Built) -> Result<f64, Error> {
-    let mut replay = Replay::new(seq, built)?;
+fn measure(ctx: &Context, built: &mut Built) -> Result<f64, Error> {
+    let mut replay = Replay::new(ctx, built)?;
     let kg0 = replay.kg(built);
     for i in 0..built.chunks.len() {
         replay.apply(built, i, None)?;
@@ -779,16 +782,16 @@ struct Replay {
 /// A [`Replay`] before its next chunk, to try several cuts of that chunk.
 struct Snapshot {
     cluster: usize,
-    state: Option<crate::decode::ClusterState>,
+    state: crate::decode::ClusterState,
     err: Option<f64>,
     applied: usize,
 }
 
 impl Replay {
-    fn new(seq: &Sequence, built: &Built) -> Result<Replay, Error> {
+    fn new(ctx: &Context, built: &Built) -> Result<Replay, Error> {
         let model = Model::new(&built.base, &Limits::default())?;
         let err = vec![None; model.clusters.len()];
-        Ok(Replay { model, cache: Projections::default(), err, dev2: deviation2(seq).max(f64::MIN_POSITIVE), applied: 0 })
+        Ok(Replay { model, cache: Projections::default(), err, dev2: ctx.dev2, applied: 0 })
     }
 
     /// The KG error (percent) of the chunks applied so far.
@@ -813,16 +816,13 @@ impl Replay {
 
     /// The state that the next chunk's cluster has before it.
     fn snapshot(&self, built: &Built) -> Snapshot {
-        let cluster = built.base.chunks.get(self.applied).map_or(0, |r| r.cluster as usize);
-        let state = self.model.clusters.get(cluster).cloned();
-        Snapshot { cluster, state, err: self.err.get(cluster).copied().flatten(), applied: self.applied }
+        let cluster = built.base.chunks[self.applied].cluster as usize;
+        Snapshot { cluster, state: self.model.clusters[cluster].clone(), err: self.err[cluster], applied: self.applied }
     }
 
     fn restore(&mut self, s: &Snapshot) {
-        if let Some(state) = &s.state {
-            self.model.clusters[s.cluster] = state.clone();
-            self.err[s.cluster] = s.err;
-        }
+        self.model.clusters[s.cluster] = s.state.clone();
+        self.err[s.cluster] = s.err;
         self.applied = s.applied;
     }
 }
@@ -884,10 +884,10 @@ impl Projections {
 /// at the first planes of short clusters) a plane raises the signal error. Such a chunk is
 /// merged with the next chunk of its stream, so no boundary shows the rise; a last chunk that
 /// raises the error is dropped (it only makes things worse).
-fn make_monotone(seq: &Sequence, built: &mut Built) -> Result<f64, Error> {
+fn make_monotone(ctx: &Context, built: &mut Built) -> Result<f64, Error> {
     // Every pass removes a chunk, and a file without chunks passes.
     loop {
-        let kg0 = measure(seq, built)?;
+        let kg0 = measure(ctx, built)?;
         let mut prev = kg0 as f32;
         let bad = built.base.chunks.iter().position(|c| {
             let rise = c.kg_after > prev;
@@ -913,8 +913,8 @@ fn make_monotone(seq: &Sequence, built: &mut Built) -> Result<f64, Error> {
 }
 
 /// KG error (percent) after the first `count` chunks.
-fn prefix_kg(seq: &Sequence, built: &Built, count: usize) -> Result<f64, Error> {
-    let mut replay = Replay::new(seq, built)?;
+fn prefix_kg(ctx: &Context, built: &Built, count: usize) -> Result<f64, Error> {
+    let mut replay = Replay::new(ctx, built)?;
     for i in 0..count {
         replay.apply(built, i, None)?;
     }

@@ -103,27 +103,17 @@ impl Lifting {
                 }
                 Step { set, ptr, nbr }
             };
-            // Staged: `lone` odds (one even neighbour) read the evens and the other odds.
-            let even_count = |v: u32| adj[v as usize].iter().filter(|&&u| is_even[u as usize]).count();
-            let lone: Vec<bool> = match predict {
-                Predict::Even => vec![false; n],
-                Predict::Staged => {
-                    let mut lone = vec![false; n];
-                    for &o in &odd {
-                        lone[o as usize] = even_count(o) < 2;
-                    }
-                    lone
-                }
-            };
+            // `helps`: the odds predicted from evens alone. Staged, the others (one even
+            // neighbour) also read these, so the inverse restores these first.
             let mut helps = vec![false; n];
             for &o in &odd {
-                helps[o as usize] = !lone[o as usize];
+                let evens = adj[o as usize].iter().filter(|&&u| is_even[u as usize]).count();
+                helps[o as usize] = predict == Predict::Even || evens >= 2;
             }
-            let is_odd = |u: u32| helps[u as usize];
-            let mut steps = vec![step(odd.iter().copied().filter(|&o| !lone[o as usize]).collect(), &|u| is_even[u as usize])];
-            let lonely: Vec<u32> = odd.iter().copied().filter(|&o| lone[o as usize]).collect();
-            if !lonely.is_empty() {
-                steps.push(step(lonely, &|u| is_even[u as usize] || is_odd(u)));
+            let mut steps = vec![step(odd.iter().copied().filter(|&o| helps[o as usize]).collect(), &|u| is_even[u as usize])];
+            let lone: Vec<u32> = odd.iter().copied().filter(|&o| !helps[o as usize]).collect();
+            if !lone.is_empty() {
+                steps.push(step(lone, &|u| is_even[u as usize] || helps[u as usize]));
             }
             let update = step(even.clone(), &|u| !is_even[u as usize]);
             // Coarse graph: evens sharing an odd neighbour.
