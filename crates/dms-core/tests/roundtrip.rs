@@ -65,6 +65,24 @@ fn kg_falls_as_rate_rises() {
     }
 }
 
+/// Decodes `bytes` at every chunk boundary: the KG error measured there and the one the index
+/// records agree, and neither rises. Returns the last record.
+fn check_index(s: &Sequence, bytes: &[u8], what: &str) -> f64 {
+    let mut d = dms_core::ProgressiveDecoder::new(Limits::default());
+    d.feed(0, bytes).unwrap();
+    let (mut last, mut last_record) = (f64::INFINITY, f32::INFINITY);
+    for c in &d.info().unwrap().chunks.clone() {
+        let end = (c.offset + c.len as u64) as usize;
+        let dec = decode_prefix(&bytes[..end], &Limits::default()).unwrap();
+        let e = distortion(s, dec.positions()).kg;
+        assert!(e <= last + 1e-9, "{what}: KG rose to {e} from {last} at byte {end}");
+        assert!(c.kg_after <= last_record, "{what}: the index's KG rose at {c:?}");
+        assert!((e - c.kg_after as f64).abs() < 1e-3 * e.max(1e-3), "{what}: index says {} measured {e}", c.kg_after);
+        (last, last_record) = (e, c.kg_after);
+    }
+    last_record as f64
+}
+
 #[test]
 fn every_prefix_decodes_and_error_never_rises_at_chunk_boundaries() {
     let s = twisting_cylinder(16, 12, 40);
@@ -76,15 +94,7 @@ fn every_prefix_decodes_and_error_never_rises_at_chunk_boundaries() {
     d2.feed(0, &bytes).unwrap();
     let info = d2.info().unwrap().clone();
     assert!(info.clusters >= 2);
-    let mut last = f64::INFINITY;
-    for c in &info.chunks {
-        let end = (c.offset + c.len as u64) as usize;
-        let dec = decode_prefix(&bytes[..end], &Limits::default()).unwrap();
-        let e = distortion(&s, dec.positions()).kg;
-        assert!(e <= last + 1e-9, "KG rose to {e} from {last} at byte {end}");
-        assert!((e - c.kg_after as f64).abs() < 1e-3 * e.max(1.0), "index says {} measured {e}", c.kg_after);
-        last = e;
-    }
+    check_index(&s, &bytes, "3 clusters");
     // Arbitrary cuts decode too (inside chunks, embedded).
     for cut in (info.base_len as usize..bytes.len()).step_by(97) {
         let dec = decode_prefix(&bytes[..cut], &Limits::default()).unwrap();
@@ -135,18 +145,8 @@ fn budgets_are_met() {
         eprintln!("{budget:?}: {} bytes, KG {e:.4}", bytes.len());
         // The index records what a decode of every chunk boundary measures, the cut last
         // chunk included (the encoder measures the budget's cut once, not the whole file again).
-        let mut d = dms_core::ProgressiveDecoder::new(dms_core::Limits::default());
-        d.feed(0, &bytes).unwrap();
-        let mut last = f32::INFINITY;
-        for c in &d.info().unwrap().chunks.clone() {
-            let end = (c.offset + c.len as u64) as usize;
-            let at = dms_core::decode_prefix(&bytes[..end], &dms_core::Limits::default()).unwrap();
-            let measured = dms_core::metrics::distortion(&s, at.positions()).kg;
-            assert!((measured - c.kg_after as f64).abs() < 1e-3 * measured.max(1e-3), "{budget:?}: index {} measured {measured}", c.kg_after);
-            assert!(c.kg_after <= last, "{budget:?}: KG rose at {c:?}");
-            last = c.kg_after;
-        }
-        assert!((e - last as f64).abs() < 1e-3 * e, "{budget:?}: the last record {last} is the file's {e}");
+        let last = check_index(&s, &bytes, &format!("{budget:?}"));
+        assert!((e - last).abs() < 1e-3 * e, "{budget:?}: the last record {last} is the file's {e}");
         match budget {
             Budget::Bytes(b) => assert!(bytes.len() as u64 <= b && bytes.len() as u64 > b * 9 / 10),
             Budget::Bpfv(r) => assert!(bpfv(bytes.len() as u64, s.vertex_count(), s.frame_count()) <= r && bytes.len() as f64 > 0.9 * r * n / 8.0),
