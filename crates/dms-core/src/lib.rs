@@ -33,6 +33,9 @@ macro_rules! stages {
 
 stages!(entropy, cluster, pca, graph, sgwt, lifting, speck, connectivity);
 pub mod metrics;
+#[cfg(feature = "fuzzing")]
+#[doc(hidden)]
+pub mod fuzzing;
 
 pub use config::{Budget, Clusters, Coder, Components, EncoderConfig, Limits, SgwtConfig, Trajectories, Transform};
 pub use decode::ChunkProblem;

@@ -1,4 +1,6 @@
-//! Hostile and damaged `.dms` bytes: typed errors, never panics.
+//! Hostile and damaged `.dms` bytes: typed errors, never panics. Random bytes and garbage that
+//! passes every checksum are the fuzz harnesses' (`dms_core::fuzzing`, run by the top-level
+//! `tests/fuzz_harness.rs` and by `cargo fuzz`).
 
 use dms_core::synth::twisting_cylinder;
 use dms_core::{decode, decode_prefix, encode, EncoderConfig, Error, FormatErrorKind, Limits, ProgressiveDecoder};
@@ -72,87 +74,4 @@ fn failed_decoder_stays_failed() {
     let mut d = ProgressiveDecoder::new(Limits::default());
     assert!(d.feed(0, &b).is_err());
     assert!(d.feed(0, &sample()).is_err());
-}
-
-#[test]
-fn random_bytes_never_panic() {
-    let mut s = 0x1234_5678_9abc_def0u64;
-    let mut next = || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        s
-    };
-    let good = sample();
-    for round in 0..400 {
-        let len = (next() % 600) as usize;
-        let mut b: Vec<u8> = (0..len).map(|_| next() as u8).collect();
-        if round % 2 == 0 && b.len() >= 32 {
-            // Keep a valid preamble prefix so parsing gets further.
-            b[..32].copy_from_slice(&good[..32]);
-        }
-        let _ = decode(&b, &Limits::default());
-        let _ = decode_prefix(&b, &Limits::default());
-    }
-}
-
-/// Garbage that passes every checksum: the file is rebuilt with `container::write` after the
-/// content was mutated, so the connectivity, side info and CSPECK decoders see it. No panics.
-#[test]
-fn mutated_content_with_valid_checksums_never_panics() {
-    use dms_core::container::{parse_base, parse_preamble, write, PREAMBLE_LEN};
-    let limits = Limits::default();
-    let mut s = 0x2545_f491_4f6c_dd1du64;
-    let mut next = move || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        s
-    };
-    for cfg in [
-        EncoderConfig { clusters: dms_core::Clusters::Fixed(2), min_cluster_len: 6, ..Default::default() },
-        EncoderConfig { transform: dms_core::Transform::None, coder: dms_core::Coder::Range, ..Default::default() },
-        EncoderConfig { band_chunks: true, ..Default::default() },
-    ] {
-        let good = encode(&twisting_cylinder(8, 10, 24), &cfg).unwrap();
-        let pre = parse_preamble(&good, &limits).unwrap();
-        let base = parse_base(&pre, &good[PREAMBLE_LEN..pre.base_len as usize], &limits).unwrap();
-        let chunks: Vec<Vec<u8>> =
-            base.chunks.iter().map(|c| good[c.offset as usize..(c.offset + c.len as u64) as usize].to_vec()).collect();
-        let rounds: usize = std::env::var("DMS_FUZZ_ROUNDS").ok().and_then(|r| r.parse().ok()).unwrap_or(300);
-        for _ in 0..rounds {
-            let mut b = base.clone();
-            let mut ch = chunks.clone();
-            for _ in 0..1 + next() % 4 {
-                let flip = |v: &mut Vec<u8>, r: u64| {
-                    if !v.is_empty() {
-                        let i = (r as usize >> 8) % v.len();
-                        v[i] ^= (r as u8) | 1;
-                    }
-                };
-                match next() % 5 {
-                    0 => flip(&mut b.connectivity, next()),
-                    1 => {
-                        let k = next() as usize % b.side.len();
-                        flip(&mut b.side[k], next());
-                    }
-                    2 | 3 if !ch.is_empty() => {
-                        let k = next() as usize % ch.len();
-                        flip(&mut ch[k], next());
-                    }
-                    _ if !ch.is_empty() => {
-                        let k = next() as usize % ch.len();
-                        let cut = next() as usize % (ch[k].len() + 1);
-                        ch[k].truncate(cut);
-                    }
-                    _ => {}
-                }
-            }
-            let refs: Vec<&[u8]> = ch.iter().map(Vec::as_slice).collect();
-            let f = write(&b, &refs);
-            let _ = decode(&f, &limits);
-            let cut = next() as usize % (f.len() + 1);
-            let _ = decode_prefix(&f[..cut], &limits);
-        }
-    }
 }

@@ -63,12 +63,24 @@ pub(crate) struct ObjMesh {
 pub(crate) fn read_obj_mesh(path: &Path) -> Result<ObjMesh, InputError> {
     let mut buf = Vec::new();
     read_into(path, &mut buf)?;
+    parse_mesh(&buf).map_err(|e| e.in_file(path))
+}
+
+fn parse_mesh(bytes: &[u8]) -> Result<ObjMesh, InputError> {
     let mut mesh = ObjMesh { positions: Vec::new(), triangles: Vec::new() };
-    parse(&buf, &mut mesh.positions, Faces::Collect(&mut mesh.triangles)).map_err(|e| e.in_file(path))?;
+    parse(bytes, &mut mesh.positions, Faces::Collect(&mut mesh.triangles))?;
     if mesh.positions.is_empty() {
-        return Err(InputError::new(InputErrorKind::NoVertices).in_file(path));
+        return Err(InputError::new(InputErrorKind::NoVertices));
     }
     Ok(mesh)
+}
+
+/// One OBJ file's bytes as a one-frame sequence (what [`read_obj_sequence`] does with a single
+/// file, without the file): for the fuzz harness.
+#[cfg(feature = "fuzzing")]
+pub(crate) fn parse_one(bytes: &[u8]) -> Result<Sequence, InputError> {
+    let mesh = parse_mesh(bytes)?;
+    Sequence::new(mesh.positions.len(), mesh.triangles, mesh.positions)
 }
 
 /// Reads one frame per OBJ file, in the order given. Frame 0 defines N and the faces; the other

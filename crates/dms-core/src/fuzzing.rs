@@ -1,0 +1,230 @@
+//! Fuzz harnesses (rav1e's `src/fuzzing.rs` pattern): the bodies of the cargo-fuzz targets in
+//! `fuzz/fuzz_targets/`, kept in the crate so that they build with it and so that
+//! `tests/fuzz_harness.rs` runs them on every CI run (a fixed set of inputs; the coverage-guided
+//! search is `cargo +nightly fuzz run TARGET`, see the README). Each harness takes arbitrary
+//! bytes and must return without panicking, whatever they hold; the decoders' allocations are
+//! bounded by [`Limits`], which the harnesses keep small so that a hostile size shows up as an
+//! error, not as an out-of-memory abort.
+//!
+//! Behind the `fuzzing` feature: nothing here is part of the library's API.
+
+use crate::config::{Clusters, Coder, EncoderConfig, Limits, Transform};
+use crate::container::{self, BaseLayer, TransformSpec, PREAMBLE_LEN};
+use crate::progressive::{decode, decode_prefix, ProgressiveDecoder, Want};
+use crate::synth::twisting_cylinder;
+use std::sync::OnceLock;
+
+/// Limits for hostile input, far above the seeds (80 vertices, 24 frames) and far below the
+/// defaults: what a hostile size gets past them costs milliseconds, not the fuzzer's time.
+pub fn limits() -> Limits {
+    Limits { max_positions: 1 << 16, max_vertices: 1 << 12, max_triangles: 1 << 13, max_frames: 1 << 10, max_bytes: 1 << 20 }
+}
+
+/// Raw bytes as a `.dms` file: whole, as a prefix, and through the progressive decoder fed in
+/// pieces (sizes from the last byte's low bits), with a partial apply and a reconstruction at
+/// the end. With the last byte's high bit set, the preamble's and the base layer's checksums
+/// are made valid first, so that the base layer's parser sees the bytes; [`resealed_file`]
+/// reaches the chunks' decoders.
+pub fn raw_file(data: &[u8]) {
+    let limits = limits();
+    let last = data.last().copied().unwrap_or(0);
+    let mut file = data.to_vec();
+    if last & 0x80 != 0 && file.len() >= PREAMBLE_LEN {
+        let base_len = u64::from_le_bytes(file[8..16].try_into().unwrap_or_default());
+        let end = usize::try_from(base_len).unwrap_or(usize::MAX).clamp(PREAMBLE_LEN, file.len());
+        let base_crc = container::crc32(&file[PREAMBLE_LEN..end]);
+        file[24..28].copy_from_slice(&base_crc.to_le_bytes());
+        let pre_crc = container::crc32(&file[..28]);
+        file[28..32].copy_from_slice(&pre_crc.to_le_bytes());
+    }
+    let _ = decode(&file, &limits);
+    let _ = decode_prefix(&file, &limits);
+    feed_in_pieces(&file, 1 + (last & 0x7f) as usize * 7, false);
+}
+
+/// A seed file picked by `data[0]`, its parsed base layer and chunks mutated by the rest of
+/// `data`, then written again with valid checksums (`container::write`), so that the header
+/// checks, the connectivity, side-info and CSPECK decoders and the transforms all see the
+/// garbage. Decoded whole, as a prefix, and fed to the progressive decoder in pieces, in
+/// reverse order when `data[1]` is odd.
+pub fn resealed_file(data: &[u8]) {
+    let seeds = seeds();
+    let Some((&pick, ops)) = data.split_first() else { return };
+    let Some(seed) = seeds.get(pick as usize % seeds.len()) else { return };
+    let limits = limits();
+    let Ok(pre) = container::parse_preamble(seed, &limits) else { return };
+    let Some(base_bytes) = seed.get(PREAMBLE_LEN..pre.base_len as usize) else { return };
+    let Ok(mut base) = container::parse_base(&pre, base_bytes, &limits) else { return };
+    let mut chunks: Vec<Vec<u8>> = base
+        .chunks
+        .iter()
+        .filter_map(|c| seed.get(c.offset as usize..(c.offset + c.len as u64) as usize).map(<[u8]>::to_vec))
+        .collect();
+    let reverse = ops.first().is_some_and(|b| b & 1 == 1);
+    for op in ops.chunks(4) {
+        mutate(&mut base, &mut chunks, op);
+    }
+    let refs: Vec<&[u8]> = chunks.iter().map(Vec::as_slice).collect();
+    let file = container::write(&base, &refs);
+    let _ = decode(&file, &limits);
+    let cut = ops.get(2).map_or(file.len(), |&b| file.len() * (b as usize + 1) / 256);
+    let _ = decode_prefix(file.get(..cut).unwrap_or(&file), &limits);
+    feed_in_pieces(&file, 1 + ops.get(3).map_or(64, |&b| b as usize * 13), reverse);
+}
+
+/// The connectivity decoder on raw bytes, vertex and triangle counts from the first four.
+pub fn connectivity(data: &[u8]) {
+    if data.len() < 4 {
+        return;
+    }
+    let n = u16::from_le_bytes([data[0], data[1]]) as usize;
+    let faces = u16::from_le_bytes([data[2], data[3]]) as usize;
+    if let Ok(tris) = crate::connectivity::decode(&data[4..], n, faces) {
+        assert!(tris.len() <= faces && tris.iter().flatten().all(|&v| (v as usize) < n), "decoded triangles out of range");
+    }
+}
+
+/// The OBJ parser on raw text (one file: the positions and triangles it defines, then the
+/// sequence checks a one-frame input gets).
+pub fn obj(data: &[u8]) {
+    let _ = crate::io::obj::parse_one(data);
+}
+
+/// Feeds `file` to a [`ProgressiveDecoder`] in `piece`-byte ranges (last first if `reverse`),
+/// asking what it wants between pieces, then applies what is partial and reconstructs.
+fn feed_in_pieces(file: &[u8], piece: usize, reverse: bool) {
+    let mut d = ProgressiveDecoder::new(limits());
+    let mut starts: Vec<usize> = (0..file.len()).step_by(piece.max(1)).collect();
+    if reverse {
+        starts.reverse();
+    }
+    for s in starts {
+        let end = (s + piece).min(file.len());
+        if d.feed(s as u64, &file[s..end]).is_err() {
+            return;
+        }
+        let _ = d.next_wanted();
+        let _ = d.wanted(Want::Kg(1.0));
+    }
+    d.apply_partial();
+    let _ = d.frames();
+    let _ = d.sequence();
+}
+
+/// One mutation of the parsed file, from four bytes: what to touch (`op[0]`), where and how.
+fn mutate(base: &mut BaseLayer, chunks: &mut [Vec<u8>], op: &[u8]) {
+    let at = |i: usize| op.get(i).copied().unwrap_or(0);
+    let (what, pos, val) = (at(0), u16::from_le_bytes([at(1), at(2)]) as usize, at(3));
+    let flip = |v: &mut Vec<u8>| {
+        if !v.is_empty() {
+            let i = pos % v.len();
+            v[i] ^= val | 1;
+        }
+    };
+    let h = &mut base.header;
+    match what % 16 {
+        0 => flip(&mut base.connectivity),
+        1 => {
+            let k = pos % base.side.len().max(1);
+            if let Some(s) = base.side.get_mut(k) {
+                flip(s);
+            }
+        }
+        2..=4 => {
+            let k = val as usize % chunks.len().max(1);
+            if let Some(c) = chunks.get_mut(k) {
+                flip(c);
+            }
+        }
+        5 => {
+            let k = val as usize % chunks.len().max(1);
+            if let Some(c) = chunks.get_mut(k) {
+                c.truncate(pos % (c.len() + 1));
+            }
+        }
+        6 => match val % 4 {
+            0 => h.vertices = h.vertices.wrapping_add(pos as u32 % 5).wrapping_sub(2),
+            1 => h.frames = h.frames.wrapping_add(pos as u32 % 5).wrapping_sub(2),
+            2 => h.triangles = h.triangles.wrapping_add(pos as u32 % 5).wrapping_sub(2),
+            _ => h.levels = pos as u8,
+        },
+        7 => match val % 4 {
+            0 => h.step = f64::from_bits(h.step.to_bits() ^ (1u64 << (pos % 64))),
+            1 => h.side_step = f64::from_bits(h.side_step.to_bits() ^ (1u64 << (pos % 64))),
+            2 => h.quant_bits = pos as u8,
+            _ => h.coder = pos as u8 % 5,
+        },
+        8 => {
+            let i = pos % h.weights.len().max(1);
+            if let Some(w) = h.weights.get_mut(i) {
+                *w = f32::from_bits(w.to_bits() ^ (1u32 << (val % 32)));
+            }
+        }
+        9 => {
+            h.transform = match (h.transform, val % 3) {
+                (TransformSpec::Lifting { levels, staged }, 0) => TransformSpec::Lifting { levels: levels ^ (pos as u8 % 8), staged },
+                (TransformSpec::Lifting { levels, staged }, 1) => TransformSpec::Lifting { levels, staged: !staged },
+                (TransformSpec::Sgwt { scales, order, dual_order, k, lambda_max }, _) => {
+                    TransformSpec::Sgwt { scales: scales ^ (pos as u8 % 4), order, dual_order: dual_order ^ val as u16, k, lambda_max }
+                }
+                (t, _) => t,
+            };
+            h.joint ^= pos % 2 == 1;
+        }
+        10 | 11 => {
+            let k = val as usize % base.clusters.len().max(1);
+            if let Some(c) = base.clusters.get_mut(k) {
+                match pos % 6 {
+                    0 => c.start = c.start.wrapping_add(1 + (pos >> 3) as u32 % 3),
+                    1 => c.len = c.len.wrapping_add((pos >> 3) as u32 % 5).wrapping_sub(2),
+                    2 => c.components[(pos >> 3) % 3] ^= 1 + (pos >> 5) as u16,
+                    3 => c.planes ^= 1 + (pos >> 3) as u8 % 31,
+                    4 => c.groups ^= 1 + (pos >> 3) as u8 % 3,
+                    _ => c.components[0] = c.components[0].wrapping_add(pos as u16 >> 3),
+                }
+            }
+        }
+        12 | 13 => {
+            let k = val as usize % base.chunks.len().max(1);
+            if let Some(r) = base.chunks.get_mut(k) {
+                match pos % 5 {
+                    0 => r.cluster ^= 1 + (pos >> 3) as u16 % 3,
+                    1 => r.group ^= 1 + (pos >> 3) as u8 % 3,
+                    2 => r.level ^= 1 + (pos >> 3) as u8 % 31,
+                    3 => r.span ^= 1 + (pos >> 3) as u8 % 7,
+                    _ => r.kg_after = f32::from_bits(r.kg_after.to_bits() ^ (1 << ((pos >> 3) % 32))),
+                }
+            }
+        }
+        14 => {
+            // Swap two chunks' bytes (the index keeps its records).
+            let (a, b) = (pos % chunks.len().max(1), val as usize % chunks.len().max(1));
+            if a != b && a < chunks.len() && b < chunks.len() {
+                chunks.swap(a, b);
+            }
+        }
+        _ => {
+            let k = val as usize % chunks.len().max(1);
+            if let Some(c) = chunks.get_mut(k) {
+                let i = pos % (c.len() + 1);
+                c.insert(i, val);
+            }
+        }
+    }
+}
+
+/// Small files covering every coder, transform, PCA mode and chunk layout the encoder writes.
+fn seeds() -> &'static [Vec<u8>] {
+    static SEEDS: OnceLock<Vec<Vec<u8>>> = OnceLock::new();
+    SEEDS.get_or_init(|| {
+        let seq = twisting_cylinder(8, 10, 24);
+        let configs = [
+            EncoderConfig { clusters: Clusters::Fixed(2), min_cluster_len: 6, ..Default::default() },
+            EncoderConfig { band_chunks: true, ..Default::default() },
+            EncoderConfig { transform: Transform::None, coder: Coder::Range, ..Default::default() },
+            EncoderConfig { transform: Transform::None, coder: Coder::Speck, ..Default::default() },
+            EncoderConfig { transform: Transform::Sgwt(Default::default()), ..Default::default() },
+        ];
+        configs.iter().filter_map(|cfg| crate::encode::encode(&seq, cfg).ok()).collect()
+    })
+}

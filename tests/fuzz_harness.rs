@@ -1,0 +1,85 @@
+//! The fuzz targets' bodies (`dms_core::fuzzing`, run coverage-guided by `cargo +nightly fuzz`)
+//! on a fixed set of inputs, so that every CI run builds and exercises them: the inputs the
+//! fuzzer kept as regressions (`fuzz/regressions/TARGET/`, each once a crash or a hang), then
+//! pseudo-random ones. A panic anywhere fails the test.
+
+use dms_core::fuzzing;
+use std::path::Path;
+
+/// xorshift64: reproducible inputs without a dependency.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        self.0
+    }
+
+    fn bytes(&mut self, max: usize) -> Vec<u8> {
+        let len = (self.next() % (max as u64 + 1)) as usize;
+        (0..len).map(|_| self.next() as u8).collect()
+    }
+}
+
+/// Every file in `fuzz/regressions/<target>/` through `harness`; how many there were.
+fn regressions(target: &str, harness: fn(&[u8])) -> usize {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/regressions").join(target);
+    let Ok(entries) = std::fs::read_dir(&dir) else { return 0 };
+    let mut count = 0;
+    for entry in entries.flatten() {
+        let bytes = std::fs::read(entry.path()).unwrap();
+        eprintln!("{target}: {}", entry.path().display());
+        harness(&bytes);
+        count += 1;
+    }
+    count
+}
+
+fn run(target: &str, harness: fn(&[u8]), rounds: usize, max_len: usize, seed: u64) {
+    let kept = regressions(target, harness);
+    let mut rng = Rng(seed);
+    for _ in 0..rounds {
+        harness(&rng.bytes(max_len));
+    }
+    eprintln!("{target}: {kept} regression inputs, {rounds} random ones");
+}
+
+#[test]
+fn resealed_file() {
+    // Every seed unmutated, then mutations of one to a few dozen fields.
+    for pick in 0..8u8 {
+        fuzzing::resealed_file(&[pick]);
+    }
+    run("resealed_file", fuzzing::resealed_file, 1500, 97, 0x2545_f491_4f6c_dd1d);
+}
+
+#[test]
+fn raw_file() {
+    run("raw_file", fuzzing::raw_file, 1000, 700, 0x1234_5678_9abc_def0);
+}
+
+#[test]
+fn connectivity() {
+    run("connectivity", fuzzing::connectivity, 3000, 300, 0x9e37_79b9_7f4a_7c15);
+}
+
+#[test]
+fn obj() {
+    // Random bytes rarely look like OBJ: also random lines of OBJ tokens.
+    run("obj", fuzzing::obj, 500, 300, 7);
+    let mut rng = Rng(11);
+    let tokens = ["v", "f", "vt", "vn", "#", "o", "1", "-1", "2/3", "1//2", "0.5", "nan", "1e39", "-0", "3/", "g"];
+    for _ in 0..2000 {
+        let mut text = String::new();
+        for _ in 0..rng.next() % 12 {
+            for _ in 0..1 + rng.next() % 5 {
+                text.push_str(tokens[(rng.next() % tokens.len() as u64) as usize]);
+                text.push(' ');
+            }
+            text.push('\n');
+        }
+        fuzzing::obj(text.as_bytes());
+    }
+}
