@@ -56,6 +56,11 @@ fn resealed_file() {
 }
 
 #[test]
+fn progressive() {
+    run("progressive", fuzzing::progressive, 600, 90, 0x5851_f42d_4c95_7f2d);
+}
+
+#[test]
 fn raw_file() {
     run("raw_file", fuzzing::raw_file, 1000, 700, 0x1234_5678_9abc_def0);
 }

@@ -72,6 +72,37 @@ pub fn resealed_file(data: &[u8]) {
     feed_in_pieces(&file, 1 + ops.get(3).map_or(64, |&b| b as usize * 13), reverse);
 }
 
+/// The progressive decoder fed a seed file (picked by `data[0]`) in byte ranges chosen by the
+/// rest of `data`, three bytes a range: where it starts, how long it is and whether its bytes
+/// are garbage (a flipped copy, only past the base layer: a bad base layer is fatal by design).
+/// Then the whole file once more, correct. Whatever the ranges, their order, overlaps and
+/// garbage, the result must be the sequential decode of the file, bit for bit: garbage fails a
+/// chunk's checksum and is replaced by the bytes that come later.
+pub fn progressive(data: &[u8]) {
+    static REFERENCE: OnceLock<Vec<Option<Vec<[f32; 3]>>>> = OnceLock::new();
+    let seeds = seeds();
+    let reference =
+        REFERENCE.get_or_init(|| seeds.iter().map(|f| decode(f, &limits()).ok().map(|s| s.positions().to_vec())).collect());
+    let Some((&pick, ops)) = data.split_first() else { return };
+    let k = pick as usize % seeds.len();
+    let (Some(file), Some(Some(expected))) = (seeds.get(k), reference.get(k)) else { return };
+    let Ok(pre) = container::parse_preamble(file, &limits()) else { return };
+    let len = file.len();
+    let mut d = ProgressiveDecoder::new(limits());
+    for op in ops.chunks_exact(3) {
+        let start = u16::from_le_bytes([op[0], op[1]]) as usize * len / 65536;
+        let end = (start + 1 + (op[2] & 0x7f) as usize * (len / 128 + 1)).min(len);
+        let garbage = op[2] & 0x80 != 0 && start as u64 >= pre.base_len;
+        let bytes: Vec<u8> = file[start..end].iter().map(|&b| if garbage { b ^ 0x5a } else { b }).collect();
+        assert!(d.feed(start as u64, &bytes).is_ok(), "a correct head was refused");
+        let _ = d.next_wanted();
+    }
+    assert!(d.feed(0, file).is_ok(), "the whole file was refused");
+    assert!(d.is_complete(), "the whole file was fed but chunks are missing");
+    let got = d.frames().map(<[[f32; 3]]>::to_vec);
+    assert!(got.as_ref() == Some(expected), "range-fed decode differs from the sequential one");
+}
+
 /// The connectivity decoder on raw bytes, vertex and triangle counts from the first four.
 pub fn connectivity(data: &[u8]) {
     if data.len() < 4 {
