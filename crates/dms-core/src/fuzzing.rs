@@ -2,7 +2,8 @@
 //! `fuzz/fuzz_targets/`, kept in the crate so that they build with it and so that
 //! `tests/fuzz_harness.rs` runs them on every CI run (a fixed set of inputs; the coverage-guided
 //! search is `cargo +nightly fuzz run TARGET`, see the README). Each harness takes arbitrary
-//! bytes and must return without panicking, whatever they hold; the decoders' allocations are
+//! bytes and must return without panicking, whatever they hold (`progressive` and
+//! `connectivity` also check what comes out); the decoders' allocations are
 //! bounded by [`Limits`], which the harnesses keep small so that a hostile size shows up as an
 //! error, not as an out-of-memory abort.
 //!
