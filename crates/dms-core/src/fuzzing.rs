@@ -53,9 +53,7 @@ pub fn resealed_file(data: &[u8]) {
     let Some((&pick, ops)) = data.split_first() else { return };
     let Some(seed) = seeds.get(pick as usize % seeds.len()) else { return };
     let limits = limits();
-    let Ok(pre) = container::parse_preamble(seed, &limits) else { return };
-    let Some(base_bytes) = seed.get(PREAMBLE_LEN..pre.base_len as usize) else { return };
-    let Ok(mut base) = container::parse_base(&pre, base_bytes, &limits) else { return };
+    let Ok((_, mut base)) = container::parse_head(seed, &limits) else { return };
     let mut chunks: Vec<Vec<u8>> = base
         .chunks
         .iter()

@@ -71,7 +71,7 @@ fn check_index(s: &Sequence, bytes: &[u8], what: &str) -> f64 {
     let mut d = dms_core::ProgressiveDecoder::new(Limits::default());
     d.feed(0, bytes).unwrap();
     let (mut last, mut last_record) = (f64::INFINITY, f32::INFINITY);
-    for c in &d.info().unwrap().chunks.clone() {
+    for c in &d.info().unwrap().chunks {
         let end = (c.offset + c.len as u64) as usize;
         let dec = decode_prefix(&bytes[..end], &Limits::default()).unwrap();
         let e = distortion(s, dec.positions()).kg;
