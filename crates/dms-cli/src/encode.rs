@@ -27,6 +27,10 @@ pub struct CodecArgs {
     /// Shortest cluster in frames.
     #[arg(long, default_value_t = 10)]
     pub min_cluster_len: usize,
+    /// Longest cluster in frames: longer clusters are split at the motion's turns, which keeps
+    /// the encode's time linear in the frame count and its memory flat.
+    #[arg(long, default_value_t = EncoderConfig::default().max_cluster_len)]
+    pub max_cluster_len: usize,
     /// Principal trajectories per PCA p, or "auto" (components worth at least one step).
     #[arg(long, default_value = "auto")]
     pub components: String,
@@ -79,6 +83,7 @@ impl CodecArgs {
         Ok(EncoderConfig {
             clusters,
             min_cluster_len: self.min_cluster_len,
+            max_cluster_len: self.max_cluster_len,
             components,
             trajectories,
             transform,

@@ -9,23 +9,18 @@
 //! earlier (higher-curvature) pick, or to either end of the sequence, is skipped. The paper's
 //! dance caveat (several maxima within frames 160-180) is exactly the bunching this prevents.
 
-use crate::sequence::Sequence;
 use std::ops::Range;
 
-/// Centroid of every frame (eq. 2), as f64.
-pub fn centroids(seq: &Sequence) -> Vec<[f64; 3]> {
-    let n = seq.vertex_count() as f64;
-    (0..seq.frame_count())
-        .map(|f| {
-            let mut c = [0.0f64; 3];
-            for p in seq.frame(f) {
-                for a in 0..3 {
-                    c[a] += p[a] as f64;
-                }
-            }
-            c.map(|x| x / n)
-        })
-        .collect()
+/// Centroid of one frame (eq. 2), as f64.
+pub fn centroid(frame: &[[f32; 3]]) -> [f64; 3] {
+    let n = frame.len().max(1) as f64;
+    let mut c = [0.0f64; 3];
+    for p in frame {
+        for a in 0..3 {
+            c[a] += p[a] as f64;
+        }
+    }
+    c.map(|x| x / n)
 }
 
 /// Curvature k(i) = |r' x r''| / |r'|^3 of the centroid path (eqs. 3-7). The two end frames
@@ -105,6 +100,43 @@ pub fn segment(curv: &[f64], k: usize, min_len: usize) -> Vec<Range<usize>> {
     out
 }
 
+/// [`segment`], then every cluster longer than `max_len` split again until none is: at its
+/// frame of largest curvature among the cuts that keep the number of clusters at its minimum
+/// (a range of m frames needs ceil(m / max_len)) and both parts at least `min_len` long, or at
+/// the allowed cut nearest its middle where the centroid does not turn. This bounds the work
+/// of one cluster's PCA, O(N m^2 + m^3), so that an encode costs O(F) however long the
+/// sequence. `max_len` below `2 * min_len` is raised to it (a cluster of fewer frames cannot be
+/// split in two).
+pub fn segment_bounded(curv: &[f64], k: usize, min_len: usize, max_len: usize) -> Vec<Range<usize>> {
+    let min_len = min_len.max(1);
+    let max_len = max_len.max(2 * min_len);
+    let parts = |len: usize| len.div_ceil(max_len);
+    let mut out = Vec::new();
+    let mut todo: Vec<Range<usize>> = segment(curv, k, min_len);
+    todo.reverse();
+    while let Some(r) = todo.pop() {
+        if r.len() <= max_len {
+            out.push(r);
+            continue;
+        }
+        let need = parts(r.len());
+        let allowed: Vec<usize> =
+            (r.start + min_len..=r.end - min_len).filter(|&i| parts(i - r.start) + parts(r.end - i) == need).collect();
+        let mid = r.start + r.len() / 2;
+        let nearest_mid = allowed.iter().copied().min_by_key(|&i| (i.abs_diff(mid), i)).unwrap_or(mid);
+        // The earlier frame on ties.
+        let cut = allowed
+            .iter()
+            .copied()
+            .filter(|&i| curv[i] > 0.0)
+            .max_by(|&a, &b| curv[a].total_cmp(&curv[b]).then(b.cmp(&a)))
+            .unwrap_or(nearest_mid);
+        todo.push(cut..r.end);
+        todo.push(r.start..cut);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -148,6 +180,33 @@ mod tests {
         assert_eq!(segment(&k, 1, 10), vec![0..100]);
         // Too short for any boundary.
         assert_eq!(segment(&k[..15], 4, 10), vec![0..15]);
+    }
+
+    #[test]
+    fn bounded_segments_cover_in_order_within_bounds() {
+        // A wavy path: curvature everywhere, maxima at irregular frames.
+        let path: Vec<[f64; 3]> = (0..1000).map(|i| {
+            let t = i as f64 * 0.05;
+            [t.sin() + 0.3 * (2.7 * t).cos(), t.cos(), 0.1 * t]
+        }).collect();
+        let k = curvature(&path);
+        for (kk, min_len, max_len) in [(1, 10, 100), (3, 10, 64), (1, 1, 7), (8, 50, 120), (1, 10, 5000)] {
+            let c = segment_bounded(&k, kk, min_len, max_len);
+            assert_eq!(c[0].start, 0);
+            assert_eq!(c.last().unwrap().end, 1000);
+            for w in c.windows(2) {
+                assert_eq!(w[0].end, w[1].start);
+            }
+            let max_len = max_len.max(2 * min_len);
+            assert!(c.iter().all(|r| r.len() <= max_len && r.len() >= min_len), "{kk} {min_len} {max_len}: {c:?}");
+            if kk == 1 {
+                assert_eq!(c.len(), 1000usize.div_ceil(max_len), "{min_len} {max_len}: as few clusters as the bound allows");
+            }
+        }
+        // Short sequences keep what segment chooses.
+        assert_eq!(segment_bounded(&k[..200], 1, 10, 256), vec![0..200]);
+        // A still centroid is split in the middle.
+        assert_eq!(segment_bounded(&[0.0; 100], 1, 10, 60), vec![0..50, 50..100]);
     }
 
     #[test]

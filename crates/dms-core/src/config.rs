@@ -90,6 +90,10 @@ pub struct EncoderConfig {
     pub clusters: Clusters,
     /// Shortest cluster, in frames.
     pub min_cluster_len: usize,
+    /// Longest cluster, in frames: longer clusters are split at their frame of largest
+    /// centroid curvature. A cluster's PCA costs O(N m^2 + m^3) for m frames, so this bound
+    /// makes an encode's cost linear in F and its memory independent of F.
+    pub max_cluster_len: usize,
     /// Principal trajectories per axis (per group: see `trajectories`).
     pub components: Components,
     /// Trajectory PCA per axis (the paper) or of the three axes jointly. `None`: the measured
@@ -118,6 +122,7 @@ impl Default for EncoderConfig {
         EncoderConfig {
             clusters: Clusters::Fixed(1),
             min_cluster_len: 10,
+            max_cluster_len: 256,
             components: Components::Auto,
             trajectories: None,
             transform: Transform::Lifting { levels: 4 },
@@ -187,6 +192,9 @@ impl EncoderConfig {
         }
         if self.min_cluster_len == 0 {
             return bad("min_cluster_len 0 (expected >= 1)".into());
+        }
+        if !(1..=1 << 16).contains(&self.max_cluster_len) {
+            return bad(format!("max_cluster_len {} (expected 1..=65536)", self.max_cluster_len));
         }
         if let Components::Fixed(p) = self.components {
             if p > 4096 {

@@ -14,6 +14,7 @@ use crate::speck::{self, PlaneStatus};
 use crate::transform::{group_bands, Spatial};
 use crate::{connectivity, pca, plain};
 use nalgebra::DMatrix;
+use std::sync::Arc;
 
 /// Why a chunk could not be applied.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -125,7 +126,8 @@ pub(crate) struct Model {
     pub header: Header,
     pub faces: Vec<[u32; 3]>,
     pub clusters: Vec<ClusterState>,
-    spatial: Spatial,
+    /// Shared with the encoder's per-cluster replays (built once per file, not per cluster).
+    spatial: Arc<Spatial>,
     band_lens: Vec<usize>,
     weights: Vec<f64>,
 }
@@ -136,16 +138,29 @@ impl Model {
         let n = h.vertices as usize;
         let faces = connectivity::decode(&base.connectivity, n, h.triangles as usize)?;
         let spatial = Spatial::new(&h.transform, n, &faces).map_err(|e| FormatError::invalid(0, e.0))?;
+        Model::from_parts(h.clone(), faces, Arc::new(spatial), &base.clusters, &base.side)
+    }
+
+    /// A model from its parts: the encoder replays one cluster at a time on the file's spatial
+    /// transform (records' `start` fields are not used).
+    pub fn from_parts(
+        header: Header,
+        faces: Vec<[u32; 3]>,
+        spatial: Arc<Spatial>,
+        records: &[ClusterRecord],
+        sides: &[Vec<u8>],
+    ) -> Result<Model, Error> {
+        let h = &header;
         let band_lens = spatial.band_lens();
         let bands = band_lens.len();
         if h.weights.len() != bands {
             return Err(FormatError::invalid(0, format!("{} band weights for a {bands}-band transform", h.weights.len())).into());
         }
         let weights: Vec<f64> = h.weights.iter().map(|&w| w as f64).collect();
-        let mut clusters = Vec::with_capacity(base.clusters.len());
-        for (k, rec) in base.clusters.iter().enumerate() {
+        let mut clusters = Vec::with_capacity(records.len());
+        for (k, rec) in records.iter().enumerate() {
             let p = rec.components.map(usize::from);
-            let blob = base.side.get(k).map(Vec::as_slice).unwrap_or_default();
+            let blob = sides.get(k).map(Vec::as_slice).unwrap_or_default();
             let m = rec.len as usize;
             let (rotation, means) = side::decode_frame(blob, m, h.step, 0)?;
             let c: usize = p.iter().sum();
@@ -179,7 +194,7 @@ impl Model {
                 dirty: true,
             });
         }
-        Ok(Model { header: h.clone(), faces, clusters, spatial, band_lens, weights })
+        Ok(Model { header, faces, clusters, spatial, band_lens, weights })
     }
 
     /// Applies one chunk whose checksum has been verified.

@@ -15,6 +15,7 @@ mod error;
 mod plain;
 mod progressive;
 mod sequence;
+pub mod source;
 mod side;
 mod transform;
 pub mod container;
@@ -39,9 +40,10 @@ pub mod fuzzing;
 
 pub use config::{Budget, Clusters, Coder, Components, EncoderConfig, Limits, SgwtConfig, Trajectories, Transform};
 pub use decode::ChunkProblem;
-pub use encode::encode;
+pub use encode::{encode, encode_source};
 pub use progressive::{coder_name, decode, decode_prefix, ChunkId, Event, FileInfo, ProgressiveDecoder, Want};
 pub use error::{
     ConfigError, Error, FormatError, FormatErrorKind, InputError, InputErrorKind, Location, Result,
 };
 pub use sequence::{Cleanup, Frame, Sequence, MAX_VERTICES};
+pub use source::FrameSource;

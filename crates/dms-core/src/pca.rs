@@ -82,10 +82,15 @@ pub fn trajectories(frames: &[[f32; 3]], n: usize, u: &Rotation) -> [DMatrix<f64
 
 /// Subtracts the mean trajectory t_a (the mean over vertices of every frame, length m).
 pub fn mean_centre(t: &DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
-    let (m, n) = t.shape();
-    let mean: Vec<f64> = (0..m).map(|f| t.row(f).sum() / n.max(1) as f64).collect();
+    let mean = mean_trajectory(t);
     let centred = subtract_mean(t, &mean);
     (mean, centred)
+}
+
+/// The mean trajectory t_a: the mean over vertices (columns) of every frame (row).
+pub fn mean_trajectory(t: &DMatrix<f64>) -> Vec<f64> {
+    let (m, n) = t.shape();
+    (0..m).map(|f| t.row(f).sum() / n.max(1) as f64).collect()
 }
 
 /// T - t_a 1^T: `mean[f]` off every entry of row f (the encoder also centres with the

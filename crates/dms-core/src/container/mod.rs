@@ -153,6 +153,14 @@ pub fn join_units(planes: &[Vec<u8>]) -> Vec<u8> {
     out
 }
 
+/// Where the first plane's coefficient bytes start in a chunk of `span` levels: after its
+/// first unit's length (if `span > 1`), header and column blob (format.md, section 3).
+pub fn plane_start(chunk: &[u8], span: u8) -> usize {
+    let at = if span > 1 { 4 } else { 0 };
+    let blob = chunk.get(at + 6..at + 10).and_then(|b| <[u8; 4]>::try_from(b).ok()).map_or(0, |b| u32::from_le_bytes(b) as usize);
+    at + 10 + blob
+}
+
 /// Bytes of basis columns (side info) a chunk carries.
 pub fn column_bytes(chunk: &[u8], span: u8) -> u64 {
     split_units(chunk, span)

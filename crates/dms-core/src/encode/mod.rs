@@ -1,0 +1,497 @@
+//! The encoder, laid out by stage:
+//!
+//! - this file, the pipeline: scan the frames once (centroids -> clusters, bounding box, the KG
+//!   denominator); for each candidate design, analyse and build every cluster (on all cores,
+//!   one cluster's frames in memory per worker), put the chunks in level-major order;
+//! - [`analysis`]: rotation and trajectory PCA of one cluster, and what is kept between builds;
+//! - [`build`]: one cluster's stream (side info, coefficients, CSPECK, basis columns);
+//! - [`replay`]: the KG error after each chunk, with the decoder's own model, per cluster;
+//! - [`rate`]: rate control, the owner of the budget (which chunks a file keeps, where the last
+//!   one is cut, which candidate wins, the level and component searches).
+//!
+//! Cost: clusters are at most `EncoderConfig::max_cluster_len` frames (`cluster::segment_bounded`),
+//! and a cluster of m frames costs O(N m^2 + m^3), so an encode is O(F) in time; memory holds
+//! the clusters in flight (one per worker) and the compressed chunks.
+
+mod analysis;
+mod build;
+mod rate;
+mod replay;
+
+use crate::cluster;
+use crate::config::{Clusters, Coder, EncoderConfig, Limits, Trajectories, Transform, MAX_QUANT_BITS};
+use crate::container::{BaseLayer, ChunkRecord, Header, TransformSpec};
+use crate::error::{ConfigError, Error, InputError, InputErrorKind};
+use crate::sequence::Sequence;
+use crate::source::{self, FrameSource};
+use crate::transform::{sgwt_lambda_max, Spatial};
+use crate::connectivity;
+use analysis::Analyses;
+use build::{Design, Truth};
+use rate::{Candidate, Index, RateControl};
+use std::ops::Range;
+use std::sync::{Arc, Mutex};
+
+/// Encodes a sequence into a `.dms` file.
+///
+/// # Errors
+/// `Config` for settings out of range or a budget smaller than the base layer; `Input` for a
+/// sequence the format cannot hold (more than 2^32 - 1 frames or triangles).
+///
+/// ```
+/// use dms_core::{decode, encode, synth, EncoderConfig, Limits};
+/// let seq = synth::twisting_cylinder(10, 8, 24);
+/// let bytes = encode(&seq, &EncoderConfig::default()).unwrap();
+/// let back = decode(&bytes, &Limits::default()).unwrap();
+/// assert_eq!(back.frame_count(), 24);
+/// ```
+pub fn encode(seq: &Sequence, cfg: &EncoderConfig) -> Result<Vec<u8>, Error> {
+    encode_source(seq, cfg)
+}
+
+/// Encodes frames read on demand from `src` (a PC2 cache, an OBJ list, a generator): at most
+/// one cluster's frames per core are in memory at a time.
+///
+/// # Errors
+/// As [`encode`], and the source's read errors (naming the file and frame).
+///
+/// ```
+/// use dms_core::{encode_source, synth, EncoderConfig, FrameSource};
+/// let src = synth::Wander::new(200, 300, 7);
+/// let bytes = encode_source(&src, &EncoderConfig { max_cluster_len: 120, ..Default::default() }).unwrap();
+/// let (_, base) = dms_core::container::parse_head(&bytes, &Default::default()).unwrap();
+/// assert_eq!(base.clusters.len(), 3); // 300 frames, at most 120 per cluster
+/// ```
+pub fn encode_source(src: &dyn FrameSource, cfg: &EncoderConfig) -> Result<Vec<u8>, Error> {
+    cfg.validate()?;
+    let limits = Limits::default();
+    let (n, f) = (src.vertex_count(), src.frame_count());
+    if f as u64 > limits.max_frames
+        || src.faces().len() as u64 > limits.max_triangles
+        || n as u64 > limits.max_vertices
+        || (n as u64).saturating_mul(f as u64) > limits.max_positions
+    {
+        return Err(InputError::new(InputErrorKind::Parse(format!(
+            "{n} vertices x {f} frames, {} triangles exceed the decoder's default limits",
+            src.faces().len()
+        )))
+        .into());
+    }
+    // A budget the design cannot use (the file at the finest step q allows is smaller, or its
+    // error is above the target) gets a finer step: q + 2 until it can, or q = 24.
+    let mut ctx = Context::new(src, cfg)?;
+    loop {
+        let best = encode_at(&ctx)?;
+        if !ctx.rate.leaves_room(&best) || ctx.quant_bits + 2 > MAX_QUANT_BITS || cfg.planes.is_some() {
+            return Ok(best.bytes);
+        }
+        ctx.quant_bits += 2;
+    }
+}
+
+/// The best file at the context's q (its K candidates; under a budget, the level search).
+fn encode_at(ctx: &Context) -> Result<Candidate, Error> {
+    let cfg = ctx.cfg;
+    let ks: Vec<usize> = match cfg.clusters {
+        Clusters::Fixed(k) => vec![k],
+        Clusters::Auto => {
+            // Distinct segmentations only (a short sequence may not split further).
+            let mut seen = Vec::new();
+            [1usize, 2, 3, 4, 6, 8]
+                .into_iter()
+                .filter(|&k| {
+                    let len = ctx.ranges(k).len();
+                    let new = !seen.contains(&len);
+                    seen.push(len);
+                    new
+                })
+                .collect()
+        }
+    };
+    let mut best: Option<Candidate> = None;
+    for k in ks {
+        let c = if cfg.budget.is_some() && cfg.planes.is_none() && cfg.coder.is_embedded() {
+            rate::search_levels(ctx, k)?
+        } else {
+            candidate(ctx, k, cfg.planes, &[], Index::Full)?
+        };
+        if best.as_ref().is_none_or(|b| ctx.rate.better(&c, b)) {
+            best = Some(c);
+        }
+    }
+    best.ok_or_else(|| ConfigError("no cluster count fits".into()).into())
+}
+
+/// One file: `k` clusters designed for `planes` levels (`None`: all), cluster i's component
+/// threshold scaled by `factors[i]` (missing: 1), through rate control.
+fn candidate(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64], index: Index) -> Result<Candidate, Error> {
+    let analysed = analysis::analyse(ctx, k)?;
+    let design = Design::new(ctx, &analysed, planes);
+    let built = build_all(ctx, analysed, &design, planes, factors, index)?;
+    ctx.rate.finish(ctx, built, index)
+}
+
+/// What one encode shares between its candidates.
+struct Context<'a> {
+    src: &'a dyn FrameSource,
+    cfg: &'a EncoderConfig,
+    scan: Scan,
+    spec: TransformSpec,
+    spatial: Arc<Spatial>,
+    weights: Vec<f32>,
+    connectivity: Vec<u8>,
+    /// Joint PCA of the three axes (`pca::groups`).
+    joint: bool,
+    /// q in use: `cfg.quant_bits`, raised by [`encode_source`] for a budget it cannot use.
+    quant_bits: u8,
+    /// The last [`analysis::analyse`] result.
+    analysed: Mutex<Option<Arc<Analyses>>>,
+    /// Whether the encode builds more than one candidate (analyses are then worth keeping).
+    searches: bool,
+    threads: usize,
+    rate: RateControl,
+}
+
+/// What one pass over the frames gives.
+struct Scan {
+    /// Curvature of the centroid path, per frame (`cluster::curvature`).
+    curvature: Vec<f64>,
+    bbox_diagonal: f64,
+    /// The KG denominator ||A - E(A)||_F^2 with per-frame centroids, at least the smallest
+    /// positive f64.
+    dev2: f64,
+}
+
+/// Frames read at once by the scan.
+const SCAN_BLOCK: usize = 64;
+
+impl Scan {
+    fn new(src: &dyn FrameSource) -> Result<Scan, InputError> {
+        let n = src.vertex_count();
+        let mut centroids = Vec::with_capacity(src.frame_count());
+        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        let mut dev2 = 0.0;
+        source::for_each_block(src, SCAN_BLOCK, |_, frames| {
+            for fr in frames.chunks_exact(n) {
+                let c = cluster::centroid(fr);
+                centroids.push(c);
+                for p in fr {
+                    for a in 0..3 {
+                        lo[a] = lo[a].min(p[a] as f64);
+                        hi[a] = hi[a].max(p[a] as f64);
+                    }
+                }
+                dev2 += fr.iter().map(|p| (0..3).map(|a| (p[a] as f64 - c[a]).powi(2)).sum::<f64>()).sum::<f64>();
+            }
+        })?;
+        Ok(Scan {
+            curvature: cluster::curvature(&centroids),
+            bbox_diagonal: (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt(),
+            dev2: dev2.max(f64::MIN_POSITIVE),
+        })
+    }
+}
+
+impl<'a> Context<'a> {
+    fn new(src: &'a dyn FrameSource, cfg: &'a EncoderConfig) -> Result<Self, Error> {
+        let n = src.vertex_count();
+        let spec = match cfg.transform {
+            Transform::None => TransformSpec::None,
+            Transform::Sgwt(s) => TransformSpec::Sgwt {
+                scales: s.scales,
+                order: s.order,
+                dual_order: s.dual_order,
+                k: s.k,
+                lambda_max: sgwt_lambda_max(n, src.faces()),
+            },
+            Transform::Lifting { levels } => TransformSpec::Lifting { levels, staged: true },
+        };
+        let spatial = Spatial::new(&spec, n, src.faces())?;
+        // Stored as f32 and used as stored on both sides.
+        let w = cfg.weighting.unwrap_or_else(|| cfg.transform.default_weighting());
+        let weights = spatial.gains().iter().map(|g| g.powf(w) as f32).collect();
+        Ok(Context {
+            src,
+            cfg,
+            scan: Scan::new(src)?,
+            spatial: Arc::new(spatial),
+            spec,
+            weights,
+            connectivity: connectivity::encode(n, src.faces()),
+            joint: cfg.trajectories.unwrap_or_else(|| cfg.transform.default_trajectories()) == Trajectories::Joint,
+            quant_bits: cfg.quant_bits,
+            analysed: Mutex::default(),
+            searches: cfg.budget.is_some() || cfg.clusters == Clusters::Auto,
+            threads: std::thread::available_parallelism().map_or(1, |t| t.get()),
+            rate: RateControl::new(cfg.budget, n, src.frame_count()),
+        })
+    }
+
+    fn ranges(&self, k: usize) -> Vec<Range<usize>> {
+        cluster::segment_bounded(&self.scan.curvature, k, self.cfg.min_cluster_len, self.cfg.max_cluster_len)
+    }
+
+    /// The file's header for a design and its level count.
+    fn header(&self, design: &Design, levels: u8) -> Header {
+        Header {
+            vertices: self.src.vertex_count() as u32,
+            frames: self.src.frame_count() as u32,
+            triangles: self.src.faces().len() as u32,
+            coder: match self.cfg.coder {
+                Coder::Range => 0,
+                Coder::Speck => 1,
+                Coder::SpeckAdaptive => 3,
+            },
+            quant_bits: self.quant_bits,
+            levels,
+            step: design.step,
+            side_step: design.side_step,
+            bbox_diagonal: self.scan.bbox_diagonal,
+            transform: self.spec,
+            joint: self.joint,
+            weights: self.weights.clone(),
+        }
+    }
+}
+
+/// A candidate file before rate control: base layer (index without offsets), every chunk in
+/// file order, and what rate control needs to measure its KG error.
+struct Built {
+    base: BaseLayer,
+    chunks: Vec<Vec<u8>>,
+    /// Keep only levels below this.
+    planes: Option<u8>,
+    /// Per cluster: its squared error from the base layer alone (NaN: not measured).
+    err0: Vec<f64>,
+    /// Per chunk: its cluster's squared error once it is applied (NaN: not measured).
+    err_after: Vec<f64>,
+    /// Per cluster: its truth, if kept (else rate control reads it again when it needs it).
+    truth: Vec<Option<Truth>>,
+    analysed: Arc<Analyses>,
+}
+
+impl Built {
+    /// The KG error (percent) from the base layer alone and after each chunk, from the
+    /// measured per-cluster errors.
+    fn kg_each(&self, dev2: f64) -> (f64, Vec<f64>) {
+        let mut cur = self.err0.clone();
+        let kg = |cur: &[f64]| 100.0 * (cur.iter().fold(0.0, |t, e| t + e) / dev2).sqrt();
+        let kg0 = kg(&cur);
+        let after = self
+            .base
+            .chunks
+            .iter()
+            .zip(&self.err_after)
+            .map(|(rec, &e)| {
+                cur[rec.cluster as usize] = e;
+                kg(&cur)
+            })
+            .collect();
+        (kg0, after)
+    }
+
+    /// The indices of cluster `k`'s chunks, in file order.
+    fn chunks_of(&self, k: usize) -> Vec<usize> {
+        (0..self.chunks.len()).filter(|&i| self.base.chunks[i].cluster as usize == k).collect()
+    }
+
+    /// Keeps the chunks whose `keep` is true (missing: false).
+    fn retain(&mut self, keep: &[bool]) {
+        let keep = |i: usize| keep.get(i).copied().unwrap_or(false);
+        let mut i = 0;
+        self.chunks.retain(|_| (keep(i), i += 1).0);
+        let mut i = 0;
+        self.base.chunks.retain(|_| (keep(i), i += 1).0);
+        let mut i = 0;
+        self.err_after.retain(|_| (keep(i), i += 1).0);
+    }
+
+    /// Runs `f` with cluster `k`'s truth: the kept one, or computed again from its frames.
+    fn with_truth<R>(&self, ctx: &Context, k: usize, f: impl FnOnce(&Truth) -> R) -> Result<R, Error> {
+        if let Some(t) = self.truth.get(k).and_then(Option::as_ref) {
+            return Ok(f(t));
+        }
+        let motion = self.analysed.motion(ctx, k)?;
+        let (truth, _) = Truth::new(ctx, &motion, self.base.header.step);
+        drop(motion);
+        Ok(f(&truth))
+    }
+
+    /// A replay of cluster `k` (with its truth) fed with its chunks before file index `upto`;
+    /// `f` gets it.
+    fn replay<R>(
+        &self,
+        ctx: &Context,
+        k: usize,
+        upto: usize,
+        f: impl FnOnce(&mut replay::ClusterReplay<'_>) -> Result<R, Error>,
+    ) -> Result<R, Error> {
+        self.with_truth(ctx, k, |truth| {
+            let mut r = replay::ClusterReplay::new(&self.base.header, &ctx.spatial, &self.base.clusters[k], &self.base.side[k], truth)?;
+            for i in self.chunks_of(k).into_iter().filter(|&i| i < upto) {
+                r.apply(&self.base.chunks[i], &self.chunks[i])?;
+            }
+            f(&mut r)
+        })?
+    }
+
+    /// Measures cluster `k` again (after a merge changed what its chunks see).
+    fn remeasure(&mut self, ctx: &Context, k: usize) -> Result<(), Error> {
+        let ids = self.chunks_of(k);
+        let (before, after) = self.replay(ctx, k, 0, |r| {
+            replay::errors(r, ids.iter().map(|&i| (&self.base.chunks[i], self.chunks[i].as_slice())))
+        })?;
+        self.err0[k] = before;
+        for (i, e) in ids.into_iter().zip(after) {
+            self.err_after[i] = e;
+        }
+        Ok(())
+    }
+}
+
+/// One cluster's part of a candidate, as its worker leaves it.
+struct ClusterOut {
+    stream: build::ClusterStream,
+    /// Squared errors before and after each of its chunks, if measured.
+    errors: Option<(f64, Vec<f64>)>,
+}
+
+/// Builds every cluster (on all cores) and puts the chunks in level-major order: level l of
+/// every cluster has the same threshold, so any prefix is uniform quality over the whole
+/// animation. The stream's level count (the largest cluster's plane count) is needed inside
+/// each cluster's build: it is taken from the analyses and checked, and the clusters are built
+/// again in the rare case it was wrong.
+fn build_all(
+    ctx: &Context,
+    analysed: Arc<Analyses>,
+    design: &Design,
+    planes: Option<u8>,
+    factors: &[f64],
+    index: Index,
+) -> Result<Built, Error> {
+    let count = analysed.ranges.len();
+    let keep_truth = analysed.keeps();
+    let measure = index == Index::Full || ctx.rate.needs_each_error();
+    let mut levels = if ctx.cfg.coder == Coder::Range { 1 } else { analysed.levels(ctx).clamp(0, 32) as u8 };
+    let outs = loop {
+        let header = ctx.header(design, levels);
+        let outs = par_map(ctx.threads, count, |i| -> Result<Result<ClusterOut, u8>, Error> {
+            let an = analysed.get(ctx, i)?;
+            let factor = factors.get(i).copied().unwrap_or(1.0);
+            let mut stream = match build::cluster(ctx, &an, design, factor, levels) {
+                Ok(s) => s,
+                Err(planes) => return Ok(Err(planes)),
+            };
+            drop(an);
+            let errors = if measure {
+                let mut r = replay::ClusterReplay::new(&header, &ctx.spatial, &stream.record, &stream.side, &stream.truth)?;
+                let chunks = cluster_chunks(&stream, levels, 0);
+                Some(replay::errors(&mut r, chunks.iter().map(|(rec, data)| (rec, *data)))?)
+            } else {
+                None
+            };
+            if !keep_truth {
+                stream.truth = Truth { centred: Default::default(), norm2: [0.0; 3] };
+            }
+            Ok(Ok(ClusterOut { stream, errors }))
+        })?;
+        let actual = outs.iter().map(|o| o.as_ref().map_or_else(|&p| p, |o| o.stream.record.planes)).max().unwrap_or(0);
+        if actual == levels && outs.iter().all(Result::is_ok) {
+            break outs.into_iter().filter_map(Result::ok).collect::<Vec<_>>();
+        }
+        levels = actual;
+    };
+
+    let header = ctx.header(design, levels);
+    let mut records = Vec::with_capacity(count);
+    let mut sides = Vec::with_capacity(count);
+    let mut err0 = Vec::with_capacity(count);
+    let mut truth = Vec::with_capacity(count);
+    let mut per_cluster = Vec::with_capacity(count);
+    for (k, out) in outs.into_iter().enumerate() {
+        let chunks: Vec<(ChunkRecord, Vec<u8>)> =
+            cluster_chunks(&out.stream, levels, k).into_iter().map(|(r, d)| (r, d.to_vec())).collect();
+        let (e0, after) = out.errors.unwrap_or((f64::NAN, vec![f64::NAN; chunks.len()]));
+        records.push(out.stream.record);
+        sides.push(out.stream.side);
+        err0.push(e0);
+        truth.push(keep_truth.then_some(out.stream.truth));
+        per_cluster.push(chunks.into_iter().zip(after).collect::<Vec<_>>().into_iter());
+    }
+    // Level-major: each cluster's chunks are already in (level, group) order.
+    let mut index_records = Vec::new();
+    let mut chunks = Vec::new();
+    let mut err_after = Vec::new();
+    for level in 0..levels {
+        for it in per_cluster.iter_mut() {
+            while let Some(((rec, _), _)) = it.as_slice().first() {
+                if rec.level != level {
+                    break;
+                }
+                let Some(((rec, data), e)) = it.next() else { break };
+                index_records.push(rec);
+                chunks.push(data);
+                err_after.push(e);
+            }
+        }
+    }
+    let base = BaseLayer { header, connectivity: ctx.connectivity.clone(), clusters: records, side: sides, chunks: index_records };
+    Ok(Built { base, chunks, planes, err0, err_after, truth, analysed })
+}
+
+/// A cluster's chunks in its own order (by level, then band group), one plane each, as cluster
+/// `k` of a stream of `levels` levels.
+fn cluster_chunks(stream: &build::ClusterStream, levels: u8, k: usize) -> Vec<(ChunkRecord, &[u8])> {
+    let nbp = stream.record.planes;
+    let first = levels - nbp;
+    let mut out = Vec::new();
+    for i in 0..nbp as usize {
+        for (g, gp) in stream.units.iter().enumerate() {
+            if let Some(data) = gp.get(i) {
+                let rec = ChunkRecord {
+                    offset: 0,
+                    len: data.len() as u32,
+                    crc: 0,
+                    cluster: k as u16,
+                    group: g as u8,
+                    level: first + i as u8,
+                    span: 1,
+                    kg_after: f32::NAN,
+                };
+                out.push((rec, data.as_slice()));
+            }
+        }
+    }
+    out
+}
+
+/// `f(0..count)` on up to `threads` threads (one on targets without threads), results in
+/// order; the first error in order wins.
+fn par_map<T: Send, E: Send>(threads: usize, count: usize, f: impl Fn(usize) -> Result<T, E> + Sync) -> Result<Vec<T>, E> {
+    let threads = threads.min(count).max(1);
+    if threads == 1 {
+        return (0..count).map(f).collect();
+    }
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let work = || {
+        let mut done = Vec::new();
+        loop {
+            let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            if i >= count {
+                return done;
+            }
+            done.push((i, f(i)));
+        }
+    };
+    let mut all: Vec<(usize, Result<T, E>)> = std::thread::scope(|s| {
+        let handles: Vec<_> = (1..threads).map(|_| s.spawn(work)).collect();
+        let mut all = work();
+        for h in handles {
+            // A panic in a worker is a bug: re-raise it here rather than lose the results.
+            all.extend(h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)));
+        }
+        all
+    });
+    all.sort_by_key(|r| r.0);
+    all.into_iter().map(|r| r.1).collect()
+}
