@@ -129,13 +129,13 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     let progress = output::Progress::new(a.quiet);
     progress.step(format!("reading {}", a.input));
-    let seq = input::read(&a.input, a.faces.as_ref())?;
-    let cleanup = seq.cleanup();
+    let src = input::open(&a.input, a.faces.as_ref())?;
+    let cleanup = src.cleanup();
     progress.step(format!(
         "{} vertices, {} frames, {} triangles{}",
-        seq.vertex_count(),
-        seq.frame_count(),
-        seq.faces().len(),
+        src.vertex_count(),
+        src.frame_count(),
+        src.faces().len(),
         if cleanup.degenerate_faces + cleanup.duplicate_faces > 0 {
             format!(" ({} degenerate and {} duplicate faces dropped)", cleanup.degenerate_faces, cleanup.duplicate_faces)
         } else {
@@ -151,9 +151,10 @@ pub fn run(a: Args) -> Result<()> {
         _ => None,
     };
     progress.step("encoding");
-    let bytes = output::with_spinner(a.quiet, "encoding", || dms_core::encode(&seq, &cfg))?;
+    let bytes = output::with_spinner(a.quiet, "encoding", || dms_core::encode_source(&*src, &cfg))
+        .with_context(|| format!("encoding {}", a.input))?;
     output::write_atomic(&a.output, &bytes)?;
-    let rate = metrics::bpfv(bytes.len() as u64, seq.vertex_count(), seq.frame_count());
+    let rate = metrics::bpfv(bytes.len() as u64, src.vertex_count(), src.frame_count());
     let kg = crate::info::recorded_kg(&bytes);
     progress.step(format!(
         "wrote {} ({} bytes, {rate:.3} bpfv, KG {kg:.4} %)",

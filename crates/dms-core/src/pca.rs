@@ -122,6 +122,37 @@ pub fn groups(centred: [DMatrix<f64>; 3], joint: bool) -> [DMatrix<f64>; 3] {
     [stacked, DMatrix::zeros(0, n), DMatrix::zeros(0, n)]
 }
 
+/// [`groups`] of the three axes' trajectories, each minus its mean trajectory, made in place
+/// of the result (no per-axis copies): the same values as `groups(subtract_mean(..), joint)`.
+pub fn centred_groups(traj: &[DMatrix<f64>; 3], means: &[Vec<f64>; 3], joint: bool) -> [DMatrix<f64>; 3] {
+    if !joint {
+        return std::array::from_fn(|a| subtract_mean(&traj[a], &means[a]));
+    }
+    let (m, n) = traj[0].shape();
+    let mut stacked = DMatrix::zeros(3 * m, n);
+    for (v, out) in stacked.as_mut_slice().chunks_exact_mut((3 * m).max(1)).enumerate().take(n) {
+        for a in 0..3 {
+            for ((o, &x), mu) in out[a * m..(a + 1) * m].iter_mut().zip(traj[a].column(v).iter()).zip(&means[a]) {
+                *o = x - mu;
+            }
+        }
+    }
+    [stacked, DMatrix::zeros(0, n), DMatrix::zeros(0, n)]
+}
+
+/// max |B^T T'|, computed a block of vertices at a time (no r x N matrix).
+pub fn max_abs_projection(basis: &DMatrix<f64>, centred: &DMatrix<f64>) -> f64 {
+    const BLOCK: usize = 4096;
+    let n = centred.ncols();
+    let mut max = 0.0f64;
+    let bt = basis.transpose();
+    for v0 in (0..n).step_by(BLOCK) {
+        let w = BLOCK.min(n - v0);
+        max = max.max((&bt * centred.columns(v0, w)).amax());
+    }
+    max
+}
+
 /// Rows of each group for clusters of m frames.
 pub fn group_rows(m: usize, joint: bool) -> [usize; 3] {
     if joint {

@@ -7,7 +7,7 @@
 //! without copying them.
 
 use crate::error::{InputError, InputErrorKind};
-use crate::sequence::Sequence;
+use crate::sequence::{Cleanup, Sequence};
 use std::borrow::Cow;
 use std::ops::Range;
 
@@ -39,6 +39,10 @@ pub trait FrameSource: Sync {
     /// [`InputError`] naming the file and frame that could not be read or is invalid; also for
     /// a range past the last frame.
     fn read(&self, frames: Range<usize>) -> Result<Cow<'_, [[f32; 3]]>, InputError>;
+    /// What validating the connectivity removed.
+    fn cleanup(&self) -> Cleanup {
+        Cleanup::default()
+    }
 }
 
 impl FrameSource for Sequence {
@@ -55,6 +59,9 @@ impl FrameSource for Sequence {
         let n = Sequence::vertex_count(self);
         check_range(&frames, Sequence::frame_count(self))?;
         Ok(Cow::Borrowed(&self.positions()[frames.start * n..frames.end * n]))
+    }
+    fn cleanup(&self) -> Cleanup {
+        Sequence::cleanup(self)
     }
 }
 

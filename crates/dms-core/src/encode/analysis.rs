@@ -148,16 +148,13 @@ fn motion(ctx: &Context, range: Range<usize>) -> Result<Motion, Error> {
 /// The PCA of one cluster, its largest coefficient and its largest weighted coefficient.
 fn analyse_cluster(ctx: &Context, motion: Motion) -> (Analysis, f64, f64) {
     let n = ctx.src.vertex_count();
-    let groups = pca::groups(
-        std::array::from_fn(|a| pca::subtract_mean(&motion.traj[a], &motion.means[a])),
-        ctx.joint,
-    );
+    let groups = pca::centred_groups(&motion.traj, &motion.means, ctx.joint);
     let mut max_coef = 0.0f64;
     let mut bases: [DMatrix<f64>; 3] = Default::default();
     let mut rms: [Vec<f64>; 3] = Default::default();
     for g in 0..3 {
         let (basis, eigenvalues) = pca::principal(&groups[g]);
-        max_coef = max_coef.max(pca::project(&basis, &groups[g]).amax());
+        max_coef = max_coef.max(pca::max_abs_projection(&basis, &groups[g]));
         rms[g] = eigenvalues.iter().map(|l| (l / n as f64).sqrt()).collect();
         bases[g] = basis;
     }

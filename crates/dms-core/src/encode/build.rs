@@ -9,6 +9,7 @@ use crate::container::ClusterRecord;
 use crate::transform::group_bands;
 use crate::{pca, plain, side, speck};
 use nalgebra::DMatrix;
+use std::sync::Arc;
 
 /// From this many coefficients (N x c) on, a cluster of a file without a budget is coded as two
 /// CSPECK streams, its finest band on its own (`transform::group_bands`), which decoders run on
@@ -49,7 +50,7 @@ impl Truth {
     /// The truth of a cluster's motion against the means the decoder gets at `step`.
     pub fn new(ctx: &Context, motion: &super::analysis::Motion, step: f64) -> (Truth, Vec<u8>) {
         let (blob, _, dq_means) = side::encode_frame(&motion.rotation, &motion.means, step);
-        let centred = pca::groups(std::array::from_fn(|a| pca::subtract_mean(&motion.traj[a], &dq_means[a])), ctx.joint);
+        let centred = pca::centred_groups(&motion.traj, &dq_means, ctx.joint);
         (Truth { norm2: std::array::from_fn(|a| centred[a].norm_squared()), centred }, blob)
     }
 }
@@ -66,7 +67,7 @@ pub(super) struct ClusterStream {
 /// Builds cluster `an` for a stream of `levels` levels (the largest plane count of all the
 /// candidate's clusters). `factor` scales its component threshold ([`choose_p`]). Returns the
 /// cluster's own plane count instead if it exceeds `levels`.
-pub(super) fn cluster(ctx: &Context, an: &Analysis, design: &Design, factor: f64, levels: u8) -> Result<ClusterStream, u8> {
+pub(super) fn cluster(ctx: &Context, an: Arc<Analysis>, design: &Design, factor: f64, levels: u8) -> Result<ClusterStream, u8> {
     let cfg = ctx.cfg;
     let n = ctx.src.vertex_count();
     let step = design.step;
@@ -76,6 +77,11 @@ pub(super) fn cluster(ctx: &Context, an: &Analysis, design: &Design, factor: f64
     let bases: [DMatrix<f64>; 3] = std::array::from_fn(|g| an.bases[g].columns(0, p[g]).clone_owned());
     let rms: [Vec<f64>; 3] = std::array::from_fn(|g| an.rms[g][..p[g]].to_vec());
     let (truth, side) = Truth::new(ctx, &an.motion, step);
+    // An analysis nobody else holds gives its trajectories back now (the truth has them).
+    let an = Arc::try_unwrap(an).map_or_else(|shared| shared, |mut own| {
+        own.motion.traj = Default::default();
+        Arc::new(own)
+    });
     let qb: [side::QuantBasis; 3] = std::array::from_fn(|a| side::quantize_basis(&bases[a], &rms[a], design.side_step));
 
     // Coefficients against the decoder's (quantized) mean and basis.

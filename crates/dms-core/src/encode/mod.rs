@@ -378,11 +378,10 @@ fn build_all(
         let outs = par_map(ctx.threads, count, |i| -> Result<Result<ClusterOut, u8>, Error> {
             let an = analysed.get(ctx, i)?;
             let factor = factors.get(i).copied().unwrap_or(1.0);
-            let mut stream = match build::cluster(ctx, &an, design, factor, levels) {
+            let mut stream = match build::cluster(ctx, an, design, factor, levels) {
                 Ok(s) => s,
                 Err(planes) => return Ok(Err(planes)),
             };
-            drop(an);
             let errors = if measure {
                 let mut r = replay::ClusterReplay::new(&header, &ctx.spatial, &stream.record, &stream.side, &stream.truth)?;
                 let chunks = cluster_chunks(&stream, levels, 0);

@@ -39,6 +39,7 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{InputError, InputErrorKind};
 use crate::sequence::Sequence;
+use crate::source::FrameSource;
 
 pub use obj::{read_obj_sequence, write_obj_sequence};
 pub use pc2::{read_pc2, write_pc2};
@@ -50,14 +51,7 @@ pub use pc2::{read_pc2, write_pc2};
 /// [`InputError`] naming the file (and frame and line where they apply) at fault.
 pub fn read_input(input: &str, faces: Option<&Path>) -> Result<Sequence, InputError> {
     let path = Path::new(input);
-    let kind = classify(input)?;
-    if faces.is_some() && kind != InputKind::Pc2 {
-        return Err(parse_error(
-            "an OBJ file for the faces is only used with a .pc2 input (OBJ frames carry their own)",
-        )
-        .in_file(path));
-    }
-    match kind {
+    match classify_with(input, faces)? {
         InputKind::Dir => read_obj_sequence(&obj_files_in_dir(path)?),
         InputKind::Pc2 => match faces {
             Some(faces) => read_pc2(path, faces),
@@ -69,6 +63,28 @@ pub fn read_input(input: &str, faces: Option<&Path>) -> Result<Sequence, InputEr
     }
 }
 
+/// Opens the same inputs as [`read_input`] for reading frames on demand, so that an encoder
+/// holds one cluster of frames at a time: OBJ folders, lists and patterns parse a file per
+/// frame when it is read ([`obj::ObjFrames`]), a PC2 cache seeks to it ([`pc2::Pc2Frames`]);
+/// a single OBJ file is read whole.
+///
+/// # Errors
+/// As [`read_input`] for what can be checked up front (paths, frame 0, the PC2 header and
+/// faces); errors of later frames come from [`FrameSource::read`], naming file and frame.
+pub fn open_input(input: &str, faces: Option<&Path>) -> Result<Box<dyn FrameSource>, InputError> {
+    let path = Path::new(input);
+    Ok(match classify_with(input, faces)? {
+        InputKind::Dir => Box::new(obj::ObjFrames::open(obj_files_in_dir(path)?)?),
+        InputKind::Pc2 => match faces {
+            Some(faces) => Box::new(pc2::Pc2Frames::open(path, faces)?),
+            None => return Err(parse_error("a .pc2 input needs an OBJ file that gives the faces").in_file(path)),
+        },
+        InputKind::List => Box::new(obj::ObjFrames::open(read_list_file(path)?)?),
+        InputKind::Obj => Box::new(read_obj_sequence(&[path.to_path_buf()])?),
+        InputKind::Glob => Box::new(obj::ObjFrames::open(expand_glob(input)?)?),
+    })
+}
+
 #[derive(Debug, PartialEq, Eq)]
 enum InputKind {
     Dir,
@@ -76,6 +92,18 @@ enum InputKind {
     List,
     Obj,
     Glob,
+}
+
+/// [`classify`], and a faces file only where it is used.
+fn classify_with(input: &str, faces: Option<&Path>) -> Result<InputKind, InputError> {
+    let kind = classify(input)?;
+    if faces.is_some() && kind != InputKind::Pc2 {
+        return Err(parse_error(
+            "an OBJ file for the faces is only used with a .pc2 input (OBJ frames carry their own)",
+        )
+        .in_file(Path::new(input)));
+    }
+    Ok(kind)
 }
 
 /// Existing paths win over patterns, so a file literally named `a?.obj` is still readable.
@@ -375,6 +403,42 @@ mod tests {
         assert_eq!(read_input(&s(&pc2), Some(&faces)).unwrap(), seq);
         assert!(matches!(read_input(&s(&pc2), None).unwrap_err().kind, InputErrorKind::Parse(_)));
         assert!(matches!(read_input(&s(&frames), Some(&faces)).unwrap_err().kind, InputErrorKind::Parse(_)));
+    }
+
+    #[test]
+    fn open_input_reads_frames_on_demand_as_read_input_reads_them() {
+        use crate::source::{to_sequence, FrameSource};
+        let t = TempDir::new("open-input");
+        let seq = sample_sequence(7);
+        let frames = t.path().join("frames");
+        write_obj_sequence(&frames, &seq).unwrap();
+        let pc2 = t.path().join("seq.pc2");
+        write_pc2(&pc2, &seq).unwrap();
+        let faces = frames.join("frame_00001.obj");
+        let s = |p: &Path| p.to_str().unwrap().to_owned();
+        let n = seq.vertex_count();
+        for (input, faces) in [(s(&frames), None), (s(&frames.join("*.obj")), None), (s(&pc2), Some(faces.as_path()))] {
+            let src = open_input(&input, faces).unwrap();
+            assert_eq!(to_sequence(&*src).unwrap(), seq, "{input}");
+            assert_eq!(&src.read(2..5).unwrap()[..], &seq.positions()[2 * n..5 * n], "{input}");
+            assert!(src.read(6..8).is_err());
+        }
+        // A damaged frame is found when it is read, named by file and frame.
+        std::fs::write(frames.join("frame_00005.obj"), "v 0 0 0\n").unwrap();
+        let src = open_input(&s(&frames), None).unwrap();
+        assert!(src.read(0..4).is_ok());
+        let e = src.read(3..6).unwrap_err();
+        assert_eq!(e.location.frame, Some(4));
+        assert!(e.to_string().contains("frame_00005.obj"), "{e}");
+        // A NaN in a point cache, at its frame and vertex.
+        let mut bytes = std::fs::read(&pc2).unwrap();
+        let at = 32 + (5 * n + 2) * 12 + 4;
+        bytes[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+        std::fs::write(&pc2, &bytes).unwrap();
+        let src = open_input(&s(&pc2), Some(&faces)).unwrap();
+        let e = src.read(0..7).unwrap_err();
+        assert_eq!(e.location.frame, Some(5));
+        assert!(matches!(e.kind, InputErrorKind::NonFinite { vertex: 2 }));
     }
 
     #[test]

@@ -102,31 +102,8 @@ fn read_with_threads(paths: &[PathBuf], threads: usize) -> Result<Sequence, Inpu
     };
     let frame0 = read_obj_mesh(first).map_err(|e| e.at_frame(0))?;
     let n = frame0.positions.len();
-    let rest = &paths[1..];
-    let parts: Vec<Result<Vec<[f32; 3]>, InputError>> = if threads < 2 || rest.len() < 4 {
-        vec![read_frames(rest, 1, n, &frame0.triangles)]
-    } else {
-        // Contiguous halves: frames are about equally costly, and the first error of the first
-        // half is the first error overall, so errors do not depend on thread timing.
-        let chunk = rest.len().div_ceil(threads);
-        let reference = &frame0.triangles;
-        std::thread::scope(|s| {
-            let handles: Vec<_> = rest
-                .chunks(chunk)
-                .enumerate()
-                .map(|(i, part)| s.spawn(move || read_frames(part, 1 + i * chunk, n, reference)))
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
-                .collect()
-        })
-    };
     let mut positions = frame0.positions;
-    let _ = positions.try_reserve_exact(parts.iter().map(|p| p.as_ref().map_or(0, Vec::len)).sum());
-    for part in parts {
-        positions.extend_from_slice(&part?);
-    }
+    read_frames_on(&paths[1..], 1, n, &frame0.triangles, threads, &mut positions)?;
     Sequence::new(n, frame0.triangles, positions).map_err(|e| {
         let frame = e.location.frame.unwrap_or(0);
         match paths.get(frame) {
@@ -134,6 +111,92 @@ fn read_with_threads(paths: &[PathBuf], threads: usize) -> Result<Sequence, Inpu
             _ => e,
         }
     })
+}
+
+/// [`read_frames`] on up to `threads` threads, appended to `out`.
+fn read_frames_on(
+    paths: &[PathBuf],
+    first: usize,
+    n: usize,
+    reference: &[[u32; 3]],
+    threads: usize,
+    out: &mut Vec<[f32; 3]>,
+) -> Result<(), InputError> {
+    let parts: Vec<Result<Vec<[f32; 3]>, InputError>> = if threads < 2 || paths.len() < 4 {
+        vec![read_frames(paths, first, n, reference)]
+    } else {
+        // Contiguous halves: frames are about equally costly, and the first error of the first
+        // half is the first error overall, so errors do not depend on thread timing.
+        let chunk = paths.len().div_ceil(threads);
+        std::thread::scope(|s| {
+            let handles: Vec<_> = paths
+                .chunks(chunk)
+                .enumerate()
+                .map(|(i, part)| s.spawn(move || read_frames(part, first + i * chunk, n, reference)))
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
+                .collect()
+        })
+    };
+    let _ = out.try_reserve_exact(parts.iter().map(|p| p.as_ref().map_or(0, Vec::len)).sum());
+    for part in parts {
+        out.extend_from_slice(&part?);
+    }
+    Ok(())
+}
+
+/// One OBJ file per frame, read when asked for ([`FrameSource`]): frame 0 is read when the
+/// source is opened (it defines N and the faces); every other frame is parsed, and checked
+/// against frame 0 as [`read_obj_sequence`] checks it, each time it is read.
+pub struct ObjFrames {
+    paths: Vec<PathBuf>,
+    n: usize,
+    /// Frame 0's triangles as written (what other frames are compared with).
+    reference: Vec<[u32; 3]>,
+    /// Frame 0's triangles validated ([`Sequence::new`]'s rules).
+    faces: Vec<[u32; 3]>,
+    cleanup: crate::sequence::Cleanup,
+}
+
+impl ObjFrames {
+    /// Opens the frames `paths` (in that order), reading frame 0.
+    ///
+    /// # Errors
+    /// As [`read_obj_sequence`] for frame 0; `NoFrames` for an empty list.
+    pub fn open(paths: Vec<PathBuf>) -> Result<ObjFrames, InputError> {
+        let Some(first) = paths.first() else {
+            return Err(InputError::new(InputErrorKind::NoFrames));
+        };
+        let frame0 = read_obj_mesh(first).map_err(|e| e.at_frame(0))?;
+        let n = frame0.positions.len();
+        let reference = frame0.triangles.clone();
+        let seq = Sequence::new(n, frame0.triangles, frame0.positions).map_err(|e| e.in_file(first).at_frame(0))?;
+        Ok(ObjFrames { paths, n, reference, faces: seq.faces().to_vec(), cleanup: seq.cleanup() })
+    }
+}
+
+impl crate::source::FrameSource for ObjFrames {
+    fn vertex_count(&self) -> usize {
+        self.n
+    }
+    fn frame_count(&self) -> usize {
+        self.paths.len()
+    }
+    fn faces(&self) -> &[[u32; 3]] {
+        &self.faces
+    }
+    fn read(&self, frames: std::ops::Range<usize>) -> Result<std::borrow::Cow<'_, [[f32; 3]]>, InputError> {
+        crate::source::check_range(&frames, self.paths.len())?;
+        let mut out = Vec::new();
+        let threads = std::thread::available_parallelism().map_or(1, |p| p.get()).min(2);
+        read_frames_on(&self.paths[frames.clone()], frames.start, self.n, &self.reference, threads, &mut out)?;
+        Ok(std::borrow::Cow::Owned(out))
+    }
+    fn cleanup(&self) -> crate::sequence::Cleanup {
+        self.cleanup
+    }
 }
 
 /// Frames `first..first + paths.len()`, each checked against frame 0's `n` and `reference`.

@@ -36,14 +36,91 @@ pub fn read_pc2(path: &Path, faces_obj: &Path) -> Result<Sequence, InputError> {
     let mesh = read_obj_mesh(faces_obj)?;
     let (points, positions) = read_points(path)?;
     if points != mesh.positions.len() {
-        return Err(InputError::new(InputErrorKind::Parse(format!(
-            "{points} points per sample, but the faces file {} has {} vertices",
-            faces_obj.display(),
-            mesh.positions.len()
-        )))
-        .in_file(path));
+        return Err(points_mismatch(points, faces_obj, mesh.positions.len()).in_file(path));
     }
     Sequence::new(points, mesh.triangles, positions).map_err(|e| if e.location.file.is_none() { e.in_file(path) } else { e })
+}
+
+/// A point cache read by seek, a block of frames at a time ([`FrameSource`]): the header and
+/// the faces are checked when it is opened, every frame's coordinates when it is read.
+///
+/// [`FrameSource`]: crate::source::FrameSource
+pub struct Pc2Frames {
+    file: std::sync::Mutex<File>,
+    path: std::path::PathBuf,
+    points: usize,
+    samples: usize,
+    faces: Vec<[u32; 3]>,
+    cleanup: crate::sequence::Cleanup,
+}
+
+impl Pc2Frames {
+    /// Opens the cache `path` with the faces of the OBJ file `faces_obj`.
+    ///
+    /// # Errors
+    /// As [`read_pc2`], except that non-finite coordinates are found when their frame is read.
+    pub fn open(path: &Path, faces_obj: &Path) -> Result<Pc2Frames, InputError> {
+        let mesh = read_obj_mesh(faces_obj)?;
+        let io_err = |e: io::Error| InputError::new(InputErrorKind::Io(e)).in_file(path);
+        let mut file = File::open(path).map_err(io_err)?;
+        let len = file.metadata().map_err(io_err)?.len();
+        if len < HEADER_LEN {
+            return Err(parse(format!("truncated: {len} bytes, but a PC2 header takes {HEADER_LEN}")).in_file(path));
+        }
+        let mut header = [0u8; HEADER_LEN as usize];
+        file.read_exact(&mut header).map_err(io_err)?;
+        let (points, samples) = check_header(&header, len).map_err(|e| e.in_file(path))?;
+        if points != mesh.positions.len() {
+            return Err(points_mismatch(points, faces_obj, mesh.positions.len()).in_file(path));
+        }
+        // The faces' own positions only serve validation of the connectivity.
+        let seq = Sequence::new(points, mesh.triangles, mesh.positions).map_err(|e| e.in_file(faces_obj))?;
+        let (faces, cleanup) = (seq.faces().to_vec(), seq.cleanup());
+        Ok(Pc2Frames { file: std::sync::Mutex::new(file), path: path.to_path_buf(), points, samples, faces, cleanup })
+    }
+}
+
+impl crate::source::FrameSource for Pc2Frames {
+    fn vertex_count(&self) -> usize {
+        self.points
+    }
+    fn frame_count(&self) -> usize {
+        self.samples
+    }
+    fn faces(&self) -> &[[u32; 3]] {
+        &self.faces
+    }
+    fn read(&self, frames: std::ops::Range<usize>) -> Result<std::borrow::Cow<'_, [[f32; 3]]>, InputError> {
+        use std::io::{Seek, SeekFrom};
+        crate::source::check_range(&frames, self.samples)?;
+        let n = self.points;
+        let io_err = |e: io::Error, frame: usize| InputError::new(InputErrorKind::Io(e)).in_file(&self.path).at_frame(frame);
+        let mut file = self.file.lock().unwrap_or_else(|e| e.into_inner());
+        file.seek(SeekFrom::Start(HEADER_LEN + (frames.start * n) as u64 * POINT_LEN)).map_err(|e| io_err(e, frames.start))?;
+        let mut out = Vec::with_capacity(frames.len() * n);
+        let mut block = vec![0u8; n * POINT_LEN as usize];
+        for f in frames {
+            file.read_exact(&mut block).map_err(|e| io_err(e, f))?;
+            for (v, c) in block.chunks_exact(POINT_LEN as usize).enumerate() {
+                let p = std::array::from_fn(|i| f32::from_le_bytes([c[4 * i], c[4 * i + 1], c[4 * i + 2], c[4 * i + 3]]));
+                if !p.iter().all(|x: &f32| x.is_finite()) {
+                    return Err(InputError::new(InputErrorKind::NonFinite { vertex: v }).in_file(&self.path).at_frame(f));
+                }
+                out.push(p);
+            }
+        }
+        Ok(std::borrow::Cow::Owned(out))
+    }
+    fn cleanup(&self) -> crate::sequence::Cleanup {
+        self.cleanup
+    }
+}
+
+fn points_mismatch(points: usize, faces_obj: &Path, vertices: usize) -> InputError {
+    InputError::new(InputErrorKind::Parse(format!(
+        "{points} points per sample, but the faces file {} has {vertices} vertices",
+        faces_obj.display()
+    )))
 }
 
 /// The point count and all positions of a cache.

@@ -1,0 +1,103 @@
+//! Long sequences: clusters bounded in length, frames read on demand, the file's properties
+//! (every prefix decodes, the index's KG never rises, the decoder's KG is the index's) at many
+//! clusters. Small N keeps these fast; `scripts/scale.sh` measures the real sizes.
+
+use dms_core::metrics::distortion;
+use dms_core::synth::Wander;
+use dms_core::{container, decode, decode_prefix, encode, encode_source, source, Budget, EncoderConfig, FrameSource, Limits};
+
+fn clusters(bytes: &[u8]) -> Vec<container::ClusterRecord> {
+    container::parse_head(bytes, &Limits::default()).unwrap().1.clusters
+}
+
+#[test]
+fn a_long_sequence_gets_as_few_clusters_as_the_bound_allows() {
+    let src = Wander::new(64, 1000, 5);
+    let cfg = EncoderConfig { max_cluster_len: 90, ..Default::default() };
+    let bytes = encode_source(&src, &cfg).unwrap();
+    let c = clusters(&bytes);
+    assert_eq!(c.len(), 1000usize.div_ceil(90));
+    assert!(c.iter().all(|r| r.len <= 90 && r.len >= cfg.min_cluster_len as u32));
+    assert_eq!(c.iter().map(|r| r.len).sum::<u32>(), 1000);
+    let seq = src.sequence();
+    let dec = decode(&bytes, &Limits::default()).unwrap();
+    let kg = distortion(&seq, dec.positions()).kg;
+    let (_, base) = container::parse_head(&bytes, &Limits::default()).unwrap();
+    let recorded = base.chunks.last().unwrap().kg_after as f64;
+    assert!((kg - recorded).abs() <= 1e-3 * recorded.max(1e-6) + 1e-6, "decoder {kg} vs index {recorded}");
+    assert!(kg < 0.05, "KG {kg}");
+    // The index's KG never rises along the file, whatever the number of clusters.
+    let mut prev = f32::INFINITY;
+    for r in &base.chunks {
+        assert!(r.kg_after <= prev, "KG rises at {r:?}");
+        prev = r.kg_after;
+    }
+}
+
+#[test]
+fn a_short_clip_keeps_one_cluster() {
+    let src = Wander::new(64, 200, 5);
+    let bytes = encode_source(&src, &EncoderConfig::default()).unwrap();
+    assert_eq!(clusters(&bytes).len(), 1);
+}
+
+#[test]
+fn frames_read_on_demand_encode_as_the_sequence_in_memory() {
+    let src = Wander::new(80, 400, 9);
+    let seq = src.sequence();
+    for cfg in [
+        EncoderConfig { max_cluster_len: 150, ..Default::default() },
+        EncoderConfig { max_cluster_len: 150, budget: Some(Budget::Bpfv(1.5)), ..Default::default() },
+        EncoderConfig { max_cluster_len: 150, budget: Some(Budget::Kg(0.2)), ..Default::default() },
+    ] {
+        assert_eq!(encode_source(&src, &cfg).unwrap(), encode(&seq, &cfg).unwrap(), "{:?}", cfg.budget);
+    }
+    assert_eq!(source::to_sequence(&src).unwrap(), seq);
+}
+
+#[test]
+fn budgets_hold_and_prefixes_decode_over_many_clusters() {
+    let src = Wander::new(60, 600, 2);
+    let seq = src.sequence();
+    let n = (60f64.sqrt().round() as usize) * (60 / 8);
+    assert_eq!(src.vertex_count(), n);
+    let budget = 600 * n / 8; // 1 bpfv
+    let cfg = EncoderConfig { max_cluster_len: 64, budget: Some(Budget::Bytes(budget as u64)), ..Default::default() };
+    let bytes = encode(&seq, &cfg).unwrap();
+    assert!(bytes.len() <= budget && bytes.len() as f64 >= 0.9 * budget as f64, "{} of {budget}", bytes.len());
+    assert_eq!(clusters(&bytes).len(), 10);
+    let base_len = container::parse_head(&bytes, &Limits::default()).unwrap().0.base_len as usize;
+    let mut last = f64::INFINITY;
+    for frac in [0.0, 0.3, 0.5, 0.8, 1.0] {
+        let cut = base_len + ((bytes.len() - base_len) as f64 * frac) as usize;
+        let dec = decode_prefix(&bytes[..cut], &Limits::default()).unwrap();
+        let kg = distortion(&seq, dec.positions()).kg;
+        assert!(kg <= last * 1.0001, "{frac}: KG {kg} after {last}");
+        last = kg;
+    }
+}
+
+#[test]
+fn a_bad_frame_read_late_is_named() {
+    /// A source whose frame 700 cannot be read.
+    struct Broken(Wander);
+    impl FrameSource for Broken {
+        fn vertex_count(&self) -> usize {
+            self.0.vertex_count()
+        }
+        fn frame_count(&self) -> usize {
+            self.0.frame_count()
+        }
+        fn faces(&self) -> &[[u32; 3]] {
+            self.0.faces()
+        }
+        fn read(&self, frames: std::ops::Range<usize>) -> Result<std::borrow::Cow<'_, [[f32; 3]]>, dms_core::InputError> {
+            if frames.contains(&700) {
+                return Err(dms_core::InputError::new(dms_core::InputErrorKind::NoFrames).at_frame(700));
+            }
+            self.0.read(frames)
+        }
+    }
+    let e = encode_source(&Broken(Wander::new(30, 900, 1)), &EncoderConfig::default()).unwrap_err();
+    assert!(e.to_string().contains("frame 700"), "{e}");
+}
