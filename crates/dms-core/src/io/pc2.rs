@@ -61,15 +61,7 @@ impl Pc2Frames {
     /// As [`read_pc2`], except that non-finite coordinates are found when their frame is read.
     pub fn open(path: &Path, faces_obj: &Path) -> Result<Pc2Frames, InputError> {
         let mesh = read_obj_mesh(faces_obj)?;
-        let io_err = |e: io::Error| InputError::new(InputErrorKind::Io(e)).in_file(path);
-        let mut file = File::open(path).map_err(io_err)?;
-        let len = file.metadata().map_err(io_err)?.len();
-        if len < HEADER_LEN {
-            return Err(parse(format!("truncated: {len} bytes, but a PC2 header takes {HEADER_LEN}")).in_file(path));
-        }
-        let mut header = [0u8; HEADER_LEN as usize];
-        file.read_exact(&mut header).map_err(io_err)?;
-        let (points, samples) = check_header(&header, len).map_err(|e| e.in_file(path))?;
+        let (file, points, samples) = open_checked(path)?;
         if points != mesh.positions.len() {
             return Err(points_mismatch(points, faces_obj, mesh.positions.len()).in_file(path));
         }
@@ -123,8 +115,9 @@ fn points_mismatch(points: usize, faces_obj: &Path, vertices: usize) -> InputErr
     )))
 }
 
-/// The point count and all positions of a cache.
-fn read_points(path: &Path) -> Result<(usize, Vec<[f32; 3]>), InputError> {
+/// The cache opened, its header checked against its length, positioned at the first sample;
+/// with its point and sample counts.
+fn open_checked(path: &Path) -> Result<(File, usize, usize), InputError> {
     let io_err = |e: io::Error| InputError::new(InputErrorKind::Io(e)).in_file(path);
     let mut file = File::open(path).map_err(io_err)?;
     let len = file.metadata().map_err(io_err)?.len();
@@ -134,6 +127,13 @@ fn read_points(path: &Path) -> Result<(usize, Vec<[f32; 3]>), InputError> {
     let mut header = [0u8; HEADER_LEN as usize];
     file.read_exact(&mut header).map_err(io_err)?;
     let (points, samples) = check_header(&header, len).map_err(|e| e.in_file(path))?;
+    Ok((file, points, samples))
+}
+
+/// The point count and all positions of a cache.
+fn read_points(path: &Path) -> Result<(usize, Vec<[f32; 3]>), InputError> {
+    let io_err = |e: io::Error| InputError::new(InputErrorKind::Io(e)).in_file(path);
+    let (mut file, points, samples) = open_checked(path)?;
 
     // The header now agrees with the file's length, so this allocation is bounded by the input.
     let total = points * samples;
