@@ -1,7 +1,7 @@
 //! `dms decode`.
 
 use crate::output;
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use dms_core::{Limits, Want};
 use std::path::PathBuf;
 
@@ -18,14 +18,25 @@ pub struct Args {
     /// Decode only the first N bit-plane levels.
     #[arg(long)]
     pub planes: Option<u8>,
+    /// Decode only frames A..B (from 0; B excluded) or one frame A, reading only the base
+    /// layer and the chunks of the clusters that hold them.
+    #[arg(long, value_parser = crate::input::parse_frames, conflicts_with_all = ["bytes", "planes"])]
+    pub frames: Option<std::ops::Range<usize>>,
     #[arg(short, long)]
     pub quiet: bool,
 }
 
 pub fn run(a: Args) -> Result<()> {
     let progress = output::Progress::new(a.quiet);
-    let bytes = std::fs::read(&a.input).with_context(|| format!("reading {}", a.input.display()))?;
     let limits = Limits::default();
+    if let Some(frames) = a.frames.clone() {
+        let seq = decode_window(&a.input, frames.clone(), &limits).with_context(|| format!("decoding {}", a.input.display()))?;
+        progress.step(format!("decoded {} vertices x frames {}..{}", seq.vertex_count(), frames.start, frames.end));
+        write_sequence(&a.output, &seq)?;
+        progress.step(format!("wrote {}", a.output.display()));
+        return Ok(());
+    }
+    let bytes = std::fs::read(&a.input).with_context(|| format!("reading {}", a.input.display()))?;
     let seq = if let Some(b) = a.bytes {
         let cut = bytes.len().min(usize::try_from(b).unwrap_or(usize::MAX));
         dms_core::decode_prefix(&bytes[..cut], &limits)
@@ -64,4 +75,29 @@ fn decode_levels(bytes: &[u8], levels: u8, limits: &Limits) -> dms_core::Result<
         Some(s) => s,
         None => dms_core::decode(bytes, limits), // reports what is missing
     }
+}
+
+/// Frames `frames` of the file `path`: its preamble, base layer and the chunks of the clusters
+/// holding them, each read by seek (a window of a long file costs the window).
+fn decode_window(path: &std::path::Path, frames: std::ops::Range<usize>, limits: &Limits) -> Result<dms_core::Sequence> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut file = std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut d = dms_core::ProgressiveDecoder::new(*limits);
+    let mut read = |d: &mut dms_core::ProgressiveDecoder, r: std::ops::Range<u64>| -> Result<()> {
+        let mut buf = vec![0u8; usize::try_from(r.end - r.start)?];
+        file.seek(SeekFrom::Start(r.start))?;
+        file.read_exact(&mut buf).with_context(|| format!("reading bytes {}..{} of {}", r.start, r.end, path.display()))?;
+        d.feed(r.start, &buf)?;
+        Ok(())
+    };
+    while d.info().is_none() {
+        let Some(r) = d.next_wanted() else { bail!("no base layer") };
+        read(&mut d, r)?;
+    }
+    let count = d.info().map_or(0, |i| i.frames);
+    crate::input::check_frames(&frames, count)?;
+    for r in d.wanted(Want::Frames { start: frames.start, end: frames.end }) {
+        read(&mut d, r)?;
+    }
+    crate::input::window_sequence(&mut d, frames)
 }

@@ -55,6 +55,10 @@ pub struct Args {
     /// Stop at the file-order prefix whose recorded KG error (percent) is at most E.
     #[arg(long)]
     pub kg: Option<f64>,
+    /// Only frames A..B (from 0; B excluded) or one frame A: the base layer and the chunks of
+    /// the clusters that hold them; OUT gets those frames.
+    #[arg(long, value_parser = crate::input::parse_frames, conflicts_with = "original")]
+    pub frames: Option<Range<usize>>,
     /// Chunk order: plane (file order), time (cluster by cluster), band (lowest band first).
     #[arg(long, value_enum, default_value = "plane")]
     pub order: Order,
@@ -177,7 +181,10 @@ pub fn run(a: Args) -> Result<()> {
     if a.budget.is_some_and(|b| b < info.base_len) {
         progress.step(format!("the budget is below the base layer ({} bytes): the base layer only", info.base_len));
     }
-    let plan = plan(&info, a.order, selection(&a));
+    if let Some(f) = &a.frames {
+        crate::input::check_frames(f, info.frames)?;
+    }
+    let plan = plan(&info, a.order, selection(&a), a.frames.clone());
     let mut report = Report::new(a.report, &info, original.as_ref(), start);
     report.row(&mut s, "base layer");
     for step in &plan {
@@ -219,7 +226,10 @@ pub fn run(a: Args) -> Result<()> {
         },
     ));
     if let Some(out) = &a.output {
-        let seq = s.sequence()?;
+        let seq = match a.frames.clone() {
+            Some(f) => crate::input::window_sequence(&mut s.dec, f)?,
+            None => s.sequence()?,
+        };
         write_sequence(out, &seq)?;
         progress.step(format!("wrote {}", out.display()));
         if let Some(p) = &partial {
@@ -409,9 +419,13 @@ pub struct Step {
 /// Chunks to fetch, in `order`, grouped into steps: a level (plane), a cluster (time) or a
 /// (band group, level) pair (band). A budget takes chunks in that order while they fit; `--kg`
 /// takes the file-order prefix reaching the target (the index records KG in file order).
-pub fn plan(info: &FileInfo, order: Order, sel: Selection) -> Vec<Step> {
+/// `frames` keeps only the chunks of the clusters that hold those frames.
+pub fn plan(info: &FileInfo, order: Order, sel: Selection, frames: Option<Range<usize>>) -> Vec<Step> {
     let c = &info.chunks;
-    let mut idx: Vec<usize> = (0..c.len()).filter(|&i| c[i].len > 0).collect();
+    let holds = |i: usize| {
+        frames.as_ref().is_none_or(|f| info.cluster_frames.get(c[i].cluster as usize).is_some_and(|k| k.start < f.end && f.start < k.end))
+    };
+    let mut idx: Vec<usize> = (0..c.len()).filter(|&i| c[i].len > 0 && holds(i)).collect();
     match order {
         Order::Plane => {}
         Order::Time => idx.sort_by_key(|&i| c[i].cluster),
@@ -637,7 +651,7 @@ mod tests {
     fn orders_keep_levels_in_order_within_each_stream() {
         let info = info();
         for order in [Order::Plane, Order::Time, Order::Band] {
-            let plan = plan(&info, order, Selection::All);
+            let plan = plan(&info, order, Selection::All, None);
             let all: Vec<usize> = plan.iter().flat_map(|s| s.chunks.clone()).collect();
             assert_eq!(all.len(), info.chunks.len(), "{order:?}");
             let mut last: std::collections::HashMap<(u16, u8), u8> = Default::default();
@@ -649,7 +663,7 @@ mod tests {
                 last.insert((c.cluster, c.group), c.level);
             }
         }
-        let plane = plan(&info, Order::Plane, Selection::All);
+        let plane = plan(&info, Order::Plane, Selection::All, None);
         assert!(plane.windows(2).all(|w| w[0].chunks.last() < w[1].chunks.first()), "plane = file order");
     }
 
@@ -657,7 +671,7 @@ mod tests {
     fn budget_in_plane_order_is_the_file_prefix() {
         let info = info();
         let b = info.base_len + (info.file_len - info.base_len) / 3;
-        let got: Vec<usize> = plan(&info, Order::Plane, Selection::Budget(b)).iter().flat_map(|s| s.chunks.clone()).collect();
+        let got: Vec<usize> = plan(&info, Order::Plane, Selection::Budget(b), None).iter().flat_map(|s| s.chunks.clone()).collect();
         let want: Vec<usize> = (0..info.chunks.len()).filter(|&i| info.chunks[i].offset + info.chunks[i].len as u64 <= b).collect();
         assert_eq!(got, want);
         assert!(!want.is_empty() && want.len() < info.chunks.len());

@@ -34,3 +34,35 @@ pub fn open(input: &str, faces: Option<&PathBuf>) -> Result<Box<dyn FrameSource>
     }
     dms_core::io::open_input(input, faces.map(PathBuf::as_path)).with_context(|| format!("reading {input}"))
 }
+
+/// `--frames A..B` (frames A to B - 1, from 0) or `--frames A` (one frame).
+pub fn parse_frames(s: &str) -> Result<std::ops::Range<usize>, String> {
+    let num = |t: &str| t.trim().parse::<usize>().map_err(|_| format!("{s:?}: expected A..B or A (frame numbers from 0)"));
+    let r = match s.split_once("..") {
+        Some((a, b)) => num(a)?..num(b)?,
+        None => {
+            let a = num(s)?;
+            a..a + 1
+        }
+    };
+    if r.start >= r.end {
+        return Err(format!("{s:?}: empty range (B must be above A)"));
+    }
+    Ok(r)
+}
+
+/// An error unless `frames` lies in a sequence of `count` frames.
+pub fn check_frames(frames: &std::ops::Range<usize>, count: usize) -> Result<()> {
+    if frames.end > count {
+        bail!("--frames {}..{}: the sequence has {count} frames (0..{count})", frames.start, frames.end);
+    }
+    Ok(())
+}
+
+/// The window `frames` of a decoder as a sequence (with the decoded connectivity).
+pub fn window_sequence(d: &mut dms_core::ProgressiveDecoder, frames: std::ops::Range<usize>) -> Result<Sequence> {
+    let n = d.info().map(|i| i.vertices).context("no base layer")?;
+    let faces = d.faces().context("no base layer")?.to_vec();
+    let positions = d.window(frames).context("no base layer")??;
+    Ok(Sequence::new(n, faces, positions)?)
+}

@@ -34,6 +34,8 @@ pub struct FileInfo {
     pub frames: usize,
     pub triangles: usize,
     pub clusters: usize,
+    /// The frames of every cluster, in order (they cover `0..frames`).
+    pub cluster_frames: Vec<Range<usize>>,
     pub levels: u8,
     pub base_len: u64,
     pub file_len: u64,
@@ -62,6 +64,9 @@ pub enum Want {
     Kg(f64),
     /// The first `n` bit-plane levels of every cluster.
     Levels(u8),
+    /// Every chunk of the clusters that hold frames `start..end` (seeking: with the base
+    /// layer, everything [`ProgressiveDecoder::window`] needs for those frames).
+    Frames { start: usize, end: usize },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -78,6 +83,7 @@ struct Ready {
     info: FileInfo,
     model: Model,
     slots: Vec<Slot>,
+    /// Every frame's reconstruction, allocated by the first [`ProgressiveDecoder::frames`].
     positions: Vec<[f32; 3]>,
 }
 
@@ -147,9 +153,8 @@ impl ProgressiveDecoder {
             let model = Model::new(&base, &self.limits)?;
             self.bytes.remove(0..pre.base_len);
             let info = file_info(&pre, &base);
-            let n = info.vertices * info.frames;
             let slots = vec![Slot::Missing; info.chunks.len()];
-            let mut ready = Ready { info, model, slots, positions: vec![[0.0; 3]; n] };
+            let mut ready = Ready { info, model, slots, positions: Vec::new() };
             for cl in &mut ready.model.clusters {
                 cl.dirty = true;
             }
@@ -218,6 +223,11 @@ impl ProgressiveDecoder {
                 Want::All => true,
                 Want::Bytes(b) => end <= b,
                 Want::Levels(l) => rec.level < l,
+                Want::Frames { start, end } => r
+                    .info
+                    .cluster_frames
+                    .get(rec.cluster as usize)
+                    .is_some_and(|c| c.start < end && start < c.end),
                 Want::Kg(t) => {
                     let t_ok = !reached;
                     reached |= (rec.kg_after as f64) <= t;
@@ -272,6 +282,12 @@ impl ProgressiveDecoder {
     pub fn frames(&mut self) -> Option<&[[f32; 3]]> {
         let State::Ready(r) = &mut self.state else { return None };
         let n = r.info.vertices;
+        if r.positions.is_empty() {
+            r.positions = vec![[0.0; 3]; n * r.info.frames];
+            for cl in &mut r.model.clusters {
+                cl.dirty = true;
+            }
+        }
         for k in 0..r.model.clusters.len() {
             let Some(cl) = r.model.clusters.get(k) else { continue };
             if !cl.dirty {
@@ -286,6 +302,60 @@ impl ProgressiveDecoder {
             }
         }
         Some(&r.positions)
+    }
+
+    /// The current reconstruction of frames `frames` only (frame-major, `frames.len() * N`
+    /// positions): only the clusters that hold them are synthesized, so seeking in a long file
+    /// costs the window, not the file. Clusters without coefficients yet show their mean
+    /// trajectory.
+    ///
+    /// # Errors
+    /// `None` before the base layer; [`Error::Format`] for frames outside the sequence.
+    ///
+    /// ```
+    /// use dms_core::{encode, synth, EncoderConfig, Limits, ProgressiveDecoder, Want};
+    /// let seq = synth::Wander::new(100, 300, 1).sequence();
+    /// let file = encode(&seq, &EncoderConfig { max_cluster_len: 100, ..Default::default() }).unwrap();
+    /// let mut d = ProgressiveDecoder::new(Limits::default());
+    /// d.feed(0, &file[..32]).unwrap();
+    /// let base = d.next_wanted().unwrap();
+    /// d.feed(base.start, &file[base.start as usize..base.end as usize]).unwrap();
+    /// for r in d.wanted(Want::Frames { start: 150, end: 160 }) {
+    ///     d.feed(r.start, &file[r.start as usize..r.end as usize]).unwrap();
+    /// }
+    /// let window = d.window(150..160).unwrap().unwrap();
+    /// assert_eq!(window.len(), 10 * seq.vertex_count());
+    /// ```
+    pub fn window(&mut self, frames: Range<usize>) -> Option<Result<Vec<[f32; 3]>, Error>> {
+        let State::Ready(r) = &mut self.state else { return None };
+        let n = r.info.vertices;
+        if frames.start > frames.end || frames.end > r.info.frames {
+            let msg = format!("frames {}..{} of a {}-frame sequence", frames.start, frames.end, r.info.frames);
+            return Some(Err(FormatError::invalid(0, msg).into()));
+        }
+        let mut out = vec![[0.0f32; 3]; frames.len() * n];
+        let mut scratch = Vec::new();
+        for (k, c) in r.info.cluster_frames.iter().enumerate() {
+            let (lo, hi) = (c.start.max(frames.start), c.end.min(frames.end));
+            if lo >= hi {
+                continue;
+            }
+            let src: &[[f32; 3]] = if !r.positions.is_empty() && r.model.clusters.get(k).is_some_and(|cl| !cl.dirty) {
+                &r.positions
+            } else {
+                scratch.resize(c.len() * n, [0.0; 3]);
+                r.model.reconstruct_cluster(k, &mut scratch);
+                // Frames of `scratch` start at the cluster's first frame.
+                if let (Some(to), Some(from)) = (out.get_mut((lo - frames.start) * n..(hi - frames.start) * n), scratch.get((lo - c.start) * n..(hi - c.start) * n)) {
+                    to.copy_from_slice(from);
+                }
+                continue;
+            };
+            if let (Some(to), Some(from)) = (out.get_mut((lo - frames.start) * n..(hi - frames.start) * n), src.get(lo * n..hi * n)) {
+                to.copy_from_slice(from);
+            }
+        }
+        Some(Ok(out))
     }
 
     /// The decoded connectivity (T triangles), once the base layer is in.
@@ -368,6 +438,7 @@ fn file_info(pre: &Preamble, base: &BaseLayer) -> FileInfo {
         frames: h.frames as usize,
         triangles: h.triangles as usize,
         clusters: base.clusters.len(),
+        cluster_frames: base.clusters.iter().map(|c| c.start as usize..(c.start as usize + c.len as usize)).collect(),
         levels: h.levels,
         base_len: pre.base_len,
         file_len: pre.file_len,

@@ -101,3 +101,44 @@ fn a_bad_frame_read_late_is_named() {
     let e = encode_source(&Broken(Wander::new(30, 900, 1)), &EncoderConfig::default()).unwrap_err();
     assert!(e.to_string().contains("frame 700"), "{e}");
 }
+
+/// Feeds the base layer and then the ranges `want` asks for; returns the bytes transferred.
+fn fetch(file: &[u8], d: &mut dms_core::ProgressiveDecoder, want: dms_core::Want) -> u64 {
+    let mut moved = 0;
+    while d.info().is_none() {
+        let r = d.next_wanted().unwrap();
+        d.feed(r.start, &file[r.start as usize..r.end as usize]).unwrap();
+        moved += r.end - r.start;
+    }
+    for r in d.wanted(want) {
+        d.feed(r.start, &file[r.start as usize..r.end as usize]).unwrap();
+        moved += r.end - r.start;
+    }
+    moved
+}
+
+#[test]
+fn a_window_fetches_only_its_clusters_and_decodes_as_the_whole_file() {
+    let src = Wander::new(40, 3000, 4);
+    let cfg = EncoderConfig { max_cluster_len: 100, ..Default::default() };
+    let file = encode_source(&src, &cfg).unwrap();
+    let full = decode(&file, &Limits::default()).unwrap();
+    let n = src.vertex_count();
+    let (pre, base) = container::parse_head(&file, &Limits::default()).unwrap();
+    let chunk_bytes = pre.file_len - pre.base_len;
+    for window in [1450..1550, 0..1, 2999..3000, 1500..1600] {
+        let mut d = dms_core::ProgressiveDecoder::new(Limits::default());
+        let moved = fetch(&file, &mut d, dms_core::Want::Frames { start: window.start, end: window.end });
+        // Only the clusters holding the window: their chunk bytes plus the base layer.
+        let touched: Vec<_> = base.clusters.iter().enumerate().filter(|(_, c)| (c.start as usize) < window.end && window.start < (c.start + c.len) as usize).collect();
+        let theirs: u64 = base.chunks.iter().filter(|r| touched.iter().any(|(k, _)| *k == r.cluster as usize)).map(|r| r.len as u64).sum();
+        assert_eq!(moved, pre.base_len + theirs, "{window:?}");
+        let frames: usize = touched.iter().map(|(_, c)| c.len as usize).sum();
+        assert!(theirs <= chunk_bytes * 2 * frames as u64 / 3000, "{window:?}: {theirs} bytes for {frames} frames");
+        let got = d.window(window.clone()).unwrap().unwrap();
+        assert_eq!(&got[..], &full.positions()[window.start * n..window.end * n], "{window:?}");
+    }
+    let mut d = dms_core::ProgressiveDecoder::new(Limits::default());
+    fetch(&file, &mut d, dms_core::Want::Frames { start: 0, end: 1 });
+    assert!(d.window(2990..3001).unwrap().is_err());
+}

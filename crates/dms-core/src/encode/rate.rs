@@ -339,16 +339,26 @@ pub(super) fn search_levels(ctx: &Context, k: usize) -> Result<Candidate, Error>
     candidate(ctx, k, Some(level), &factors, Index::Full)
 }
 
+/// Up to this many clusters, [`search_components`] tries each cluster's threshold on its own
+/// (2 candidates per cluster, each a whole file: O(K^2) work); above it, all clusters' at once.
+const COMPONENTS_PER_CLUSTER: usize = 8;
+
 /// p per cluster by measured result: at the chosen level, each cluster in turn tries keeping
 /// components down to half and to twice the default threshold, keeping what improves the
-/// file. Returns the threshold factors (relative to the default) per cluster.
+/// file; with more than [`COMPONENTS_PER_CLUSTER`] clusters, every cluster together. Returns
+/// the threshold factors (relative to the default) per cluster.
 fn search_components(ctx: &Context, k: usize, level: u8, mut best: Option<Candidate>) -> Result<Vec<f64>, Error> {
     let clusters = ctx.ranges(k).len();
     let mut factors = vec![1.0; clusters];
-    for i in 0..clusters {
+    let each = clusters <= COMPONENTS_PER_CLUSTER;
+    for i in 0..if each { clusters } else { 1 } {
         for f in [0.5, 2.0] {
             let mut trial = factors.clone();
-            trial[i] = f;
+            if each {
+                trial[i] = f;
+            } else {
+                trial.fill(f);
+            }
             let c = match candidate(ctx, k, Some(level), &trial, Index::Last) {
                 Ok(c) => c,
                 Err(Error::Config(_)) => continue,
