@@ -46,12 +46,15 @@ run() {
     bytes=$(stat -c %s "$out/last.dms")
     bpfv=$(echo "$info" | sed -n 's/.*= \([0-9.]*\) bpfv.*/\1/p' | head -1)
     kg=$(echo "$info" | sed -n 's/.*KG error *\([0-9.]*\) %.*/\1/p' | head -1)
-    printf '| %s | %s | %.1f | %.2f | %s | %s | %s | %s |\n' "$label" "$frames" "$wall" \
-        "$(echo "$wall * 1000 / $frames" | bc -l)" "$rss" "$bytes" "$bpfv" "$kg"
+    # The embedded stream's rate where its recorded KG first reaches 0.3 % and 0.1 %.
+    local prefix
+    prefix=$(python3 scripts/prefix_rate.py "$out/last.dms" 0.3 0.1 | sed 's/0\.[13]://g; s/ / \/ /')
+    printf '| %s | %s | %.1f | %.2f | %s | %s | %s | %s | %s |\n' "$label" "$frames" "$wall" \
+        "$(echo "$wall * 1000 / $frames" | bc -l)" "$rss" "$bytes" "$bpfv" "$kg" "$prefix"
 }
 
-echo "| input | frames | wall s | ms/frame | peak RSS MB | bytes | bpfv | KG % |"
-echo "|---|---|---|---|---|---|---|---|"
+echo "| input | frames | wall s | ms/frame | peak RSS MB | bytes | bpfv | KG % | prefix bpfv at KG 0.3 / 0.1 % |"
+echo "|---|---|---|---|---|---|---|---|---|"
 for i in "${inputs[@]}"; do
     run "$i" "$i" -q
     if [ -n "${SCALE_RD:-}" ]; then
