@@ -100,6 +100,13 @@ pub fn progressive(data: &[u8]) {
     assert!(d.is_complete(), "the whole file was fed but chunks are missing");
     let got = d.frames().map(<[[f32; 3]]>::to_vec);
     assert!(got.as_ref() == Some(expected), "range-fed decode differs from the sequential one");
+    // A window of the complete file is the same frames of the whole decode.
+    let (Some(info), Some(&a)) = (d.info(), ops.first()) else { return };
+    let (f, n) = (info.frames, info.vertices);
+    let start = a as usize % f;
+    let end = (start + 1 + ops.get(1).map_or(0, |&b| b as usize % 8)).min(f);
+    let window = d.window(start..end).and_then(Result::ok);
+    assert!(window.as_deref() == expected.get(start * n..end * n), "a window differs from the whole decode");
 }
 
 /// The connectivity decoder on raw bytes, vertex and triangle counts from the first four.
@@ -254,6 +261,8 @@ fn seeds() -> &'static [Vec<u8>] {
             EncoderConfig { transform: Transform::None, coder: Coder::Range, ..Default::default() },
             EncoderConfig { transform: Transform::None, coder: Coder::Speck, ..Default::default() },
             EncoderConfig { transform: Transform::Sgwt(Default::default()), ..Default::default() },
+            // Clusters bounded in length (three of at most 8 frames).
+            EncoderConfig { max_cluster_len: 8, min_cluster_len: 4, ..Default::default() },
         ];
         configs.iter().filter_map(|cfg| crate::encode::encode(&seq, cfg).ok()).collect()
     })
