@@ -24,13 +24,26 @@ pub type Rotation = [[f64; 3]; 3];
 pub fn rotation(frames: &[[f32; 3]], n: usize) -> Rotation {
     let m = frames.len() / n.max(1);
     let mut mean_shape = vec![[0.0f64; 3]; n];
-    for f in 0..m {
-        for (i, p) in frames[f * n..(f + 1) * n].iter().enumerate() {
+    add_frames(&mut mean_shape, frames);
+    rotation_of_sum(mean_shape, m)
+}
+
+/// Adds every frame of `frames` (frame-major) to `sum` (N positions): the mean shape's sum,
+/// frame by frame, so that it can be taken over a cluster read in blocks of frames.
+pub fn add_frames(sum: &mut [[f64; 3]], frames: &[[f32; 3]]) {
+    let n = sum.len().max(1);
+    for frame in frames.chunks_exact(n) {
+        for (s, p) in sum.iter_mut().zip(frame) {
             for a in 0..3 {
-                mean_shape[i][a] += p[a] as f64;
+                s[a] += p[a] as f64;
             }
         }
     }
+}
+
+/// U_k from the sum of `m` frames ([`add_frames`]).
+pub fn rotation_of_sum(mut mean_shape: Vec<[f64; 3]>, m: usize) -> Rotation {
+    let n = mean_shape.len();
     let mut centre = [0.0f64; 3];
     for p in &mut mean_shape {
         for a in 0..3 {
@@ -80,6 +93,60 @@ pub fn trajectories(frames: &[[f32; 3]], n: usize, u: &Rotation) -> [DMatrix<f64
     t
 }
 
+/// Writes frames `frames` (frame-major), the cluster's frames `first..`, into trajectory
+/// matrices laid out as [`groups`] lays them out (joint: one 3m x N matrix, axis a in rows
+/// a m .. (a + 1) m; per axis: three m x N), rotated by `u` (the same values as
+/// [`trajectories`]). `out` has the cluster's m rows per axis.
+pub fn trajectories_into(out: &mut [DMatrix<f64>; 3], frames: &[[f32; 3]], first: usize, u: &Rotation, joint: bool) {
+    let n = out[0].ncols();
+    let m = if joint { out[0].nrows() / 3 } else { out[0].nrows() };
+    for (k, frame) in frames.chunks_exact(n.max(1)).enumerate() {
+        let f = first + k;
+        for (i, p) in frame.iter().enumerate() {
+            let v = [p[0] as f64, p[1] as f64, p[2] as f64];
+            for a in 0..3 {
+                let x = u[a][0] * v[0] + u[a][1] * v[1] + u[a][2] * v[2];
+                if joint {
+                    out[0][(a * m + f, i)] = x;
+                } else {
+                    out[a][(f, i)] = x;
+                }
+            }
+        }
+    }
+}
+
+/// Empty trajectory matrices for [`trajectories_into`]: m frames of n vertices.
+pub fn grouped_zeros(m: usize, n: usize, joint: bool) -> [DMatrix<f64>; 3] {
+    let rows = group_rows(m, joint);
+    std::array::from_fn(|g| DMatrix::zeros(rows[g], n))
+}
+
+/// The mean trajectory of each axis from trajectories laid out as [`groups`] lays them out
+/// (the same values as [`mean_trajectory`] of each axis).
+pub fn grouped_means(traj: &[DMatrix<f64>; 3], joint: bool) -> [Vec<f64>; 3] {
+    let n = traj[0].ncols();
+    if !joint {
+        return traj.each_ref().map(mean_trajectory);
+    }
+    let m = traj[0].nrows() / 3;
+    std::array::from_fn(|a| (0..m).map(|f| traj[0].row(a * m + f).sum() / n.max(1) as f64).collect())
+}
+
+/// Subtracts each axis's mean trajectory from trajectories laid out as [`groups`] lays them
+/// out, in place (the same values as [`centred_groups`]).
+pub fn centre_in_place(traj: &mut [DMatrix<f64>; 3], means: &[Vec<f64>; 3], joint: bool) {
+    for (g, t) in traj.iter_mut().enumerate() {
+        let rows = t.nrows();
+        for mut col in t.column_iter_mut() {
+            for (r, x) in col.iter_mut().enumerate() {
+                let (a, f) = if joint { (r / (rows / 3).max(1), r % (rows / 3).max(1)) } else { (g, r) };
+                *x -= means[a][f];
+            }
+        }
+    }
+}
+
 /// Subtracts the mean trajectory t_a (the mean over vertices of every frame, length m).
 pub fn mean_centre(t: &DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
     let mean = mean_trajectory(t);
@@ -118,24 +185,6 @@ pub fn groups(centred: [DMatrix<f64>; 3], joint: bool) -> [DMatrix<f64>; 3] {
     let mut stacked = DMatrix::zeros(3 * m, n);
     for (a, t) in centred.iter().enumerate() {
         stacked.rows_mut(a * m, m).copy_from(t);
-    }
-    [stacked, DMatrix::zeros(0, n), DMatrix::zeros(0, n)]
-}
-
-/// [`groups`] of the three axes' trajectories, each minus its mean trajectory, made in place
-/// of the result (no per-axis copies): the same values as `groups(subtract_mean(..), joint)`.
-pub fn centred_groups(traj: &[DMatrix<f64>; 3], means: &[Vec<f64>; 3], joint: bool) -> [DMatrix<f64>; 3] {
-    if !joint {
-        return std::array::from_fn(|a| subtract_mean(&traj[a], &means[a]));
-    }
-    let (m, n) = traj[0].shape();
-    let mut stacked = DMatrix::zeros(3 * m, n);
-    for (v, out) in stacked.as_mut_slice().chunks_exact_mut((3 * m).max(1)).enumerate().take(n) {
-        for a in 0..3 {
-            for ((o, &x), mu) in out[a * m..(a + 1) * m].iter_mut().zip(traj[a].column(v).iter()).zip(&means[a]) {
-                *o = x - mu;
-            }
-        }
     }
     [stacked, DMatrix::zeros(0, n), DMatrix::zeros(0, n)]
 }

@@ -18,8 +18,9 @@ use std::sync::Arc;
 pub(super) struct Motion {
     pub range: Range<usize>,
     pub rotation: pca::Rotation,
-    /// Rotated trajectories, per axis (m x N).
-    pub traj: [DMatrix<f64>; 3],
+    /// Rotated trajectories minus their exact mean trajectories, laid out as `pca::groups`
+    /// lays them out (joint: one 3m x N matrix).
+    pub centred: [DMatrix<f64>; 3],
     /// Exact mean trajectories, per axis.
     pub means: [Vec<f64>; 3],
 }
@@ -48,8 +49,10 @@ pub(super) struct Analyses {
     /// Largest |transform coefficient x band weight|, estimated with the unquantized bases of
     /// the components that can reach the top plane.
     pub max_weighted: f64,
-    kept: Vec<Option<Arc<Analysis>>>,
+    kept: Vec<std::sync::Mutex<Option<Arc<Analysis>>>>,
     keep: bool,
+    /// The encode builds once: [`Analyses::get`] hands each kept analysis over.
+    once: bool,
 }
 
 impl Analyses {
@@ -74,18 +77,25 @@ impl Analyses {
         self.keep
     }
 
+    /// The kept analysis of cluster `i`, if any; handed over (no longer kept) in an encode
+    /// that builds once, so that its build can reuse its matrices.
+    fn kept(&self, i: usize, hand_over: bool) -> Option<Arc<Analysis>> {
+        let mut slot = self.kept.get(i)?.lock().unwrap_or_else(|e| e.into_inner());
+        if hand_over && self.once { slot.take() } else { slot.clone() }
+    }
+
     /// Cluster `i`'s analysis: the kept one, or analysed again from its frames.
     pub fn get(&self, ctx: &Context, i: usize) -> Result<Arc<Analysis>, Error> {
-        if let Some(a) = self.kept.get(i).and_then(Option::as_ref) {
-            return Ok(a.clone());
+        if let Some(a) = self.kept(i, true) {
+            return Ok(a);
         }
         Ok(Arc::new(analyse_cluster(ctx, motion(ctx, self.ranges[i].clone())?).0))
     }
 
     /// Cluster `i`'s motion: the kept analysis's, or read again (cheap: no PCA).
     pub fn motion(&self, ctx: &Context, i: usize) -> Result<MotionRef, Error> {
-        if let Some(a) = self.kept.get(i).and_then(Option::as_ref) {
-            return Ok(MotionRef::Kept(a.clone()));
+        if let Some(a) = self.kept(i, false) {
+            return Ok(MotionRef::Kept(a));
         }
         Ok(MotionRef::Read(motion(ctx, self.ranges[i].clone())?))
     }
@@ -126,29 +136,55 @@ pub(super) fn analyse(ctx: &Context, k: usize) -> Result<Arc<Analyses>, Error> {
     for (a, c, w) in results {
         max_coef = max_coef.max(c);
         max_weighted = max_weighted.max(w);
-        kept.push(a);
+        kept.push(std::sync::Mutex::new(a));
     }
-    let a = Arc::new(Analyses { k, ranges, max_coef, max_weighted, kept, keep });
+    let a = Arc::new(Analyses { k, ranges, max_coef, max_weighted, kept, keep, once: !ctx.searches });
     *ctx.analysed.lock().unwrap_or_else(|e| e.into_inner()) = Some(a.clone());
     Ok(a)
 }
 
-/// Reads a cluster's frames and puts them in its own frame (eq. 10) as trajectories (eq. 9).
+/// Frames read from the source at once while a cluster's motion is made (a cluster that fits
+/// is read once; a longer one twice, for its mean shape and then its trajectories).
+const READ_BYTES: usize = 64 << 20;
+
+/// Reads a cluster's frames and puts them in its own frame (eq. 10) as trajectories (eq. 9),
+/// centred on their mean trajectories. Only the trajectories and one block of frames are in
+/// memory at a time.
 fn motion(ctx: &Context, range: Range<usize>) -> Result<Motion, Error> {
     let n = ctx.src.vertex_count();
-    let frames = ctx.src.read(range.clone())?;
+    let m = range.len();
+    let block = (READ_BYTES / (12 * n.max(1))).max(1);
+    let blocks = || (range.start..range.end).step_by(block).map(move |s| s..(s + block).min(range.end));
+    let mut sum = vec![[0.0f64; 3]; n];
+    let mut whole = None;
+    for r in blocks() {
+        let frames = ctx.src.read(r)?;
+        pca::add_frames(&mut sum, &frames);
+        if m <= block {
+            whole = Some(frames);
+        }
+    }
     // The decoder gets U_k as f32: rotate with exactly that.
-    let rotation = pca::rotation(&frames, n).map(|row| row.map(|x| x as f32 as f64));
-    let traj = pca::trajectories(&frames, n, &rotation);
-    drop(frames);
-    let means = traj.each_ref().map(pca::mean_trajectory);
-    Ok(Motion { range, rotation, traj, means })
+    let rotation = pca::rotation_of_sum(sum, m).map(|row| row.map(|x| x as f32 as f64));
+    let mut centred = pca::grouped_zeros(m, n, ctx.joint);
+    match whole {
+        Some(frames) => pca::trajectories_into(&mut centred, &frames, 0, &rotation, ctx.joint),
+        None => {
+            for r in blocks() {
+                let frames = ctx.src.read(r.clone())?;
+                pca::trajectories_into(&mut centred, &frames, r.start - range.start, &rotation, ctx.joint);
+            }
+        }
+    }
+    let means = pca::grouped_means(&centred, ctx.joint);
+    pca::centre_in_place(&mut centred, &means, ctx.joint);
+    Ok(Motion { range, rotation, centred, means })
 }
 
 /// The PCA of one cluster, its largest coefficient and its largest weighted coefficient.
 fn analyse_cluster(ctx: &Context, motion: Motion) -> (Analysis, f64, f64) {
     let n = ctx.src.vertex_count();
-    let groups = pca::centred_groups(&motion.traj, &motion.means, ctx.joint);
+    let groups = &motion.centred;
     let mut max_coef = 0.0f64;
     let mut bases: [DMatrix<f64>; 3] = Default::default();
     let mut rms: [Vec<f64>; 3] = Default::default();
@@ -163,7 +199,7 @@ fn analyse_cluster(ctx: &Context, motion: Motion) -> (Analysis, f64, f64) {
         let p = rms[g].iter().take(32.min(bases[g].ncols())).take_while(|&&r| r > 0.0 && r >= rms[g][0] / 64.0).count();
         bases[g].columns(0, p).clone_owned()
     });
-    let (x, c) = signals(top.each_ref(), &groups, n);
+    let (x, c) = signals(top.each_ref(), groups, n);
     let mut max_weighted = 0.0f64;
     if c > 0 {
         for (b, band) in ctx.spatial.forward(&x, c).iter().enumerate() {

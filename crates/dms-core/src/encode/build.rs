@@ -2,7 +2,7 @@
 //! quantized mean and basis, spatial transform, quantization, CSPECK (or the plain range
 //! coder), and the basis columns put into the units of band group 0 (format.md, section 3).
 
-use super::analysis::{signals, Analyses, Analysis};
+use super::analysis::{signals, Analyses, Analysis, Motion};
 use super::Context;
 use crate::config::{Coder, Components};
 use crate::container::ClusterRecord;
@@ -47,10 +47,13 @@ pub(super) struct Truth {
 }
 
 impl Truth {
-    /// The truth of a cluster's motion against the means the decoder gets at `step`.
-    pub fn new(ctx: &Context, motion: &super::analysis::Motion, step: f64) -> (Truth, Vec<u8>) {
+    /// The truth of a cluster's motion against the means the decoder gets at `step` (its
+    /// side info, returned too): the exactly centred trajectories moved by the difference of
+    /// the two means, in place.
+    pub fn new(ctx: &Context, mut centred: [DMatrix<f64>; 3], motion: &Motion, step: f64) -> (Truth, Vec<u8>) {
         let (blob, _, dq_means) = side::encode_frame(&motion.rotation, &motion.means, step);
-        let centred = pca::centred_groups(&motion.traj, &dq_means, ctx.joint);
+        let shift: [Vec<f64>; 3] = std::array::from_fn(|a| motion.means[a].iter().zip(&dq_means[a]).map(|(mu, dq)| dq - mu).collect());
+        pca::centre_in_place(&mut centred, &shift, ctx.joint);
         (Truth { norm2: std::array::from_fn(|a| centred[a].norm_squared()), centred }, blob)
     }
 }
@@ -76,12 +79,18 @@ pub(super) fn cluster(ctx: &Context, an: Arc<Analysis>, design: &Design, factor:
     let p: [usize; 3] = std::array::from_fn(|g| choose_p(&an.rms[g], cfg.components, threshold, an.bases[g].nrows().min(n)));
     let bases: [DMatrix<f64>; 3] = std::array::from_fn(|g| an.bases[g].columns(0, p[g]).clone_owned());
     let rms: [Vec<f64>; 3] = std::array::from_fn(|g| an.rms[g][..p[g]].to_vec());
-    let (truth, side) = Truth::new(ctx, &an.motion, step);
-    // An analysis nobody else holds gives its trajectories back now (the truth has them).
-    let an = Arc::try_unwrap(an).map_or_else(|shared| shared, |mut own| {
-        own.motion.traj = Default::default();
-        Arc::new(own)
-    });
+    // An analysis nobody else holds gives its trajectories to the truth (no copy).
+    let (an, (truth, side)) = match Arc::try_unwrap(an) {
+        Ok(mut own) => {
+            let centred = std::mem::take(&mut own.motion.centred);
+            let t = Truth::new(ctx, centred, &own.motion, step);
+            (Arc::new(own), t)
+        }
+        Err(shared) => {
+            let t = Truth::new(ctx, shared.motion.centred.clone(), &shared.motion, step);
+            (shared, t)
+        }
+    };
     let qb: [side::QuantBasis; 3] = std::array::from_fn(|a| side::quantize_basis(&bases[a], &rms[a], design.side_step));
 
     // Coefficients against the decoder's (quantized) mean and basis.

@@ -311,8 +311,11 @@ impl Built {
         if let Some(t) = self.truth.get(k).and_then(Option::as_ref) {
             return Ok(f(t));
         }
-        let motion = self.analysed.motion(ctx, k)?;
-        let (truth, _) = Truth::new(ctx, &motion, self.base.header.step);
+        let (centred, motion) = match self.analysed.motion(ctx, k)? {
+            analysis::MotionRef::Kept(a) => (a.motion.centred.clone(), analysis::MotionRef::Kept(a)),
+            analysis::MotionRef::Read(mut m) => (std::mem::take(&mut m.centred), analysis::MotionRef::Read(m)),
+        };
+        let (truth, _) = Truth::new(ctx, centred, &motion, self.base.header.step);
         drop(motion);
         Ok(f(&truth))
     }
