@@ -25,6 +25,8 @@ use std::path::{Path, PathBuf};
 use std::pin::Pin;
 use std::sync::Arc;
 
+#[path = "store/beneath.rs"]
+mod beneath;
 #[cfg(feature = "object-store")]
 #[path = "store/object.rs"]
 mod object;
@@ -88,11 +90,14 @@ pub fn valid_id(id: &str) -> bool {
         && id.bytes().all(|b| b.is_ascii_alphanumeric() || matches!(b, b'.' | b'_' | b'-'))
 }
 
-/// `.dms` files in one directory (not recursive). The root is canonicalized at start; a request
-/// opens `ROOT/ID.dms` without following a symlink, and if it is one, follows it only when its
-/// target resolves inside the root.
+/// `.dms` files in one directory (not recursive). The root is canonicalized and opened at start;
+/// a request opens `ID.dms` beneath that descriptor (`openat2` with `RESOLVE_BENEATH`), so a
+/// symlink is followed only while it resolves inside the root, with no window between check and
+/// open.
 pub struct DirStore {
     root: PathBuf,
+    /// The root directory, opened once: every open resolves beneath it.
+    root_fd: std::fs::File,
     handles: Arc<Handles>,
 }
 
@@ -171,7 +176,8 @@ impl DirStore {
             let Some(h) = weak.upgrade() else { return };
             h.sweep(&sweep_root);
         })?;
-        Ok(DirStore { root, handles })
+        let root_fd = std::fs::File::open(&root)?;
+        Ok(DirStore { root, root_fd, handles })
     }
 
     pub fn root(&self) -> &Path {
@@ -183,62 +189,22 @@ impl DirStore {
         self.handles.len()
     }
 
-    /// Opens `ROOT/NAME` read-only, the last component not followed if a symlink, without
-    /// blocking on a FIFO, as a regular file.
+    /// Opens `ROOT/NAME` read-only, without blocking on a FIFO, as a regular file, resolving
+    /// it beneath the root descriptor so that nothing swapped in meanwhile leads outside (see
+    /// `store/beneath.rs`).
     fn open_file(&self, name: &str) -> Result<(std::fs::File, std::fs::Metadata), ServeError> {
-        let path = self.root.join(name);
-        let file = match open_no_follow(&path) {
-            Ok(f) => f,
-            Err(e) if is_symlink_error(&e) => {
-                // A symlink: allowed only if it resolves inside the root.
-                let real = std::fs::canonicalize(&path).map_err(|_| ServeError::NotFound(name.into()))?;
-                if !real.starts_with(&self.root) {
-                    tracing::warn!(path = %path.display(), target = %real.display(), "symlink leads outside the root");
-                    return Err(ServeError::NotFound(name.into()));
-                }
-                open_no_follow(&real).map_err(|e| not_found_or(e, name))?
-            }
-            Err(e) => return Err(not_found_or(e, name)),
-        };
+        let file = beneath::open(&self.root_fd, &self.root, name).map_err(|e| match e.kind() {
+            io::ErrorKind::NotFound | io::ErrorKind::PermissionDenied => ServeError::NotFound(name.into()),
+            // ELOOP (too many links), ENOTDIR (a file used as a directory): nothing to serve.
+            _ if matches!(e.raw_os_error(), Some(libc::ELOOP | libc::ENOTDIR)) => ServeError::NotFound(name.into()),
+            _ => ServeError::Io(e),
+        })?;
         let meta = file.metadata()?;
         if !meta.is_file() {
             return Err(ServeError::NotFound(name.into()));
         }
         Ok((file, meta))
     }
-}
-
-fn not_found_or(e: io::Error, name: &str) -> ServeError {
-    match e.kind() {
-        io::ErrorKind::NotFound | io::ErrorKind::PermissionDenied => ServeError::NotFound(name.into()),
-        _ if is_symlink_error(&e) => ServeError::NotFound(name.into()),
-        _ => ServeError::Io(e),
-    }
-}
-
-#[cfg(unix)]
-fn open_no_follow(path: &Path) -> io::Result<std::fs::File> {
-    use std::os::unix::fs::OpenOptionsExt;
-    std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK).open(path)
-}
-
-#[cfg(not(unix))]
-fn open_no_follow(path: &Path) -> io::Result<std::fs::File> {
-    // No O_NOFOLLOW: treat every path as a possible symlink.
-    if std::fs::symlink_metadata(path)?.file_type().is_symlink() {
-        return Err(io::Error::new(io::ErrorKind::Other, "symlink"));
-    }
-    std::fs::File::open(path)
-}
-
-#[cfg(unix)]
-fn is_symlink_error(e: &io::Error) -> bool {
-    e.raw_os_error() == Some(libc::ELOOP)
-}
-
-#[cfg(not(unix))]
-fn is_symlink_error(e: &io::Error) -> bool {
-    e.kind() == io::ErrorKind::Other && e.to_string() == "symlink"
 }
 
 #[cfg(unix)]
