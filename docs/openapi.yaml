@@ -100,9 +100,9 @@ paths:
         '304': { description: If-None-Match matched (ETag and Cache-Control included). }
         '400': { $ref: '#/components/responses/Error' }
         '404': { $ref: '#/components/responses/Error' }
-        '412': { description: If-Match failed, or `v` is not the current version. }
+        '412': { description: 'If-Match failed, or `v` is not the current version. `Cache-Control: no-store`, even on a versioned URL.' }
         '416':
-          description: No range satisfiable.
+          description: 'No range satisfiable. `Cache-Control: no-store`, even on a versioned URL.'
           headers:
             Content-Range:
               description: '`bytes */LEN`'
@@ -176,7 +176,7 @@ components:
         vertices: { type: integer }
         frames: { type: integer }
         bytes: { type: integer }
-        fps: { type: [number, 'null'], description: From the optional sidecar ID.json. }
+        fps: { type: [number, 'null'], minimum: 0.001, maximum: 1000, description: From the optional sidecar ID.json (a value outside 0.001 to 1000 is ignored). }
         duration_s: { type: [number, 'null'] }
         etag: { type: string }
         manifest: { type: string }

@@ -46,7 +46,8 @@ impl ServeError {
 impl IntoResponse for ServeError {
     fn into_response(self) -> Response {
         let status = self.status();
-        if status.is_server_error() {
+        // A corrupt file is logged once per version, when judged (`manifest.rs`), not per request.
+        if status.is_server_error() && !matches!(self, ServeError::Corrupt { .. }) {
             tracing::error!(error = %self, "request failed");
         }
         let body = serde_json::json!({ "error": self.to_string() }).to_string();

@@ -74,7 +74,8 @@ fn cors(res: &mut Response) {
     h.insert(header::ACCESS_CONTROL_EXPOSE_HEADERS, HeaderValue::from_static(EXPOSE));
 }
 
-fn plain(status: StatusCode, msg: &'static str) -> Response {
+/// The JSON error `{"error": msg}`, `no-store` (and `Retry-After: 1` on 503).
+pub(crate) fn plain(status: StatusCode, msg: &'static str) -> Response {
     let body = format!("{{\"error\":\"{msg}\"}}");
     let mut r = (status, [(header::CONTENT_TYPE, "application/json"), (header::CACHE_CONTROL, "no-store")], body).into_response();
     if status == StatusCode::SERVICE_UNAVAILABLE {
@@ -126,7 +127,7 @@ where
         let slot = early.is_none().then(|| Slot(Arc::clone(&shared)));
         let fut = if early.is_none() { Some(self.inner.call(req)) } else { None };
         Box::pin(async move {
-            let mut res = match (early, fut) {
+            let res = match (early, fut) {
                 (Some(r), _) => r,
                 (None, Some(fut)) => {
                     let _slot = slot;
@@ -138,6 +139,7 @@ where
                 }
                 (None, None) => plain(StatusCode::INTERNAL_SERVER_ERROR, "no handler"),
             };
+            let mut res = errors_uncached(res);
             cors(&mut res);
             let status = res.status().as_u16();
             let elapsed = t0.elapsed();
@@ -149,6 +151,25 @@ where
             Ok(res.map(|b| Body::new(Counted::new(b, m, route))))
         })
     }
+}
+
+/// Every answer that is not 2xx or 304 says `Cache-Control: no-store`, whatever the handler
+/// set (a 416 or 412 on a versioned, immutable URL must not be kept for a year), and the
+/// router's bare 405 gets the JSON error body of every other error.
+fn errors_uncached(mut res: Response) -> Response {
+    let status = res.status();
+    if status.is_success() || status == StatusCode::NOT_MODIFIED {
+        return res;
+    }
+    if status == StatusCode::METHOD_NOT_ALLOWED && !res.headers().contains_key(header::CONTENT_TYPE) {
+        let allow = res.headers_mut().remove(header::ALLOW);
+        res = plain(status, "method not allowed (GET and HEAD only)");
+        if let Some(a) = allow {
+            res.headers_mut().insert(header::ALLOW, a);
+        }
+    }
+    res.headers_mut().insert(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
+    res
 }
 
 /// A declared `Content-Length` over the limit, or a chunked body (no GET endpoint takes one).

@@ -55,7 +55,8 @@ pub struct Config {
     pub concurrency: usize,
     /// Parsed manifests kept (one per sequence).
     pub cache_entries: usize,
-    /// Largest base layer the server parses (bytes).
+    /// Largest base layer the server reads and parses (bytes, `--max-base-layer`): a file whose
+    /// preamble claims more is refused (500) after reading only its preamble.
     pub max_base_bytes: u64,
     /// Largest request body accepted (no endpoint takes one): a larger Content-Length, or a
     /// chunked body, gets 413.
@@ -69,7 +70,7 @@ impl Default for Config {
             request_timeout: Duration::from_secs(30),
             concurrency: 1024,
             cache_entries: 1024,
-            max_base_bytes: 256 << 20,
+            max_base_bytes: 16 << 20,
             max_body_bytes: 4096,
         }
     }

@@ -43,6 +43,26 @@ struct Args {
     /// Worker threads, each a single-threaded runtime with its own listener (default: one per core).
     #[arg(long)]
     threads: Option<usize>,
+    /// Largest base layer read from a file (bytes; K, M, G suffixes are powers of 1024): a file
+    /// whose preamble claims more is refused (500) after reading its 32-byte preamble.
+    #[arg(long, default_value = "16M", value_parser = parse_size)]
+    max_base_layer: u64,
+}
+
+/// `4096`, `64K`, `16M`, `1G` (also `KiB`, `MiB`, `GiB`): bytes, suffixes in powers of 1024.
+fn parse_size(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    let split = t.find(|c: char| !c.is_ascii_digit()).unwrap_or(t.len());
+    let (num, unit) = t.split_at(split);
+    let n: u64 = num.parse().map_err(|_| format!("{s:?} is not a size (expected e.g. 4096, 64K, 16M, 1G)"))?;
+    let shift = match unit.trim().to_ascii_uppercase().as_str() {
+        "" | "B" => 0,
+        "K" | "KB" | "KIB" => 10,
+        "M" | "MB" | "MIB" => 20,
+        "G" | "GB" | "GIB" => 30,
+        u => return Err(format!("unknown size unit {u:?} in {s:?} (expected K, M or G)")),
+    };
+    n.checked_mul(1 << shift).ok_or_else(|| format!("{s:?} is too large"))
 }
 
 #[cfg(feature = "object-store")]
@@ -62,6 +82,7 @@ fn main() -> Result<()> {
         max_age: args.max_age,
         request_timeout: Duration::from_secs(args.timeout),
         concurrency: args.concurrency,
+        max_base_bytes: args.max_base_layer,
         ..Config::default()
     };
     let opts = ServeOptions { max_connections: args.max_connections, grace: Duration::from_secs(args.grace), ..Default::default() };

@@ -76,7 +76,8 @@ pub async fn load(id: &str, obj: &dyn Object, max_base: u64) -> Result<Summary, 
         return Err(corrupt(format!("preamble says {} bytes, the stored file has {len}", pre.file_len)));
     }
     if pre.base_len - pre_len > max_base {
-        return Err(corrupt(format!("base layer of {} bytes (expected <= {max_base})", pre.base_len - pre_len)));
+        // Refused before reading it: the limit bounds what one bad file can cost.
+        return Err(corrupt(format!("base layer of {} bytes (expected <= {max_base}, --max-base-layer)", pre.base_len - pre_len)));
     }
     let base_bytes = obj.read(pre_len..pre.base_len).await?;
     let base = container::parse_base(&pre, &base_bytes, &limits).map_err(|e| corrupt(e.to_string()))?;
@@ -123,11 +124,28 @@ fn fnv1a64(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3))
 }
 
-/// A cache entry: the version, its summary, the tick of its last use.
-type Entry = (Version, Arc<Summary>, u64);
+/// What one version of a file was judged to be. A bad file stays bad until it changes, so the
+/// verdict is kept like a summary: a corrupt file, or one claiming a huge base layer, costs one
+/// read per version, not one per request (issue 21: a 48 MB base layer re-read on every
+/// request took RSS to 733 MB with 16 clients).
+#[derive(Clone)]
+enum Verdict {
+    Valid(Arc<Summary>),
+    /// Why it is not a valid `.dms` file.
+    Corrupt(Arc<str>),
+}
 
-/// A bounded cache of summaries: one version per id (the latest seen), least recently used
-/// evicted first. A replaced file gets a new [`Version`], so its first request misses and reloads.
+/// One version's verdict, computed by the first request that needs it while later ones wait
+/// (so concurrent first requests read the file once). I/O errors are not verdicts: the next
+/// request tries again.
+type Slot = Arc<tokio::sync::OnceCell<Verdict>>;
+
+/// A cache entry: the version, its verdict, the tick of its last use.
+type Entry = (Version, Slot, u64);
+
+/// A bounded cache of verdicts (summaries, or why a file is corrupt): one version per id (the
+/// latest seen), least recently used evicted first. A replaced file gets a new [`Version`], so
+/// its first request misses and judges it anew.
 pub struct Cache {
     cap: usize,
     tick: AtomicU64,
@@ -149,38 +167,49 @@ impl Cache {
         self.len() == 0
     }
 
-    fn get(&self, id: &str, v: &Version) -> Option<Arc<Summary>> {
+    /// The slot of (`id`, `v`): the cached one, or a new empty one put in its place.
+    fn slot(&self, id: &str, v: &Version) -> Slot {
         let t = self.tick.fetch_add(1, Ordering::Relaxed);
-        let mut m = self.map.lock().ok()?;
-        let e = m.get_mut(id).filter(|e| e.0 == *v)?;
-        e.2 = t;
-        Some(Arc::clone(&e.1))
-    }
-
-    fn put(&self, id: &str, v: &Version, s: Arc<Summary>) {
-        let t = self.tick.fetch_add(1, Ordering::Relaxed);
-        let Ok(mut m) = self.map.lock() else { return };
+        let Ok(mut m) = self.map.lock() else { return Slot::default() };
+        if let Some(e) = m.get_mut(id).filter(|e| e.0 == *v) {
+            e.2 = t;
+            self.hits.fetch_add(1, Ordering::Relaxed);
+            return Arc::clone(&e.1);
+        }
+        self.misses.fetch_add(1, Ordering::Relaxed);
         if m.len() >= self.cap && !m.contains_key(id) {
             if let Some(old) = m.iter().min_by_key(|(_, e)| e.2).map(|(k, _)| k.clone()) {
                 m.remove(&old);
             }
         }
-        m.insert(id.to_owned(), (v.clone(), s, t));
+        let slot = Slot::default();
+        m.insert(id.to_owned(), (v.clone(), Arc::clone(&slot), t));
+        slot
     }
 
-    /// The summary of `obj`, from the cache or read through `obj`.
+    /// The summary of `obj`, from the cache or read through `obj` (once per version).
     ///
     /// # Errors
-    /// As [`load`].
+    /// As [`load`]; `Corrupt` comes from the cached verdict after the first time, which alone
+    /// is logged (at ERROR).
     pub async fn summary(&self, id: &str, obj: &dyn Object, max_base: u64) -> Result<Arc<Summary>, ServeError> {
-        if let Some(s) = self.get(id, obj.version()) {
-            self.hits.fetch_add(1, Ordering::Relaxed);
-            return Ok(s);
+        let slot = self.slot(id, obj.version());
+        let verdict = slot
+            .get_or_try_init(|| async {
+                match load(id, obj, max_base).await {
+                    Ok(s) => Ok(Verdict::Valid(Arc::new(s))),
+                    Err(ServeError::Corrupt { reason, .. }) => {
+                        tracing::error!(id, reason, "not a valid .dms file (logged once per file version)");
+                        Ok(Verdict::Corrupt(reason.into()))
+                    }
+                    Err(e) => Err(e),
+                }
+            })
+            .await?;
+        match verdict {
+            Verdict::Valid(s) => Ok(Arc::clone(s)),
+            Verdict::Corrupt(reason) => Err(ServeError::Corrupt { id: id.to_owned(), reason: reason.to_string() }),
         }
-        self.misses.fetch_add(1, Ordering::Relaxed);
-        let s = Arc::new(load(id, obj, max_base).await?);
-        self.put(id, obj.version(), Arc::clone(&s));
-        Ok(s)
     }
 }
 

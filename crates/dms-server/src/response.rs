@@ -37,9 +37,11 @@ pub struct Meta<'a> {
 pub async fn build(decision: &Decision, obj: &Arc<dyn Object>, meta: &Meta<'_>) -> Result<Response, ServeError> {
     let len = obj.len();
     let mut h = HeaderMap::with_capacity(8);
-    // ETag and Cache-Control go on 200, 206 and 304 alike (RFC 9110 section 15.4.5).
+    // ETag and Cache-Control go on 200, 206 and 304 alike (RFC 9110 section 15.4.5); a 412 or
+    // 416 is an error, never to be cached, even on a versioned URL.
     h.insert(header::ETAG, meta.etag.clone());
-    h.insert(header::CACHE_CONTROL, meta.cache_control.clone());
+    let error = matches!(decision, Decision::PreconditionFailed | Decision::Unsatisfiable);
+    h.insert(header::CACHE_CONTROL, if error { HeaderValue::from_static("no-store") } else { meta.cache_control.clone() });
     h.insert(header::ACCEPT_RANGES, HeaderValue::from_static("bytes"));
     let (status, body) = match decision {
         Decision::NotModified => (StatusCode::NOT_MODIFIED, Body::empty()),

@@ -7,6 +7,7 @@ use crate::metrics::RangeOutcome;
 use crate::range::{self, Conditions, Decision, Whole};
 use crate::response::{self, Meta};
 use crate::AppState;
+use axum::extract::rejection::PathRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::{header, HeaderMap, HeaderName, HeaderValue, Method, StatusCode};
 use axum::response::{IntoResponse, Response};
@@ -59,7 +60,8 @@ pub async fn list(State(s): State<AppState>, headers: HeaderMap) -> Result<Respo
                 let fps = fps(&s, id).await;
                 rows.push((id, sum, fps));
             }
-            Err(e) => tracing::warn!(id, error = %e, "left out of the list"),
+            // Debug only: a corrupt file was logged when judged, and listings are frequent.
+            Err(e) => tracing::debug!(id, error = %e, "left out of the list"),
         }
     }
     let entries: Vec<ListEntry> = rows
@@ -131,7 +133,8 @@ struct Manifest<'a> {
 }
 
 /// `GET /v1/sequences/{id}`: the manifest.
-pub async fn manifest(State(s): State<AppState>, Path(id): Path<String>, headers: HeaderMap) -> Result<Response, ServeError> {
+pub async fn manifest(State(s): State<AppState>, id: Result<Path<String>, PathRejection>, headers: HeaderMap) -> Result<Response, ServeError> {
+    let id = path_id(id)?;
     let (_, sum) = s.open(&id).await?;
     let fps = fps(&s, &id).await;
     let pre = dms_core::container::PREAMBLE_LEN as u64;
@@ -172,6 +175,12 @@ pub async fn manifest(State(s): State<AppState>, Path(id): Path<String>, headers
     Ok(json(body, &headers))
 }
 
+/// The `{id}` path segment, or `BadId` (the JSON 400) when it is not UTF-8 after
+/// percent-decoding, instead of axum's plain-text rejection.
+fn path_id(p: Result<Path<String>, PathRejection>) -> Result<String, ServeError> {
+    p.map(|Path(id)| id).map_err(|e| ServeError::BadId(e.body_text()))
+}
+
 fn stream_url(id: &str, sum: &Summary) -> String {
     format!("/v1/sequences/{id}/stream?v={}", sum.token)
 }
@@ -181,11 +190,22 @@ struct Sidecar {
     fps: Option<f64>,
 }
 
-/// Frames per second from the optional sidecar `ID.json` (the format stores no frame rate).
+/// Frame rates a sidecar may give: outside, it is a mistake (or `1e308`, `5e-324`), and would
+/// make `duration_s` meaningless (0 or infinite).
+pub const MIN_FPS: f64 = 0.001;
+/// See [`MIN_FPS`].
+pub const MAX_FPS: f64 = 1000.0;
+
+/// Frames per second from the optional sidecar `ID.json` (the format stores no frame rate):
+/// a number from [`MIN_FPS`] to [`MAX_FPS`]; anything else (not a number, out of range) is ignored.
 async fn fps(s: &AppState, id: &str) -> Option<f64> {
     let bytes = s.store().sidecar(id).await.ok()??;
     match serde_json::from_slice::<Sidecar>(&bytes) {
-        Ok(Sidecar { fps: Some(f) }) if f.is_finite() && f > 0.0 => Some(f),
+        Ok(Sidecar { fps: Some(f) }) if (MIN_FPS..=MAX_FPS).contains(&f) => Some(f),
+        Ok(Sidecar { fps: Some(f) }) => {
+            tracing::warn!(id, fps = f, "sidecar fps ignored (expected a number from {MIN_FPS} to {MAX_FPS})");
+            None
+        }
         Ok(_) => None,
         Err(e) => {
             tracing::warn!(id, error = %e, "sidecar ignored");
@@ -248,10 +268,11 @@ pub struct StreamQuery {
 /// `GET|HEAD /v1/sequences/{id}/stream`: the file, with byte ranges.
 pub async fn stream(
     State(s): State<AppState>,
-    Path(id): Path<String>,
+    id: Result<Path<String>, PathRejection>,
     Query(q): Query<StreamQuery>,
     req: axum::extract::Request,
 ) -> Result<Response, ServeError> {
+    let id = path_id(id)?;
     // Take the parts, not a `HeaderMap` extractor (that one clones the map).
     let (parts, _) = req.into_parts();
     let (method, headers) = (parts.method, parts.headers);

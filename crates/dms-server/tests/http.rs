@@ -609,3 +609,71 @@ async fn kept_handles_are_revalidated_and_swept() {
     assert_eq!(r.status(), StatusCode::OK);
     assert_eq!(body, other());
 }
+
+/// Issue 21: an error on a versioned (immutable) URL must not be cached: 416 and 412 say
+/// `no-store`, like every answer that is not 2xx or 304.
+#[tokio::test]
+async fn errors_on_versioned_urls_are_not_cached() {
+    let d = root();
+    let st = state(d.path());
+    let m = manifest(&st, "cyl").await;
+    let url = m["stream"].as_str().unwrap().to_owned();
+    let cases: [(&[(&str, &str)], StatusCode); 3] = [
+        (&[("range", "bytes=999999-")], StatusCode::RANGE_NOT_SATISFIABLE),
+        (&[("if-match", "\"other\"")], StatusCode::PRECONDITION_FAILED),
+        (&[("if-match", "\"other\""), ("range", "bytes=0-9")], StatusCode::PRECONDITION_FAILED),
+    ];
+    for (headers, status) in cases {
+        for uri in [url.as_str(), S] {
+            let (r, _) = get(&st, uri, headers).await;
+            assert_eq!(r.status(), status, "{uri} {headers:?}");
+            assert_eq!(h(&r, "cache-control"), Some("no-store"), "{uri} {headers:?}");
+        }
+    }
+    // 405 from the router, too, and with the documented JSON body.
+    let res = send(&st, Request::post(S).body(Body::empty()).unwrap()).await;
+    assert_eq!(res.status(), StatusCode::METHOD_NOT_ALLOWED);
+    assert_eq!(h(&res, "cache-control"), Some("no-store"));
+    assert_eq!(h(&res, "content-type"), Some("application/json"));
+    assert!(h(&res, "allow").is_some_and(|a| a.contains("GET")));
+    let body = res.into_body().collect().await.unwrap().to_bytes();
+    assert!(serde_json::from_slice::<serde_json::Value>(&body).unwrap()["error"].is_string());
+}
+
+/// Issue 21: a path segment that is not UTF-8 is an invalid id, answered with the JSON error.
+#[tokio::test]
+async fn id_with_invalid_utf8_is_a_json_400() {
+    let d = root();
+    let st = state(d.path());
+    for uri in ["/v1/sequences/%FF/stream", "/v1/sequences/%C3%28", "/v1/sequences/a%80b/stream"] {
+        let (r, body) = get(&st, uri, &[]).await;
+        assert_eq!(r.status(), StatusCode::BAD_REQUEST, "{uri}");
+        assert_eq!(h(&r, "content-type"), Some("application/json"), "{uri}");
+        assert_eq!(h(&r, "cache-control"), Some("no-store"), "{uri}");
+        let v: serde_json::Value = serde_json::from_slice(&body).unwrap_or_else(|_| panic!("{uri}: {}", String::from_utf8_lossy(&body)));
+        assert!(v["error"].as_str().unwrap().contains("invalid sequence id"), "{uri}: {v}");
+    }
+}
+
+/// Issue 21: a sidecar frame rate must be a plausible number; anything else is ignored.
+#[tokio::test]
+async fn absurd_sidecar_frame_rates_are_ignored() {
+    let d = root();
+    let st = state(d.path());
+    for (json, fps) in [
+        (r#"{"fps": 1e308}"#, None),
+        (r#"{"fps": 1e400}"#, None),
+        (r#"{"fps": 0}"#, None),
+        (r#"{"fps": -30}"#, None),
+        (r#"{"fps": 5e-324}"#, None),
+        (r#"{"fps": 1001}"#, None),
+        (r#"{"fps": "30"}"#, None),
+        (r#"{"fps": 29.97}"#, Some(29.97)),
+        (r#"{"fps": 1000}"#, Some(1000.0)),
+    ] {
+        write(d.path(), "cyl.json", json.as_bytes());
+        let m = manifest(&st, "cyl").await;
+        assert_eq!(m["fps"].as_f64(), fps, "{json}");
+        assert_eq!(m["duration_s"].is_null(), fps.is_none(), "{json}");
+    }
+}
