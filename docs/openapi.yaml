@@ -6,6 +6,11 @@ info:
     Serves `.dms` dynamic mesh sequence files with RFC 9110 byte ranges, a JSON manifest per
     sequence, a listing, health and Prometheus metrics. See docs/http-api.md for the range
     decision table, the ETag and the consistency guarantees.
+
+    Any request may also get, below the router: 400 (malformed request, or an HTTP/1.1 request
+    without exactly one Host field), 408 (headers not received in time), 414 (request line over
+    8 KiB), 431 (request head over 64 KiB); and any endpoint 405 for a method other than GET or
+    HEAD. All errors are `{"error": "..."}` with `Cache-Control: no-store`.
 servers:
   - url: http://127.0.0.1:8080
 paths:

@@ -112,7 +112,10 @@ where
             h.insert(header::ACCESS_CONTROL_MAX_AGE, HeaderValue::from_static("86400"));
             Some(r)
         } else if body_too_large(&req, shared.max_body) {
-            Some(plain(StatusCode::PAYLOAD_TOO_LARGE, "request body too large (no endpoint takes one)"))
+            // Closed after the answer: the unread body must not be taken for the next request.
+            let mut r = plain(StatusCode::PAYLOAD_TOO_LARGE, "request body too large (no endpoint takes one)");
+            r.headers_mut().insert(header::CONNECTION, HeaderValue::from_static("close"));
+            Some(r)
         } else if shared.metrics.in_flight.fetch_add(1, Ordering::Relaxed) >= shared.max_in_flight as i64 {
             shared.metrics.in_flight.fetch_sub(1, Ordering::Relaxed);
             Some(plain(StatusCode::SERVICE_UNAVAILABLE, "too many requests in flight; retry"))
@@ -148,7 +151,13 @@ where
                 tracing::debug!(method = %m, path = p, status, micros = elapsed.as_micros() as u64, "request");
             }
             let m = Arc::clone(&shared.metrics);
-            Ok(res.map(|b| Body::new(Counted::new(b, m, route))))
+            // A 304 has no body and no Content-Length (RFC 9110 section 15.4.5); without a size
+            // hint axum adds none either, so HEAD's 304 has the same headers as GET's.
+            let not_modified = res.status() == StatusCode::NOT_MODIFIED;
+            if not_modified {
+                res.headers_mut().remove(header::CONTENT_LENGTH);
+            }
+            Ok(res.map(|b| Body::new(Counted::new(b, m, route, not_modified))))
         })
     }
 }

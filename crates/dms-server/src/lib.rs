@@ -17,6 +17,7 @@
 
 #![forbid(unsafe_code)]
 
+mod conn;
 pub mod error;
 pub mod guard;
 pub mod manifest;
@@ -121,6 +122,12 @@ impl AppState {
         &self.inner.metrics
     }
 
+    /// The metrics, shared: give them to [`ServeOptions::metrics`] so that what is refused
+    /// below the router (and the open connections) is counted in `/metrics` too.
+    pub fn metrics_handle(&self) -> Arc<Metrics> {
+        Arc::clone(&self.inner.metrics)
+    }
+
     pub fn cache(&self) -> &Cache {
         &self.inner.cache
     }
@@ -165,22 +172,43 @@ pub fn app(state: AppState) -> Router {
         .layer(guard::GuardLayer(shared))
 }
 
-/// Connection-level settings of [`serve`].
+/// Connection-level settings of [`serve`] (see `conn.rs`).
 #[derive(Debug, Clone)]
 pub struct ServeOptions {
-    /// A client must send a request's headers within this time (slow-loris guard).
+    /// A request's head must arrive within this time from its first byte (from the accept for a
+    /// connection's first request): slow-loris guard (408).
     pub header_timeout: Duration,
-    /// Open connections at most; further accepts wait.
+    /// An idle keep-alive connection (no request in progress) is closed after this long.
+    pub keepalive_timeout: Duration,
+    /// A response write that makes no progress for this long closes the connection (nginx's
+    /// `send_timeout`: only the time between two successful writes counts).
+    pub send_timeout: Duration,
+    /// Open connections at most, for the whole process (all worker threads of
+    /// [`run_per_core`] together); further accepts wait.
     pub max_connections: usize,
     /// After the shutdown signal, in-flight responses get this long to finish.
     pub grace: Duration,
     /// Request line and headers at most this many bytes (431 beyond); at most 100 headers.
     pub max_header_bytes: usize,
+    /// Request line at most this many bytes (414 beyond).
+    pub max_url_bytes: usize,
+    /// Where rejections below the router and open connections are counted
+    /// ([`AppState::metrics_handle`]); `None`: not counted.
+    pub metrics: Option<Arc<Metrics>>,
 }
 
 impl Default for ServeOptions {
     fn default() -> Self {
-        ServeOptions { header_timeout: Duration::from_secs(10), max_connections: 4096, grace: Duration::from_secs(10), max_header_bytes: 64 * 1024 }
+        ServeOptions {
+            header_timeout: Duration::from_secs(10),
+            keepalive_timeout: Duration::from_secs(75),
+            send_timeout: Duration::from_secs(60),
+            max_connections: 4096,
+            grace: Duration::from_secs(10),
+            max_header_bytes: 64 * 1024,
+            max_url_bytes: 8 * 1024,
+            metrics: None,
+        }
     }
 }
 
@@ -195,22 +223,43 @@ pub async fn serve(
     shutdown: impl Future<Output = ()> + Send,
     opts: &ServeOptions,
 ) -> io::Result<()> {
+    let slots = Arc::new(tokio::sync::Semaphore::new(opts.max_connections.max(1)));
+    serve_with_slots(listener, app, shutdown, opts, slots).await
+}
+
+/// [`serve`] taking its connection slots from `slots`, which several listeners may share.
+async fn serve_with_slots(
+    listener: tokio::net::TcpListener,
+    app: Router,
+    shutdown: impl Future<Output = ()> + Send,
+    opts: &ServeOptions,
+    slots: Arc<tokio::sync::Semaphore>,
+) -> io::Result<()> {
     use hyper_util::rt::{TokioIo, TokioTimer};
     let graceful = hyper_util::server::graceful::GracefulShutdown::new();
-    let slots = Arc::new(tokio::sync::Semaphore::new(opts.max_connections.max(1)));
+    let limits = Arc::new(conn::Limits {
+        header_timeout: opts.header_timeout,
+        keepalive_timeout: opts.keepalive_timeout,
+        send_timeout: opts.send_timeout,
+        max_head_bytes: opts.max_header_bytes,
+        max_line_bytes: opts.max_url_bytes.min(opts.max_header_bytes),
+    });
     let mut builder = hyper::server::conn::http1::Builder::new();
     builder
         .timer(TokioTimer::new())
-        .header_read_timeout(opts.header_timeout)
+        // Off: `conn.rs` times heads from their first byte (hyper's timer would start when a
+        // connection goes idle, capping the keep-alive timeout).
+        .header_read_timeout(None)
         .keep_alive(true)
-        .max_header_size(opts.max_header_bytes)
+        // A backstop only: `conn.rs` refuses longer heads first, with a JSON 431.
+        .max_header_size(opts.max_header_bytes + 4096)
         .max_buf_size((opts.max_header_bytes + 8192).max(16 * 1024));
     let mut shutdown = std::pin::pin!(shutdown);
     loop {
-        let permit = tokio::select! {
-            p = Arc::clone(&slots).acquire_owned() => match p { Ok(p) => p, Err(_) => break },
-            () = &mut shutdown => break,
-        };
+        // Accept, then wait for a slot: with listeners sharing `slots`, one waiting for a slot
+        // before accepting could leave a connection in its backlog while the others hold every
+        // slot idle in `accept`. So each listener holds at most one accepted connection
+        // waiting for a slot, and at most `max_connections` are served.
         let (tcp, _peer) = tokio::select! {
             r = listener.accept() => match r {
                 Ok(x) => x,
@@ -222,12 +271,39 @@ pub async fn serve(
             },
             () = &mut shutdown => break,
         };
+        let permit = tokio::select! {
+            p = Arc::clone(&slots).acquire_owned() => match p { Ok(p) => p, Err(_) => break },
+            () = &mut shutdown => break,
+        };
         let _ = tcp.set_nodelay(true);
-        let svc = hyper_util::service::TowerToHyperService::new(app.clone());
-        let conn = graceful.watch(builder.serve_connection(TokioIo::new(tcp), svc));
+        let busy = Arc::new(conn::Busy::default());
+        let metrics = opts.metrics.clone();
+        let io = conn::ConnIo::new(tcp, Arc::clone(&limits), Arc::clone(&busy), metrics.clone());
+        let svc = conn::ConnService { app: app.clone(), busy };
+        let conn = graceful.watch(builder.serve_connection(TokioIo::new(io), svc));
         tokio::spawn(async move {
+            if let Some(m) = &metrics {
+                m.connections.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            }
             if let Err(e) = conn.await {
                 tracing::debug!(error = %e, "connection ended with an error");
+                // hyper's own parse errors (what `conn.rs` let through): a bare 400 or 431.
+                if let Some(m) = &metrics {
+                    let r = if e.is_parse_too_large() {
+                        Some(metrics::Rejection::HeadersTooLarge)
+                    } else if e.is_parse() {
+                        Some(metrics::Rejection::Malformed)
+                    } else {
+                        None
+                    };
+                    if let Some(r) = r {
+                        m.reject(r);
+                        m.observe(metrics::Route::Other, r.status().unwrap_or(0), 0.0);
+                    }
+                }
+            }
+            if let Some(m) = &metrics {
+                m.connections.fetch_sub(1, std::sync::atomic::Ordering::Relaxed);
             }
             drop(permit);
         });
@@ -282,8 +358,10 @@ pub fn run_per_core(
     on_bound(bound);
     let (tx, rx) = tokio::sync::watch::channel(false);
     let mut handles = Vec::with_capacity(threads);
+    // One set of connection slots for every worker: `--max-connections` is the process's limit.
+    let slots = Arc::new(tokio::sync::Semaphore::new(opts.max_connections.max(1)));
     for (i, l) in listeners.into_iter().enumerate() {
-        let (app, opts, mut rx) = (app.clone(), opts.clone(), rx.clone());
+        let (app, opts, mut rx, slots) = (app.clone(), opts.clone(), rx.clone(), Arc::clone(&slots));
         let h = std::thread::Builder::new().name(format!("dms-worker-{i}")).spawn(move || -> io::Result<()> {
             let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
             rt.block_on(async move {
@@ -291,7 +369,7 @@ pub fn run_per_core(
                 let stop = async move {
                     let _ = rx.wait_for(|v| *v).await;
                 };
-                serve(listener, app, stop, &opts).await
+                serve_with_slots(listener, app, stop, &opts, slots).await
             })
         })?;
         handles.push(h);

@@ -30,9 +30,19 @@ struct Args {
     /// Requests handled at once.
     #[arg(long, default_value_t = 1024)]
     concurrency: usize,
-    /// Open connections at most.
+    /// Open connections at most, for the whole process (all worker threads together).
     #[arg(long, default_value_t = 4096)]
     max_connections: usize,
+    /// Seconds a response write may make no progress before the connection is closed (nginx's
+    /// send_timeout: a client that stops reading frees its connection).
+    #[arg(long, default_value_t = 60)]
+    send_timeout: u64,
+    /// Seconds an idle keep-alive connection is kept open.
+    #[arg(long, default_value_t = 75)]
+    keepalive_timeout: u64,
+    /// Seconds a request's headers may take to arrive, from their first byte (408 after).
+    #[arg(long, default_value_t = 10)]
+    header_timeout: u64,
     /// Seconds open responses get to finish after SIGINT/SIGTERM.
     #[arg(long, default_value_t = 10)]
     grace: u64,
@@ -85,7 +95,15 @@ fn main() -> Result<()> {
         max_base_bytes: args.max_base_layer,
         ..Config::default()
     };
-    let opts = ServeOptions { max_connections: args.max_connections, grace: Duration::from_secs(args.grace), ..Default::default() };
+    let secs = |name: &str, s: u64| if s == 0 { anyhow::bail!("--{name} must be at least 1 second") } else { Ok(Duration::from_secs(s)) };
+    let mut opts = ServeOptions {
+        max_connections: args.max_connections,
+        grace: Duration::from_secs(args.grace),
+        send_timeout: secs("send-timeout", args.send_timeout)?,
+        keepalive_timeout: secs("keepalive-timeout", args.keepalive_timeout)?,
+        header_timeout: secs("header-timeout", args.header_timeout)?,
+        ..Default::default()
+    };
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     #[cfg(feature = "object-store")]
     if let Some(url) = args.store() {
@@ -94,6 +112,7 @@ fn main() -> Result<()> {
         return rt.block_on(async {
             let backend = dms_server::ObjectStoreBackend::from_url(url).with_context(|| format!("opening store {url}"))?;
             let state = AppState::new(std::sync::Arc::new(backend), config);
+            opts.metrics = Some(state.metrics_handle());
             let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
             tracing::info!("serving {} on http://{}", state.store().describe(), listener.local_addr()?);
             dms_server::serve(listener, dms_server::viewer::with_viewer(dms_server::app(state), args.web.as_deref()), dms_server::shutdown_signal(), &opts).await?;
@@ -103,6 +122,7 @@ fn main() -> Result<()> {
     let Some(root) = &args.root else { anyhow::bail!("give --root DIR") };
     let state = AppState::dir(root, config).with_context(|| format!("serving {}", root.display()))?;
     let describe = state.store().describe();
+    opts.metrics = Some(state.metrics_handle());
     // Local files: one single-threaded runtime per core, each with its own listener.
     dms_server::run_per_core(args.listen, dms_server::viewer::with_viewer(dms_server::app(state), args.web.as_deref()), threads, &opts, dms_server::shutdown_signal(), |addr| {
         tracing::info!("serving {describe} on http://{addr} ({threads} worker threads)");

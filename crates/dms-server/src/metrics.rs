@@ -56,7 +56,7 @@ impl Route {
     }
 }
 
-const STATUSES: [u16; 15] = [200, 204, 206, 304, 400, 404, 405, 408, 412, 413, 416, 500, 502, 503, 0];
+const STATUSES: [u16; 17] = [200, 204, 206, 304, 400, 404, 405, 408, 412, 413, 414, 416, 431, 500, 502, 503, 0];
 
 fn status_index(s: u16) -> usize {
     STATUSES.iter().position(|&x| x == s).unwrap_or(STATUSES.len() - 1)
@@ -85,10 +85,61 @@ const OUTCOMES: [(RangeOutcome, &str); 6] = [
     (RangeOutcome::NotEvaluated, "not_evaluated"),
 ];
 
+/// A request or connection refused below the router (`conn.rs`): no handler saw it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rejection {
+    /// Request line over the URL limit: 414.
+    UriTooLong,
+    /// Head over the header limit, or over 100 fields: 431.
+    HeadersTooLarge,
+    /// A head that does not parse: 400.
+    Malformed,
+    /// HTTP/1.1 without exactly one Host field: 400.
+    Host,
+    /// A head not complete within the header timeout: 408 (or a silent close if nothing came).
+    HeaderTimeout,
+    /// A response write made no progress within the send timeout: the connection is closed.
+    SendTimeout,
+}
+
+const REJECTIONS: [(Rejection, &str); 6] = [
+    (Rejection::UriTooLong, "uri_too_long"),
+    (Rejection::HeadersTooLarge, "headers_too_large"),
+    (Rejection::Malformed, "malformed"),
+    (Rejection::Host, "host"),
+    (Rejection::HeaderTimeout, "header_timeout"),
+    (Rejection::SendTimeout, "send_timeout"),
+];
+
+impl Rejection {
+    /// The status answered, if any (a send timeout answers nothing: a response was under way).
+    pub fn status(self) -> Option<u16> {
+        match self {
+            Rejection::UriTooLong => Some(414),
+            Rejection::HeadersTooLarge => Some(431),
+            Rejection::Malformed | Rejection::Host => Some(400),
+            Rejection::HeaderTimeout => Some(408),
+            Rejection::SendTimeout => None,
+        }
+    }
+
+    /// The JSON error message.
+    pub fn message(self) -> &'static str {
+        match self {
+            Rejection::UriTooLong => "request line too long (URL over the limit)",
+            Rejection::HeadersTooLarge => "request header fields too large",
+            Rejection::Malformed => "malformed request",
+            Rejection::Host => "an HTTP/1.1 request needs exactly one Host header field (RFC 9112 section 3.2)",
+            Rejection::HeaderTimeout => "request headers not received in time",
+            Rejection::SendTimeout => "send timeout",
+        }
+    }
+}
+
 /// Upper bounds of the latency histogram, seconds.
 const BUCKETS: [f64; 16] = [0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0];
 
-#[derive(Default)]
+#[derive(Debug, Default)]
 struct PerRoute {
     requests: [AtomicU64; STATUSES.len()],
     bytes: AtomicU64,
@@ -98,11 +149,16 @@ struct PerRoute {
 }
 
 /// The server's counters.
-#[derive(Default)]
+#[derive(Debug, Default)]
 pub struct Metrics {
     routes: [PerRoute; ROUTES.len()],
     ranges: [AtomicU64; OUTCOMES.len()],
     pub(crate) in_flight: AtomicI64,
+    rejections: [AtomicU64; REJECTIONS.len()],
+    /// Connections closed by the keep-alive timeout.
+    pub(crate) idle_closed: AtomicU64,
+    /// Open connections (all worker threads).
+    pub(crate) connections: AtomicI64,
 }
 
 impl Metrics {
@@ -110,6 +166,22 @@ impl Metrics {
         if let Some(i) = OUTCOMES.iter().position(|(x, _)| *x == o) {
             self.ranges[i].fetch_add(1, Ordering::Relaxed);
         }
+    }
+
+    pub(crate) fn reject(&self, r: Rejection) {
+        if let Some(i) = REJECTIONS.iter().position(|(x, _)| *x == r) {
+            self.rejections[i].fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Rejections below the router of kind `r` so far (for tests).
+    pub fn rejections(&self, r: Rejection) -> u64 {
+        REJECTIONS.iter().position(|(x, _)| *x == r).map_or(0, |i| self.rejections[i].load(Ordering::Relaxed))
+    }
+
+    /// Connections open now (for tests).
+    pub fn connections(&self) -> i64 {
+        self.connections.load(Ordering::Relaxed)
     }
 
     pub(crate) fn observe(&self, route: Route, status: u16, secs: f64) {
@@ -172,6 +244,17 @@ impl Metrics {
         let _ = writeln!(o, "# HELP dms_http_requests_in_flight Requests whose response headers are not sent yet.");
         let _ = writeln!(o, "# TYPE dms_http_requests_in_flight gauge");
         let _ = writeln!(o, "dms_http_requests_in_flight {}", self.in_flight.load(Ordering::Relaxed));
+        let _ = writeln!(o, "# HELP dms_http_connection_rejections_total Requests and connections refused below the router, by reason (also counted in dms_http_requests_total as route \"other\").");
+        let _ = writeln!(o, "# TYPE dms_http_connection_rejections_total counter");
+        for (i, (_, name)) in REJECTIONS.iter().enumerate() {
+            let _ = writeln!(o, "dms_http_connection_rejections_total{{reason=\"{name}\"}} {}", self.rejections[i].load(Ordering::Relaxed));
+        }
+        let _ = writeln!(o, "# HELP dms_http_connections_idle_closed_total Connections closed by the keep-alive timeout.");
+        let _ = writeln!(o, "# TYPE dms_http_connections_idle_closed_total counter");
+        let _ = writeln!(o, "dms_http_connections_idle_closed_total {}", self.idle_closed.load(Ordering::Relaxed));
+        let _ = writeln!(o, "# HELP dms_http_connections_open Open connections.");
+        let _ = writeln!(o, "# TYPE dms_http_connections_open gauge");
+        let _ = writeln!(o, "dms_http_connections_open {}", self.connections.load(Ordering::Relaxed));
         let _ = writeln!(o, "# HELP dms_manifest_cache_lookups_total Parsed-manifest cache lookups, by result.");
         let _ = writeln!(o, "# TYPE dms_manifest_cache_lookups_total counter");
         let _ = writeln!(o, "dms_manifest_cache_lookups_total{{result=\"hit\"}} {cache_hits}");
@@ -188,11 +271,13 @@ pub(crate) struct Counted {
     inner: Body,
     m: Arc<Metrics>,
     route: Route,
+    /// Report no size (a 304: a size hint would make axum add `Content-Length: 0`).
+    no_size: bool,
 }
 
 impl Counted {
-    pub(crate) fn new(inner: Body, m: Arc<Metrics>, route: Route) -> Self {
-        Counted { inner, m, route }
+    pub(crate) fn new(inner: Body, m: Arc<Metrics>, route: Route, no_size: bool) -> Self {
+        Counted { inner, m, route, no_size }
     }
 }
 
@@ -215,6 +300,9 @@ impl http_body::Body for Counted {
     }
 
     fn size_hint(&self) -> SizeHint {
+        if self.no_size {
+            return SizeHint::default();
+        }
         self.inner.size_hint()
     }
 }

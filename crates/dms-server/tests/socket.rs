@@ -5,35 +5,15 @@ mod common;
 
 use bytes::Bytes;
 use common::*;
-use dms_server::{app, serve, AppState, Config, ServeOptions};
+use dms_server::ServeOptions;
 use http_body_util::{BodyExt, Empty};
 use hyper::{Method, Request, StatusCode};
 use hyper_util::client::legacy::Client;
 use hyper_util::rt::TokioExecutor;
 use std::io::{BufRead, Read, Write};
-use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
 type HttpClient = Client<hyper_util::client::legacy::connect::HttpConnector, Empty<Bytes>>;
-
-struct Server {
-    addr: SocketAddr,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
-    done: tokio::task::JoinHandle<std::io::Result<()>>,
-    _dir: tempfile::TempDir,
-}
-
-async fn start(opts: ServeOptions) -> Server {
-    let dir = root();
-    let state = AppState::dir(dir.path(), Config::default()).unwrap();
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    let done = tokio::spawn(async move {
-        serve(listener, app(state), async move { rx.await.ok().unwrap_or(()) }, &opts).await
-    });
-    Server { addr, stop: Some(tx), done, _dir: dir }
-}
 
 fn client() -> HttpClient {
     Client::builder(TokioExecutor::new()).build_http()

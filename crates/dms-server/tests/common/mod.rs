@@ -3,6 +3,8 @@
 #![allow(dead_code)]
 
 use dms_core::{EncoderConfig, Limits, ProgressiveDecoder};
+use dms_server::{app, serve, AppState, Config, ServeOptions};
+use std::net::SocketAddr;
 use std::ops::Range;
 use std::path::Path;
 use std::sync::OnceLock;
@@ -174,4 +176,26 @@ where
     }
     assert!(dec.is_complete(), "every chunk applied");
     (dec.frames().expect("frames").to_vec(), requests)
+}
+
+/// `dms_server::serve` on a loopback port over a fresh [`root`], counting into the state's
+/// metrics. Dropping `stop` (or sending on it) shuts it down.
+pub struct Server {
+    pub addr: SocketAddr,
+    pub state: AppState,
+    pub stop: Option<tokio::sync::oneshot::Sender<()>>,
+    pub done: tokio::task::JoinHandle<std::io::Result<()>>,
+    pub _dir: tempfile::TempDir,
+}
+
+pub async fn start(mut opts: ServeOptions) -> Server {
+    let dir = root();
+    let state = AppState::dir(dir.path(), Config::default()).expect("state");
+    opts.metrics = Some(state.metrics_handle());
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.expect("bind");
+    let addr = listener.local_addr().expect("addr");
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let a = app(state.clone());
+    let done = tokio::spawn(async move { serve(listener, a, async move { rx.await.ok().unwrap_or(()) }, &opts).await });
+    Server { addr, state, stop: Some(tx), done, _dir: dir }
 }
