@@ -12,6 +12,7 @@
 # request), each thread starting at a different chunk.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+. scripts/range-bench-lib.sh
 THREADS=${1:-2}
 CONNS=${2:-32}
 DURATION=${3:-10s}
@@ -42,36 +43,7 @@ SIZE=$(stat -c %s "$WORK/cylinder.dms")
 RUST_LOG=warn target/release/dms-server --root "$WORK" --listen "127.0.0.1:$DMS_PORT" &
 DMS_PID=$!
 
-USER_LINE=""
-[ "$(id -u)" = 0 ] && USER_LINE="user root;"
-mkdir -p "$WORK/nginx-tmp"
-cat > "$WORK/nginx.conf" <<CONF
-$USER_LINE
-worker_processes $WORKERS;
-daemon on;
-pid $WORK/nginx.pid;
-error_log $WORK/nginx-error.log warn;
-events { worker_connections 4096; }
-http {
-    access_log off;
-    sendfile on;
-    tcp_nopush on;
-    tcp_nodelay on;
-    keepalive_requests 1000000;
-    keepalive_timeout 75s;
-    default_type application/octet-stream;
-    client_body_temp_path $WORK/nginx-tmp/body;
-    proxy_temp_path $WORK/nginx-tmp/proxy;
-    fastcgi_temp_path $WORK/nginx-tmp/fastcgi;
-    uwsgi_temp_path $WORK/nginx-tmp/uwsgi;
-    scgi_temp_path $WORK/nginx-tmp/scgi;
-    server {
-        listen 127.0.0.1:$NGINX_PORT;
-        root $WORK;
-        location / { }
-    }
-}
-CONF
+nginx_conf "$WORK" "$WORK" "$NGINX_PORT" "$WORKERS"
 nginx -c "$WORK/nginx.conf" -p "$WORK"
 
 for _ in $(seq 50); do
@@ -84,26 +56,7 @@ NGINX_PATH=/cylinder.dms
 curl -sf "http://127.0.0.1:$DMS_PORT/v1/sequences/cylinder" > "$WORK/manifest.json"
 NCHUNKS=$(jq '.chunks | length' "$WORK/manifest.json")
 MEAN=$(jq '[.chunks[].length] | add / length | floor' "$WORK/manifest.json")
-{
-    echo "local ranges = {"
-    jq -r '.chunks[] | "  \"bytes=\(.offset)-\(.offset + .length - 1)\","' "$WORK/manifest.json"
-    echo "}"
-    cat <<'LUA'
-local counter = 0
-function setup(thread)
-    thread:set("first", counter)
-    counter = counter + 1
-end
-function init(args)
-    path = args[1]
-    i = (first * 7) % #ranges
-end
-function request()
-    i = i % #ranges + 1
-    return wrk.format("GET", path, { ["Range"] = ranges[i] })
-end
-LUA
-} > "$WORK/ranges.lua"
+ranges_lua "$WORK/manifest.json" > "$WORK/ranges.lua"
 
 # Both servers must answer the same bytes for the same chunk range.
 R=$(jq -r '.chunks[3] | "bytes=\(.offset)-\(.offset + .length - 1)"' "$WORK/manifest.json")

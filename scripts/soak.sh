@@ -23,6 +23,7 @@
 # Loopback only. Needs wrk, nginx, curl, jq, python3 (installed with apt-get when missing and root).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+. scripts/range-bench-lib.sh
 SOAK=${SOAK_SECONDS:-600}
 CONNS=${SOAK_CONNS:-256}
 RANGE_SECS=${SOAK_RANGE_SECONDS:-20}
@@ -138,17 +139,7 @@ LUA
 } > "$WORK/mix.lua"
 
 # The range part alone (for the nginx comparison): one chunk range per request, as loadtest.sh.
-{
-    echo "local ranges = {"
-    jq -r '.chunks[] | "  \"bytes=\(.offset)-\(.offset + .length - 1)\","' "$WORK/manifest.json"
-    echo "}"
-    cat <<'LUA'
-local counter = 0
-function setup(thread) thread:set("first", counter); counter = counter + 1 end
-function init(args) path = args[1]; i = (first * 7) % #ranges end
-function request() i = i % #ranges + 1; return wrk.format("GET", path, { ["Range"] = ranges[i] }) end
-LUA
-} > "$WORK/ranges.lua"
+ranges_lua "$WORK/manifest.json" > "$WORK/ranges.lua"
 
 sample() { # label
     local rss fds
@@ -303,26 +294,7 @@ echo "UNEXPECTED STATUS CODES / ANSWERS: $UNEXPECTED"
 echo "server ERROR log lines: $(grep -c ERROR "$WORK/server.log" || true) (one per corrupt file version expected: $c_n)"
 
 # The range part alone, dms-server then nginx (same file, same connections), alternating twice.
-USER_LINE=""
-[ "$(id -u)" = 0 ] && USER_LINE="user root;"
-mkdir -p "$WORK/nginx-tmp"
-cat > "$WORK/nginx.conf" <<CONF
-$USER_LINE
-worker_processes $WORKERS;
-daemon on;
-pid $WORK/nginx.pid;
-error_log $WORK/nginx-error.log warn;
-events { worker_connections 4096; }
-http {
-    access_log off; sendfile on; tcp_nopush on; tcp_nodelay on;
-    keepalive_requests 1000000; keepalive_timeout 75s;
-    default_type application/octet-stream;
-    client_body_temp_path $WORK/nginx-tmp/body; proxy_temp_path $WORK/nginx-tmp/proxy;
-    fastcgi_temp_path $WORK/nginx-tmp/fastcgi; uwsgi_temp_path $WORK/nginx-tmp/uwsgi;
-    scgi_temp_path $WORK/nginx-tmp/scgi;
-    server { listen 127.0.0.1:$NGINX_PORT; root $ROOT; location / { } }
-}
-CONF
+nginx_conf "$WORK" "$ROOT" "$NGINX_PORT" "$WORKERS"
 nginx -c "$WORK/nginx.conf" -p "$WORK"
 for _ in $(seq 50); do curl -sf -o /dev/null "http://127.0.0.1:$NGINX_PORT/cylinder.dms" && break; sleep 0.1; done
 echo "range part alone: wrk -t2 -c$CONNS -d${RANGE_SECS}s, one chunk range per request (mean $(jq '[.chunks[].length] | add / length | floor' "$WORK/manifest.json") bytes)"
