@@ -142,10 +142,14 @@ LUA
 ranges_lua "$WORK/manifest.json" > "$WORK/ranges.lua"
 
 sample() { # label
-    local rss fds
+    local rss fds socks files
     rss=$(awk '/^VmRSS:/ {print $2}' "/proc/$DMS_PID/status")
     fds=$(ls "/proc/$DMS_PID/fd" | wc -l)
-    printf '%-6s RSS %6d KiB   open fds %5d   (%s)\n' "$1" "$rss" "$fds" "$(date -u +%T)" | tee -a "$WORK/samples.txt"
+    # Sockets (connections, listeners) and files of the root (handles kept between requests,
+    # at most 256, and files being served); the rest is the runtime's own (epoll, eventfd, logs).
+    socks=$(find "/proc/$DMS_PID/fd" -lname 'socket:*' 2>/dev/null | wc -l)
+    files=$(find "/proc/$DMS_PID/fd" -lname "$ROOT/*" 2>/dev/null | wc -l)
+    printf '%-6s RSS %6d KiB   open fds %5d (sockets %4d, root files %3d)   (%s)\n' "$1" "$rss" "$fds" "$socks" "$files" "$(date -u +%T)" | tee -a "$WORK/samples.txt"
 }
 
 END=$(( $(date +%s) + SOAK ))
@@ -275,7 +279,6 @@ echo "soak: ${SOAK}s of mixed traffic at $CONNS connections on $BASE ($WORKERS w
 timeout $((SOAK + 60)) wrk -t2 -c"$CONNS" -d"$((SOAK - 10))s" --timeout 10s -s "$WORK/mix.lua" "$BASE" > "$WORK/wrk.txt" 2>&1 || true
 sample end
 sleep 12   # let the last checks finish
-cat "$WORK/samples.txt" > /dev/null
 grep -E "Requests/sec|Socket errors|Non-2xx|Latency|wrk " "$WORK/wrk.txt" || cat "$WORK/wrk.txt"
 
 read -r sw_ok sw_bad < "$WORK/swapcheck"

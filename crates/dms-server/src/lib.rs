@@ -10,9 +10,11 @@
 //! ```
 //!
 //! Layout (after tower-http's ServeDir): `range.rs` decides (pure), `response.rs` builds 200/206/
-//! 304/412/416 and multipart bodies, `store.rs` opens versions (directory or object store),
-//! `manifest.rs` derives the ETag and caches parsed base layers, `routes.rs` has the handlers,
-//! `metrics.rs` the counters, `error.rs` the error-to-status mapping. `dms-core` stays free of
+//! 304/412/416 and multipart bodies, `store.rs` opens versions (directory or object store;
+//! `store/beneath.rs` opens a name without leaving the root), `manifest.rs` derives the ETag and
+//! caches each version's verdict (parsed base layer, or why it is corrupt), `routes.rs` has the
+//! handlers, `guard.rs` the layer around them, `conn.rs` what happens below the router (timeouts,
+//! request-head checks), `metrics.rs` the counters, `error.rs` the error-to-status mapping. `dms-core` stays free of
 //! async; everything async is here.
 
 #![forbid(unsafe_code)]
