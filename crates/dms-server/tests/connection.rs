@@ -139,13 +139,14 @@ fn max_connections_is_process_wide() {
         dms_server::run_per_core(addr, app(state), 4, &opts, async move { stop_rx.await.ok().unwrap_or(()) }, move |a| addr_tx.send(a).unwrap())
     });
     let addr = addr_rx.recv_timeout(Duration::from_secs(10)).unwrap();
-    // Keep-alive connections, each proven accepted by one answered request.
-    let ask = |t: &mut TcpStream| -> bool {
-        t.set_read_timeout(Some(Duration::from_millis(700))).unwrap();
-        t.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+    // Keep-alive connections, each proven accepted by one answered request: all ask at once,
+    // and those served answer before a shared deadline.
+    let answered = |t: &mut TcpStream, deadline: Instant| -> bool {
         let mut buf = [0u8; 512];
         let mut got = Vec::new();
         while !got.ends_with(b"ok\n") {
+            let left = deadline.saturating_duration_since(Instant::now()).max(Duration::from_millis(1));
+            t.set_read_timeout(Some(left)).unwrap();
             match t.read(&mut buf) {
                 Ok(0) | Err(_) => return false,
                 Ok(n) => got.extend_from_slice(&buf[..n]),
@@ -153,25 +154,19 @@ fn max_connections_is_process_wide() {
         }
         true
     };
-    let mut open = Vec::new();
-    let mut served = 0;
-    for _ in 0..8 {
-        let mut t = TcpStream::connect(addr).unwrap();
-        if ask(&mut t) {
-            served += 1;
-        }
-        open.push(t);
+    let health = b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n";
+    let mut open: Vec<TcpStream> = (0..8).map(|_| TcpStream::connect(addr).unwrap()).collect();
+    for t in &mut open {
+        t.write_all(health).unwrap();
     }
+    let deadline = Instant::now() + Duration::from_secs(1);
+    let served = open.iter_mut().map(|t| answered(t, deadline)).filter(|&ok| ok).count();
     assert_eq!(served, 3, "3 connections served at once with --max-connections 3 and 4 threads");
     // Slots free when connections close.
     drop(open);
     let mut t = TcpStream::connect(addr).unwrap();
-    let t0 = Instant::now();
-    let mut ok = false;
-    while !ok && t0.elapsed() < Duration::from_secs(5) {
-        ok = ask(&mut t);
-    }
-    assert!(ok, "served after others closed");
+    t.write_all(health).unwrap();
+    assert!(answered(&mut t, Instant::now() + Duration::from_secs(5)), "served after others closed");
     stop_tx.send(()).unwrap();
     server.join().unwrap().unwrap();
 }

@@ -38,7 +38,9 @@ async fn corrupt_file_logs_once_per_version() {
     // Global, and alone in its test binary: a thread-local subscriber can miss events whose
     // callsite interest another test thread cached without it.
     tracing::subscriber::set_global_default(sub).unwrap();
-    let d = root();
+    // Only the corrupt file: no fixture to encode.
+    let d = tempfile::tempdir().unwrap();
+    write(d.path(), "broken.dms", b"\x89DMS this is not a valid file at all");
     let st = AppState::dir(d.path(), Config::default()).unwrap();
     for _ in 0..10 {
         assert_eq!(get(&st, "/v1/sequences/broken/stream").await.0, StatusCode::INTERNAL_SERVER_ERROR);
