@@ -167,4 +167,53 @@ mod tests {
             assert_eq!(b.as_deref(), ok.then_some("in"), "fallback {name}");
         }
     }
+
+    /// The swap race of issue 21 against both resolvers: `link -> sub/x` while `sub` is
+    /// exchanged with a symlink to an outside directory. Bounded: 1.5 s or 20 000 opens each.
+    #[test]
+    fn both_resolvers_survive_the_swap_race() {
+        use rustix::fs::{renameat_with, RenameFlags, CWD};
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let d = tempfile::tempdir().unwrap();
+        let (root_path, outside) = (d.path().join("root"), d.path().join("outside"));
+        std::fs::create_dir_all(root_path.join("sub")).unwrap();
+        std::fs::create_dir(&outside).unwrap();
+        std::fs::write(root_path.join("sub/x"), b"in").unwrap();
+        std::fs::write(outside.join("x"), b"out").unwrap();
+        std::os::unix::fs::symlink("sub/x", root_path.join("link")).unwrap();
+        std::os::unix::fs::symlink(&outside, root_path.join("swap")).unwrap();
+        let root_path = std::fs::canonicalize(&root_path).unwrap();
+        let root = File::open(&root_path).unwrap();
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let swapper = {
+            let (stop, a, b) = (std::sync::Arc::clone(&stop), root_path.join("sub"), root_path.join("swap"));
+            std::thread::spawn(move || {
+                let t0 = std::time::Instant::now();
+                while !stop.load(Ordering::Relaxed) && t0.elapsed() < std::time::Duration::from_secs(5) {
+                    renameat_with(CWD, &a, CWD, &b, RenameFlags::EXCHANGE).unwrap();
+                }
+            })
+        };
+        for (which, f) in [("openat2", open as fn(&File, &Path, &str) -> io::Result<File>), ("fallback", fallback)] {
+            let (mut inside, mut refused) = (0, 0);
+            let t0 = std::time::Instant::now();
+            for _ in 0..20_000 {
+                if t0.elapsed() > std::time::Duration::from_millis(1500) {
+                    break;
+                }
+                match f(&root, &root_path, "link") {
+                    Ok(mut file) => {
+                        let mut s = String::new();
+                        io::Read::read_to_string(&mut file, &mut s).unwrap();
+                        assert_eq!(s, "in", "{which} opened the file outside the root");
+                        inside += 1;
+                    }
+                    Err(_) => refused += 1,
+                }
+            }
+            assert!(inside > 0 && refused > 0, "{which}: both states seen ({inside} inside, {refused} refused)");
+        }
+        stop.store(true, Ordering::Relaxed);
+        swapper.join().unwrap();
+    }
 }
