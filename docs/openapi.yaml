@@ -6,6 +6,11 @@ info:
     Serves `.dms` dynamic mesh sequence files with RFC 9110 byte ranges, a JSON manifest per
     sequence, a listing, health and Prometheus metrics. See docs/http-api.md for the range
     decision table, the ETag and the consistency guarantees.
+
+    Any request may also get, below the router: 400 (malformed request, or an HTTP/1.1 request
+    without exactly one Host field), 408 (headers not received in time), 414 (request line over
+    8 KiB), 431 (request head over 64 KiB); and any endpoint 405 for a method other than GET or
+    HEAD. All errors are `{"error": "..."}` with `Cache-Control: no-store`.
 servers:
   - url: http://127.0.0.1:8080
 paths:
@@ -100,9 +105,9 @@ paths:
         '304': { description: If-None-Match matched (ETag and Cache-Control included). }
         '400': { $ref: '#/components/responses/Error' }
         '404': { $ref: '#/components/responses/Error' }
-        '412': { description: If-Match failed, or `v` is not the current version. }
+        '412': { description: 'If-Match failed, or `v` is not the current version. `Cache-Control: no-store`, even on a versioned URL.' }
         '416':
-          description: No range satisfiable.
+          description: 'No range satisfiable. `Cache-Control: no-store`, even on a versioned URL.'
           headers:
             Content-Range:
               description: '`bytes */LEN`'
@@ -176,7 +181,7 @@ components:
         vertices: { type: integer }
         frames: { type: integer }
         bytes: { type: integer }
-        fps: { type: [number, 'null'], description: From the optional sidecar ID.json. }
+        fps: { type: [number, 'null'], minimum: 0.001, maximum: 1000, description: From the optional sidecar ID.json (a value outside 0.001 to 1000 is ignored). }
         duration_s: { type: [number, 'null'] }
         etag: { type: string }
         manifest: { type: string }

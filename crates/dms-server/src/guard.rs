@@ -74,7 +74,8 @@ fn cors(res: &mut Response) {
     h.insert(header::ACCESS_CONTROL_EXPOSE_HEADERS, HeaderValue::from_static(EXPOSE));
 }
 
-fn plain(status: StatusCode, msg: &'static str) -> Response {
+/// The JSON error `{"error": msg}`, `no-store` (and `Retry-After: 1` on 503).
+pub(crate) fn plain(status: StatusCode, msg: &'static str) -> Response {
     let body = format!("{{\"error\":\"{msg}\"}}");
     let mut r = (status, [(header::CONTENT_TYPE, "application/json"), (header::CACHE_CONTROL, "no-store")], body).into_response();
     if status == StatusCode::SERVICE_UNAVAILABLE {
@@ -111,7 +112,10 @@ where
             h.insert(header::ACCESS_CONTROL_MAX_AGE, HeaderValue::from_static("86400"));
             Some(r)
         } else if body_too_large(&req, shared.max_body) {
-            Some(plain(StatusCode::PAYLOAD_TOO_LARGE, "request body too large (no endpoint takes one)"))
+            // Closed after the answer: the unread body must not be taken for the next request.
+            let mut r = plain(StatusCode::PAYLOAD_TOO_LARGE, "request body too large (no endpoint takes one)");
+            r.headers_mut().insert(header::CONNECTION, HeaderValue::from_static("close"));
+            Some(r)
         } else if shared.metrics.in_flight.fetch_add(1, Ordering::Relaxed) >= shared.max_in_flight as i64 {
             shared.metrics.in_flight.fetch_sub(1, Ordering::Relaxed);
             Some(plain(StatusCode::SERVICE_UNAVAILABLE, "too many requests in flight; retry"))
@@ -126,7 +130,7 @@ where
         let slot = early.is_none().then(|| Slot(Arc::clone(&shared)));
         let fut = if early.is_none() { Some(self.inner.call(req)) } else { None };
         Box::pin(async move {
-            let mut res = match (early, fut) {
+            let res = match (early, fut) {
                 (Some(r), _) => r,
                 (None, Some(fut)) => {
                     let _slot = slot;
@@ -138,6 +142,7 @@ where
                 }
                 (None, None) => plain(StatusCode::INTERNAL_SERVER_ERROR, "no handler"),
             };
+            let mut res = errors_uncached(res);
             cors(&mut res);
             let status = res.status().as_u16();
             let elapsed = t0.elapsed();
@@ -146,9 +151,34 @@ where
                 tracing::debug!(method = %m, path = p, status, micros = elapsed.as_micros() as u64, "request");
             }
             let m = Arc::clone(&shared.metrics);
-            Ok(res.map(|b| Body::new(Counted::new(b, m, route))))
+            // A 304 has no body and no Content-Length (RFC 9110 section 15.4.5); without a size
+            // hint axum adds none either, so HEAD's 304 has the same headers as GET's.
+            let not_modified = res.status() == StatusCode::NOT_MODIFIED;
+            if not_modified {
+                res.headers_mut().remove(header::CONTENT_LENGTH);
+            }
+            Ok(res.map(|b| Body::new(Counted::new(b, m, route, not_modified))))
         })
     }
+}
+
+/// Every answer that is not 2xx or 304 says `Cache-Control: no-store`, whatever the handler
+/// set (a 416 or 412 on a versioned, immutable URL must not be kept for a year), and the
+/// router's bare 405 gets the JSON error body of every other error.
+fn errors_uncached(mut res: Response) -> Response {
+    let status = res.status();
+    if status.is_success() || status == StatusCode::NOT_MODIFIED {
+        return res;
+    }
+    if status == StatusCode::METHOD_NOT_ALLOWED && !res.headers().contains_key(header::CONTENT_TYPE) {
+        let allow = res.headers_mut().remove(header::ALLOW);
+        res = plain(status, "method not allowed (GET and HEAD only)");
+        if let Some(a) = allow {
+            res.headers_mut().insert(header::ALLOW, a);
+        }
+    }
+    res.headers_mut().insert(header::CACHE_CONTROL, HeaderValue::from_static("no-store"));
+    res
 }
 
 /// A declared `Content-Length` over the limit, or a chunked body (no GET endpoint takes one).
