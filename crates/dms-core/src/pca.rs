@@ -219,8 +219,7 @@ pub fn principal(centred: &DMatrix<f64>) -> (DMatrix<f64>, Vec<f64>) {
     if r == 0 {
         return (DMatrix::zeros(m, 0), Vec::new());
     }
-    let gram = centred * centred.transpose();
-    let eig = SymmetricEigen::new(gram);
+    let eig = SymmetricEigen::new(gram(centred));
     let order = sorted_desc(eig.eigenvalues.as_slice());
     let mut basis = DMatrix::zeros(m, r);
     let mut eigenvalues = Vec::with_capacity(r);
@@ -230,6 +229,31 @@ pub fn principal(centred: &DMatrix<f64>) -> (DMatrix<f64>, Vec<f64>) {
         eigenvalues.push(eig.eigenvalues[j].max(0.0));
     }
     (basis, eigenvalues)
+}
+
+/// From this many entries (rows x N) on, [`gram`] sums blocks of vertices instead of forming
+/// T'^T, which would double the cluster's largest matrix (1 000 000 vertices x 100 frames:
+/// 2.4 GB more). Below it, one product (its rounding is the files' of before).
+const GRAM_BY_BLOCKS: usize = 1 << 25;
+
+/// T' T'^T (rows x rows).
+fn gram(centred: &DMatrix<f64>) -> DMatrix<f64> {
+    let (rows, n) = centred.shape();
+    if rows * n < GRAM_BY_BLOCKS {
+        return centred * centred.transpose();
+    }
+    gram_by_blocks(centred, 4096)
+}
+
+/// T' T'^T as the sum over blocks of `block` vertices.
+fn gram_by_blocks(centred: &DMatrix<f64>, block: usize) -> DMatrix<f64> {
+    let (rows, n) = centred.shape();
+    let mut g = DMatrix::zeros(rows, rows);
+    for v0 in (0..n).step_by(block.max(1)) {
+        let b = centred.columns(v0, block.max(1).min(n - v0));
+        g += &b * b.transpose();
+    }
+    g
 }
 
 /// s = B^T T' for the first `p` columns of `basis` (p x N).
@@ -504,6 +528,38 @@ mod tests {
             assert_eq!(without, expect, "joint {joint}");
             assert_ne!(without, threaded);
         }
+    }
+
+    #[test]
+    fn gram_by_blocks_is_the_product() {
+        let t = DMatrix::from_fn(30, 1000, |i, j| ((i * 7 + j * 3) as f64 * 0.01).sin() + 1e-3 * j as f64);
+        let full = &t * t.transpose();
+        for block in [1, 7, 999, 1000, 5000] {
+            let g = gram_by_blocks(&t, block);
+            assert!((&g - &full).amax() <= 1e-12 * full.amax(), "block {block}");
+        }
+    }
+
+    #[test]
+    fn grouped_trajectories_are_the_per_axis_ones_stacked() {
+        let (seq, n, u, _) = cylinder(6, 8, 12);
+        let per_axis = trajectories(seq.positions(), n, &u);
+        for joint in [false, true] {
+            let mut t = grouped_zeros(12, n, joint);
+            // In two blocks of frames.
+            trajectories_into(&mut t, &seq.positions()[..5 * n], 0, &u, joint);
+            trajectories_into(&mut t, &seq.positions()[5 * n..], 5, &u, joint);
+            assert_eq!(t, groups(per_axis.clone(), joint));
+            let means = grouped_means(&t, joint);
+            assert_eq!(means, per_axis.each_ref().map(mean_trajectory));
+            centre_in_place(&mut t, &means, joint);
+            let want = groups(std::array::from_fn(|a| subtract_mean(&per_axis[a], &means[a])), joint);
+            assert_eq!(t, want);
+        }
+        let mut sum = vec![[0.0; 3]; n];
+        add_frames(&mut sum, &seq.positions()[..4 * n]);
+        add_frames(&mut sum, &seq.positions()[4 * n..]);
+        assert_eq!(rotation_of_sum(sum, 12), rotation(seq.positions(), n));
     }
 
     #[test]
