@@ -219,16 +219,43 @@ pub fn principal(centred: &DMatrix<f64>) -> (DMatrix<f64>, Vec<f64>) {
     if r == 0 {
         return (DMatrix::zeros(m, 0), Vec::new());
     }
-    let eig = SymmetricEigen::new(gram(centred));
-    let order = sorted_desc(eig.eigenvalues.as_slice());
+    let (values, vectors) = eigen(gram(centred));
+    let order = sorted_desc(&values);
     let mut basis = DMatrix::zeros(m, r);
     let mut eigenvalues = Vec::with_capacity(r);
     for (k, &j) in order.iter().take(r).enumerate() {
-        let col: Vec<f64> = eig.eigenvectors.column(j).iter().copied().collect();
+        let col: Vec<f64> = vectors.column(j).iter().copied().collect();
         basis.set_column(k, &nalgebra::DVector::from_vec(fix_sign(&col)));
-        eigenvalues.push(eig.eigenvalues[j].max(0.0));
+        eigenvalues.push(values[j].max(0.0));
     }
     (basis, eigenvalues)
+}
+
+/// Eigenvalues and eigenvectors (columns) of a symmetric matrix, in no particular order.
+/// faer's divide-and-conquer solver where the `faer` feature is on: the 3m x 3m eigensolve is
+/// most of an encode, and faer's took 0.17 s against nalgebra's 0.57 s at 768 x 768, 1.05 s
+/// against 6.0 s at 1536 x 1536 (`docs/experiments.md`, 2026-12-18).
+fn eigen(g: DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
+    #[cfg(feature = "faer")]
+    {
+        let m = g.nrows();
+        let f = faer::Mat::<f64>::from_fn(m, m, |i, j| g[(i, j)]);
+        drop(g);
+        if let Ok(e) = f.self_adjoint_eigen(faer::Side::Lower) {
+            let s = e.S();
+            let u = e.U();
+            return ((0..m).map(|i| s[i]).collect(), DMatrix::from_fn(m, m, |i, j| u[(i, j)]));
+        }
+        // faer reports no convergence as an error; nalgebra's solver has the last word then.
+        let g = DMatrix::from_fn(m, m, |i, j| f[(i, j)]);
+        let e = SymmetricEigen::new(g);
+        (e.eigenvalues.iter().copied().collect(), e.eigenvectors)
+    }
+    #[cfg(not(feature = "faer"))]
+    {
+        let e = SymmetricEigen::new(g);
+        (e.eigenvalues.iter().copied().collect(), e.eigenvectors)
+    }
 }
 
 /// From this many entries (rows x N) on, [`gram`] sums blocks of vertices instead of forming
