@@ -82,8 +82,13 @@ fn decode_levels(bytes: &[u8], levels: u8, limits: &Limits) -> dms_core::Result<
 fn decode_window(path: &std::path::Path, frames: std::ops::Range<usize>, limits: &Limits) -> Result<dms_core::Sequence> {
     use std::io::{Read, Seek, SeekFrom};
     let mut file = std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
+    let len = file.metadata().with_context(|| format!("reading {}", path.display()))?.len();
     let mut d = dms_core::ProgressiveDecoder::new(*limits);
     let mut read = |d: &mut dms_core::ProgressiveDecoder, r: std::ops::Range<u64>| -> Result<()> {
+        // Ranges come from the file's own preamble and index: check them before allocating.
+        if r.end > len {
+            bail!("{}: {len} bytes, but its preamble or index points to bytes {}..{}", path.display(), r.start, r.end);
+        }
         let mut buf = vec![0u8; usize::try_from(r.end - r.start)?];
         file.seek(SeekFrom::Start(r.start))?;
         file.read_exact(&mut buf).with_context(|| format!("reading bytes {}..{} of {}", r.start, r.end, path.display()))?;

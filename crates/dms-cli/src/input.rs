@@ -42,7 +42,7 @@ pub fn parse_frames(s: &str) -> Result<std::ops::Range<usize>, String> {
         Some((a, b)) => num(a)?..num(b)?,
         None => {
             let a = num(s)?;
-            a..a + 1
+            a..a.checked_add(1).ok_or_else(|| format!("{s:?}: frame number too large"))?
         }
     };
     if r.start >= r.end {

@@ -340,18 +340,16 @@ impl ProgressiveDecoder {
             if lo >= hi {
                 continue;
             }
-            let src: &[[f32; 3]] = if !r.positions.is_empty() && r.model.clusters.get(k).is_some_and(|cl| !cl.dirty) {
-                &r.positions
+            // The cluster as `frames()` left it, if still current; else synthesized for this.
+            let current = !r.positions.is_empty() && r.model.clusters.get(k).is_some_and(|cl| !cl.dirty);
+            let from: &[[f32; 3]] = if current {
+                r.positions.get(lo * n..hi * n).unwrap_or_default()
             } else {
                 scratch.resize(c.len() * n, [0.0; 3]);
                 r.model.reconstruct_cluster(k, &mut scratch);
-                // Frames of `scratch` start at the cluster's first frame.
-                if let (Some(to), Some(from)) = (out.get_mut((lo - frames.start) * n..(hi - frames.start) * n), scratch.get((lo - c.start) * n..(hi - c.start) * n)) {
-                    to.copy_from_slice(from);
-                }
-                continue;
+                scratch.get((lo - c.start) * n..(hi - c.start) * n).unwrap_or_default()
             };
-            if let (Some(to), Some(from)) = (out.get_mut((lo - frames.start) * n..(hi - frames.start) * n), src.get(lo * n..hi * n)) {
+            if let Some(to) = out.get_mut((lo - frames.start) * n..(hi - frames.start) * n).filter(|t| t.len() == from.len()) {
                 to.copy_from_slice(from);
             }
         }

@@ -65,9 +65,8 @@ impl Analyses {
     /// The number of bit-plane levels the stream will have at q: the bit length of the largest
     /// weighted coefficient. It exceeds q + 1 by the transform's largest band weight (4 lifting
     /// levels: 19 levels at q = 16 on cow; 6 levels: 22). The level search and the side info's
-    /// design follow it, so that deep transforms can be designed for their last levels
-    /// (`docs/experiments.md`, 2026-12-17: with q + 1 assumed, 6 lifting levels found no design
-    /// that fit a budget).
+    /// design follow it, so that deep transforms can be designed for their last levels (with
+    /// q + 1 assumed instead, 6 lifting levels found no design that fit a budget).
     pub fn levels(&self, ctx: &Context) -> i32 {
         speck::bit_len((self.max_weighted / self.step(ctx)).round().min(f64::from(u32::MAX)) as u32) as i32
     }

@@ -15,7 +15,7 @@ use std::sync::Arc;
 /// CSPECK streams, its finest band on its own (`transform::group_bands`), which decoders run on
 /// two cores. Below it the decode time saved is worth less than the second stream's index
 /// records; a file cut to a budget decodes fast anyway, and there the second stream's cut costs
-/// error (`docs/experiments.md`, 2026-12-17).
+/// error (the README's pipeline table has the figures).
 const TWO_STREAMS: usize = 1 << 20;
 
 /// What every cluster of one candidate shares.
@@ -231,7 +231,8 @@ fn quantize(y: f64) -> i32 {
 }
 
 /// p for one group (see [`Components`]): under `Auto`, components whose RMS coefficient is at
-/// least two steps (`docs/experiments.md`: thresholds of 0.5 to 4 steps measured on cow).
+/// least two steps (thresholds of 0.5 to 4 steps, measured on cow with per-axis PCA, were
+/// within 4 % of each other at 1.21 / 2.68 / 5.74 bpfv).
 fn choose_p(rms: &[f64], c: Components, step: f64, cap: usize) -> usize {
     let cap = cap.min(rms.len());
     match c {

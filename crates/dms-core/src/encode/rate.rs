@@ -282,8 +282,8 @@ fn make_monotone(ctx: &Context, built: &mut Built) -> Result<f64, Error> {
 /// not guessed: a descending scan from q + 2 in steps of two while the result improves, then
 /// the neighbours of the best, then every level above q + 2 the stream has
 /// ([`super::analysis::Analyses::levels`]: deep transforms) and the neighbours of the best
-/// again (`docs/experiments.md`, 2026-12-17: scanning from the top takes another path through
-/// a bumpy curve).
+/// again (scanning from the top instead takes another path through a bumpy curve: cow at 2.68
+/// bpfv 0.1496 % against 0.1452 %).
 pub(super) fn search_levels(ctx: &Context, k: usize) -> Result<Candidate, Error> {
     let start = ctx.quant_bits + 2;
     let top = start.max(super::analysis::analyse(ctx, k)?.levels(ctx) as u8);

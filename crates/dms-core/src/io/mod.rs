@@ -407,7 +407,7 @@ mod tests {
 
     #[test]
     fn open_input_reads_frames_on_demand_as_read_input_reads_them() {
-        use crate::source::{to_sequence, FrameSource};
+        use crate::source::to_sequence;
         let t = TempDir::new("open-input");
         let seq = sample_sequence(7);
         let frames = t.path().join("frames");
