@@ -278,7 +278,7 @@ fn gram_by_blocks(centred: &DMatrix<f64>, block: usize) -> DMatrix<f64> {
     let mut g = DMatrix::zeros(rows, rows);
     for v0 in (0..n).step_by(block.max(1)) {
         let b = centred.columns(v0, block.max(1).min(n - v0));
-        g += &b * b.transpose();
+        g += b * b.transpose();
     }
     g
 }

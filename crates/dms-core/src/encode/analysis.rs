@@ -100,7 +100,9 @@ impl Analyses {
     }
 }
 
-/// A cluster's motion, borrowed from a kept analysis or read for the occasion.
+/// A cluster's motion, borrowed from a kept analysis or read for the occasion (one at a time
+/// per worker: the size difference does not matter).
+#[allow(clippy::large_enum_variant)]
 pub(super) enum MotionRef {
     Kept(Arc<Analysis>),
     Read(Motion),
