@@ -139,7 +139,7 @@ impl Default for EncoderConfig {
 /// Largest `quant_bits`: a step of 2^-24 of the largest coefficient is below f32 precision.
 pub const MAX_QUANT_BITS: u8 = 24;
 
-/// How trajectories are grouped for PCA (`pca::groups`).
+/// How trajectories are grouped for PCA (`pca::group_rows`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Trajectories {
     /// Three PCAs of m-frame trajectories, one per (decorrelated) axis: the paper's method.

@@ -7,7 +7,7 @@
 //! trajectories B = (e_1..e_p) of T'_k T'_k^T, and coefficients s_i = B^T (t_i - t_a).
 //! Reconstruction is t_i = B s_i + t_a, then V = U_k^T V'.
 //! Deviation (the default, `Trajectories::Joint`): one PCA of the 3m-entry trajectories, x, y
-//! and z of a vertex stacked ([`groups`]); the paper's per-axis PCA stays selectable and is what
+//! and z of a vertex stacked ([`group_rows`]); the paper's per-axis PCA stays selectable and is what
 //! the SGWT mode uses. Joint coupling pays because one principal motion of an articulated body
 //! moves a vertex in several axes at once: on cow (lifting), KG at 1.21 / 2.68 / 5.74 bpfv falls
 //! from 0.625 / 0.264 / 0.088 % to 0.391 / 0.148 / 0.035 %.
@@ -19,14 +19,6 @@ use nalgebra::{DMatrix, Matrix3, SymmetricEigen};
 
 /// Rows are the principal axes of the cluster's mean shape, largest variance first.
 pub type Rotation = [[f64; 3]; 3];
-
-/// U_k from the mean shape of the `m` frames in `frames` (frame-major, `m * n` positions).
-pub fn rotation(frames: &[[f32; 3]], n: usize) -> Rotation {
-    let m = frames.len() / n.max(1);
-    let mut mean_shape = vec![[0.0f64; 3]; n];
-    add_frames(&mut mean_shape, frames);
-    rotation_of_sum(mean_shape, m)
-}
 
 /// Adds every frame of `frames` (frame-major) to `sum` (N positions): the mean shape's sum,
 /// frame by frame, so that it can be taken over a cluster read in blocks of frames.
@@ -78,25 +70,10 @@ pub fn rotation_of_sum(mut mean_shape: Vec<[f64; 3]>, m: usize) -> Rotation {
     u
 }
 
-/// The three m x N trajectory matrices (eq. 9) of the rotated frames, columns = vertices.
-pub fn trajectories(frames: &[[f32; 3]], n: usize, u: &Rotation) -> [DMatrix<f64>; 3] {
-    let m = frames.len() / n.max(1);
-    let mut t = [DMatrix::zeros(m, n), DMatrix::zeros(m, n), DMatrix::zeros(m, n)];
-    for f in 0..m {
-        for (i, p) in frames[f * n..(f + 1) * n].iter().enumerate() {
-            let v = [p[0] as f64, p[1] as f64, p[2] as f64];
-            for a in 0..3 {
-                t[a][(f, i)] = u[a][0] * v[0] + u[a][1] * v[1] + u[a][2] * v[2];
-            }
-        }
-    }
-    t
-}
-
-/// Writes frames `frames` (frame-major), the cluster's frames `first..`, into trajectory
-/// matrices laid out as [`groups`] lays them out (joint: one 3m x N matrix, axis a in rows
-/// a m .. (a + 1) m; per axis: three m x N), rotated by `u` (the same values as
-/// [`trajectories`]). `out` has the cluster's m rows per axis.
+/// Writes frames `frames` (frame-major), the cluster's frames `first..`, rotated by `u`, into
+/// the trajectory matrices (eq. 9; columns = vertices) PCA works on, laid out by group
+/// ([`group_rows`]): joint, one 3m x N matrix, axis a in rows a m .. (a + 1) m; per axis, three
+/// m x N. A cluster can so be written a block of frames at a time.
 pub fn trajectories_into(out: &mut [DMatrix<f64>; 3], frames: &[[f32; 3]], first: usize, u: &Rotation, joint: bool) {
     let n = out[0].ncols();
     let m = if joint { out[0].nrows() / 3 } else { out[0].nrows() };
@@ -122,71 +99,44 @@ pub fn grouped_zeros(m: usize, n: usize, joint: bool) -> [DMatrix<f64>; 3] {
     std::array::from_fn(|g| DMatrix::zeros(rows[g], n))
 }
 
-/// The mean trajectory of each axis from trajectories laid out as [`groups`] lays them out
-/// (the same values as [`mean_trajectory`] of each axis).
+/// The mean trajectory of each axis from trajectories laid out as [`trajectories_into`] lays
+/// them out.
 pub fn grouped_means(traj: &[DMatrix<f64>; 3], joint: bool) -> [Vec<f64>; 3] {
-    let n = traj[0].ncols();
     if !joint {
         return traj.each_ref().map(mean_trajectory);
     }
-    let m = traj[0].nrows() / 3;
-    std::array::from_fn(|a| (0..m).map(|f| traj[0].row(a * m + f).sum() / n.max(1) as f64).collect())
+    // The stacked matrix's rows are x, then y, then z.
+    let all = mean_trajectory(&traj[0]);
+    let m = all.len() / 3;
+    std::array::from_fn(|a| all[a * m..(a + 1) * m].to_vec())
 }
 
-/// Subtracts each axis's mean trajectory from trajectories laid out as [`groups`] lays them
-/// out, in place (the same values as [`centred_groups`]).
+/// Subtracts each axis's mean trajectory (`means[a][f]` off axis a at frame f) from
+/// trajectories laid out as [`trajectories_into`] lays them out, in place.
 pub fn centre_in_place(traj: &mut [DMatrix<f64>; 3], means: &[Vec<f64>; 3], joint: bool) {
+    let sub = |col: &mut [f64], mean: &[f64]| col.iter_mut().zip(mean).for_each(|(x, mu)| *x -= mu);
     for (g, t) in traj.iter_mut().enumerate() {
         let rows = t.nrows();
-        for mut col in t.column_iter_mut() {
-            for (r, x) in col.iter_mut().enumerate() {
-                let (a, f) = if joint { (r / (rows / 3).max(1), r % (rows / 3).max(1)) } else { (g, r) };
-                *x -= means[a][f];
+        if rows == 0 {
+            continue;
+        }
+        for col in t.as_mut_slice().chunks_exact_mut(rows) {
+            if joint {
+                let m = rows / 3;
+                for (a, mean) in means.iter().enumerate() {
+                    sub(&mut col[a * m..(a + 1) * m], mean);
+                }
+            } else {
+                sub(col, &means[g]);
             }
         }
     }
-}
-
-/// Subtracts the mean trajectory t_a (the mean over vertices of every frame, length m).
-pub fn mean_centre(t: &DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
-    let mean = mean_trajectory(t);
-    let centred = subtract_mean(t, &mean);
-    (mean, centred)
 }
 
 /// The mean trajectory t_a: the mean over vertices (columns) of every frame (row).
 pub fn mean_trajectory(t: &DMatrix<f64>) -> Vec<f64> {
     let (m, n) = t.shape();
     (0..m).map(|f| t.row(f).sum() / n.max(1) as f64).collect()
-}
-
-/// T - t_a 1^T: `mean[f]` off every entry of row f (the encoder also centres with the
-/// decoder's dequantized means).
-pub fn subtract_mean(t: &DMatrix<f64>, mean: &[f64]) -> DMatrix<f64> {
-    let mut centred = t.clone();
-    for mut col in centred.column_iter_mut() {
-        for (x, mu) in col.iter_mut().zip(mean) {
-            *x -= mu;
-        }
-    }
-    centred
-}
-
-/// The trajectory matrices PCA works on, from the three centred axes (m x N each). Per axis
-/// (the paper): the three axes. Joint: one 3m x N matrix, the x, y and z trajectories of a
-/// vertex stacked, and two empty groups; its principal trajectories couple the axes, which
-/// articulated motion does (a rotating limb moves in x, y and z at once), so fewer components
-/// reach the same truncation error (on cow, half as many: 80 against 165 for 0.3 %).
-pub fn groups(centred: [DMatrix<f64>; 3], joint: bool) -> [DMatrix<f64>; 3] {
-    if !joint {
-        return centred;
-    }
-    let (m, n) = centred[0].shape();
-    let mut stacked = DMatrix::zeros(3 * m, n);
-    for (a, t) in centred.iter().enumerate() {
-        stacked.rows_mut(a * m, m).copy_from(t);
-    }
-    [stacked, DMatrix::zeros(0, n), DMatrix::zeros(0, n)]
 }
 
 /// max |B^T T'|, computed a block of vertices at a time (no r x N matrix).
@@ -202,7 +152,12 @@ pub fn max_abs_projection(basis: &DMatrix<f64>, centred: &DMatrix<f64>) -> f64 {
     max
 }
 
-/// Rows of each group for clusters of m frames.
+/// Rows of each group of trajectories PCA works on, for clusters of m frames. Per axis (the
+/// paper): the three axes, m rows each. Joint: one group of 3m rows, the x, y and z
+/// trajectories of a vertex stacked, and two empty groups; its principal trajectories couple
+/// the axes, which articulated motion does (a rotating limb moves in x, y and z at once), so
+/// fewer components reach the same truncation error (on cow, half as many: 80 against 165 for
+/// 0.3 %).
 pub fn group_rows(m: usize, joint: bool) -> [usize; 3] {
     if joint {
         [3 * m, 0, 0]
@@ -450,6 +405,68 @@ fn fix_sign(col: &[f64]) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    // The whole-cluster, per-axis forms the block-wise ones above are checked against.
+
+    /// U_k from the mean shape of the `m` frames in `frames` (frame-major, `m * n` positions).
+    fn rotation(frames: &[[f32; 3]], n: usize) -> Rotation {
+        let m = frames.len() / n.max(1);
+        let mut mean_shape = vec![[0.0f64; 3]; n];
+        add_frames(&mut mean_shape, frames);
+        rotation_of_sum(mean_shape, m)
+    }
+
+    /// The three m x N trajectory matrices (eq. 9) of the rotated frames, columns = vertices.
+    fn trajectories(frames: &[[f32; 3]], n: usize, u: &Rotation) -> [DMatrix<f64>; 3] {
+        let m = frames.len() / n.max(1);
+        let mut t = [DMatrix::zeros(m, n), DMatrix::zeros(m, n), DMatrix::zeros(m, n)];
+        for f in 0..m {
+            for (i, p) in frames[f * n..(f + 1) * n].iter().enumerate() {
+                let v = [p[0] as f64, p[1] as f64, p[2] as f64];
+                for a in 0..3 {
+                    t[a][(f, i)] = u[a][0] * v[0] + u[a][1] * v[1] + u[a][2] * v[2];
+                }
+            }
+        }
+        t
+    }
+
+    /// Subtracts the mean trajectory t_a (the mean over vertices of every frame, length m).
+    fn mean_centre(t: &DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
+        let mean = mean_trajectory(t);
+        let centred = subtract_mean(t, &mean);
+        (mean, centred)
+    }
+
+    /// T - t_a 1^T: `mean[f]` off every entry of row f (the encoder also centres with the
+    /// decoder's dequantized means).
+    fn subtract_mean(t: &DMatrix<f64>, mean: &[f64]) -> DMatrix<f64> {
+        let mut centred = t.clone();
+        for mut col in centred.column_iter_mut() {
+            for (x, mu) in col.iter_mut().zip(mean) {
+                *x -= mu;
+            }
+        }
+        centred
+    }
+
+    /// The trajectory matrices PCA works on, from the three centred axes (m x N each). Per axis
+    /// (the paper): the three axes. Joint: one 3m x N matrix, the x, y and z trajectories of a
+    /// vertex stacked, and two empty groups; its principal trajectories couple the axes, which
+    /// articulated motion does (a rotating limb moves in x, y and z at once), so fewer components
+    /// reach the same truncation error (on cow, half as many: 80 against 165 for 0.3 %).
+    fn groups(centred: [DMatrix<f64>; 3], joint: bool) -> [DMatrix<f64>; 3] {
+        if !joint {
+            return centred;
+        }
+        let (m, n) = centred[0].shape();
+        let mut stacked = DMatrix::zeros(3 * m, n);
+        for (a, t) in centred.iter().enumerate() {
+            stacked.rows_mut(a * m, m).copy_from(t);
+        }
+        [stacked, DMatrix::zeros(0, n), DMatrix::zeros(0, n)]
+    }
+
     use crate::synth;
 
     /// A twisting cylinder, its vertex count, its rotation U and its rotated trajectories.

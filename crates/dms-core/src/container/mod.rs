@@ -69,7 +69,7 @@ pub struct Header {
     /// Bounding-box diagonal of the original (informational: relative error reports).
     pub bbox_diagonal: f64,
     pub transform: TransformSpec,
-    /// Trajectory PCA of the three axes jointly (`pca::groups`) instead of per axis.
+    /// Trajectory PCA of the three axes jointly (`pca::group_rows`) instead of per axis.
     pub joint: bool,
     /// Synthesis weight of every band: coefficients are `round(value * weight / step)`.
     pub weights: Vec<f32>,

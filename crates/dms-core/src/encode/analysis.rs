@@ -18,8 +18,8 @@ use std::sync::Arc;
 pub(super) struct Motion {
     pub range: Range<usize>,
     pub rotation: pca::Rotation,
-    /// Rotated trajectories minus their exact mean trajectories, laid out as `pca::groups`
-    /// lays them out (joint: one 3m x N matrix).
+    /// Rotated trajectories minus their exact mean trajectories, by group
+    /// (`pca::trajectories_into`; joint: one 3m x N matrix).
     pub centred: [DMatrix<f64>; 3],
     /// Exact mean trajectories, per axis.
     pub means: [Vec<f64>; 3],

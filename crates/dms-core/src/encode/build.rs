@@ -40,7 +40,7 @@ impl Design {
 }
 
 /// A cluster's rotated trajectories minus the decoder's mean trajectories, per group (see
-/// `pca::groups`), and their squared norms: what its reconstruction is compared with.
+/// `pca::group_rows`), and their squared norms: what its reconstruction is compared with.
 pub(super) struct Truth {
     pub centred: [DMatrix<f64>; 3],
     pub norm2: [f64; 3],

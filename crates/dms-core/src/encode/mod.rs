@@ -140,7 +140,7 @@ struct Context<'a> {
     spatial: Arc<Spatial>,
     weights: Vec<f32>,
     connectivity: Vec<u8>,
-    /// Joint PCA of the three axes (`pca::groups`).
+    /// Joint PCA of the three axes (`pca::group_rows`).
     joint: bool,
     /// q in use: `cfg.quant_bits`, raised by [`encode_source`] for a budget it cannot use.
     quant_bits: u8,
