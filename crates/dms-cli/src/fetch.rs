@@ -422,10 +422,8 @@ pub struct Step {
 /// `frames` keeps only the chunks of the clusters that hold those frames.
 pub fn plan(info: &FileInfo, order: Order, sel: Selection, frames: Option<Range<usize>>) -> Vec<Step> {
     let c = &info.chunks;
-    let holds = |i: usize| {
-        frames.as_ref().is_none_or(|f| info.cluster_frames.get(c[i].cluster as usize).is_some_and(|k| k.start < f.end && f.start < k.end))
-    };
-    let mut idx: Vec<usize> = (0..c.len()).filter(|&i| c[i].len > 0 && holds(i)).collect();
+    let wanted = |i: usize| frames.as_ref().is_none_or(|f| info.holds(c[i].cluster, f));
+    let mut idx: Vec<usize> = (0..c.len()).filter(|&i| c[i].len > 0 && wanted(i)).collect();
     match order {
         Order::Plane => {}
         Order::Time => idx.sort_by_key(|&i| c[i].cluster),

@@ -45,6 +45,24 @@ pub struct FileInfo {
     pub transform: &'static str,
 }
 
+impl FileInfo {
+    /// Whether cluster `cluster` holds any of frames `frames` (its chunks are what a decoder
+    /// needs for them, with the base layer).
+    ///
+    /// ```
+    /// use dms_core::{encode, synth, EncoderConfig, Limits, ProgressiveDecoder};
+    /// let seq = synth::Wander::new(50, 300, 1).sequence();
+    /// let file = encode(&seq, &EncoderConfig { max_cluster_len: 100, ..Default::default() }).unwrap();
+    /// let mut d = ProgressiveDecoder::new(Limits::default());
+    /// d.feed(0, &file).unwrap();
+    /// let info = d.info().unwrap();
+    /// assert!(info.holds(0, &(99..101)) && info.holds(1, &(99..101)) && !info.holds(2, &(99..101)));
+    /// ```
+    pub fn holds(&self, cluster: u16, frames: &Range<usize>) -> bool {
+        self.cluster_frames.get(cluster as usize).is_some_and(|c| c.start < frames.end && frames.start < c.end)
+    }
+}
+
 /// What a call to [`ProgressiveDecoder::feed`] achieved.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Event {
@@ -223,11 +241,7 @@ impl ProgressiveDecoder {
                 Want::All => true,
                 Want::Bytes(b) => end <= b,
                 Want::Levels(l) => rec.level < l,
-                Want::Frames { start, end } => r
-                    .info
-                    .cluster_frames
-                    .get(rec.cluster as usize)
-                    .is_some_and(|c| c.start < end && start < c.end),
+                Want::Frames { start, end } => r.info.holds(rec.cluster, &(start..end)),
                 Want::Kg(t) => {
                     let t_ok = !reached;
                     reached |= (rec.kg_after as f64) <= t;

@@ -275,7 +275,7 @@ impl Built {
     /// measured per-cluster errors.
     fn kg_each(&self, dev2: f64) -> (f64, Vec<f64>) {
         let mut cur = self.err0.clone();
-        let kg = |cur: &[f64]| 100.0 * (cur.iter().fold(0.0, |t, e| t + e) / dev2).sqrt();
+        let kg = |cur: &[f64]| replay::kg(cur, dev2);
         let kg0 = kg(&cur);
         let after = self
             .base

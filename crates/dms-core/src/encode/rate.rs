@@ -3,7 +3,7 @@
 //! the KG error after every chunk in the index, compares candidates, and searches the design
 //! (level count, components per cluster) that does best under the budget.
 
-use super::{candidate, Built, Context};
+use super::{candidate, replay, Built, Context};
 use crate::config::{Budget, Components};
 use crate::container::{self, join_units, split_units};
 use crate::error::{ConfigError, Error};
@@ -197,7 +197,7 @@ fn cut_to_kg(ctx: &Context, built: &mut Built, target: f64) -> Result<(bool, Opt
             r.restore(&before);
             r.apply(&rec, &data[..mid])?;
             cur[k] = r.error();
-            let kg = 100.0 * (cur.iter().fold(0.0, |t, e| t + e) / dev2).sqrt();
+            let kg = replay::kg(&cur, dev2);
             if kg <= target {
                 (long, known) = (mid, Some(kg));
             } else {
@@ -230,7 +230,7 @@ fn whole_kg(ctx: &Context, built: &Built, cut: bool) -> Result<f64, Error> {
         }
         built.replay(ctx, k, built.chunks.len(), |r| Ok(r.error()))
     })?;
-    Ok(100.0 * (errors.iter().fold(0.0, |t, e| t + e) / ctx.scan.dev2).sqrt())
+    Ok(replay::kg(&errors, ctx.scan.dev2))
 }
 
 /// Makes the KG error non-increasing along the file order. CSPECK lowers the error of the

@@ -114,6 +114,12 @@ impl<'t> ClusterReplay<'t> {
     }
 }
 
+/// The KG error (percent) of a reconstruction whose clusters have the squared errors
+/// `errors`, summed in cluster order (as one replay of the whole file sums them).
+pub(super) fn kg(errors: &[f64], dev2: f64) -> f64 {
+    100.0 * (errors.iter().fold(0.0, |t, e| t + e) / dev2).sqrt()
+}
+
 /// The squared error of a cluster before its first chunk and after each of `chunks` (its
 /// chunks in file order).
 pub(super) fn errors<'a>(
