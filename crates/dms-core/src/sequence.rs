@@ -119,15 +119,38 @@ impl Sequence {
 
     /// Length of the diagonal of the bounding box of all frames.
     pub fn bbox_diagonal(&self) -> f64 {
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for p in &self.positions {
+        let mut b = Bounds::default();
+        b.add(&self.positions);
+        b.diagonal()
+    }
+}
+
+/// An axis-aligned bounding box grown by the positions added (so that a sequence read in
+/// blocks of frames gets the same box as one in memory).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Bounds {
+    lo: [f64; 3],
+    hi: [f64; 3],
+}
+
+impl Default for Bounds {
+    fn default() -> Self {
+        Bounds { lo: [f64::INFINITY; 3], hi: [f64::NEG_INFINITY; 3] }
+    }
+}
+
+impl Bounds {
+    pub fn add(&mut self, positions: &[[f32; 3]]) {
+        for p in positions {
             for a in 0..3 {
-                lo[a] = lo[a].min(p[a] as f64);
-                hi[a] = hi[a].max(p[a] as f64);
+                self.lo[a] = self.lo[a].min(p[a] as f64);
+                self.hi[a] = self.hi[a].max(p[a] as f64);
             }
         }
-        (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt()
+    }
+
+    pub fn diagonal(&self) -> f64 {
+        (0..3).map(|a| (self.hi[a] - self.lo[a]).powi(2)).sum::<f64>().sqrt()
     }
 }
 

@@ -91,22 +91,22 @@ pub fn to_sequence(src: &dyn FrameSource) -> Result<Sequence, InputError> {
     Sequence::new(src.vertex_count(), src.faces().to_vec(), positions)
 }
 
-/// The frames of a source seen in blocks of at most `block` frames, in order: `visit(first
-/// frame, positions)`. One block is in memory at a time.
+/// The frames of a source seen in blocks of at most `block` frames, in order (`visit` gets each
+/// block's positions). One block is in memory at a time.
 ///
 /// # Errors
 /// The first read error.
 pub(crate) fn for_each_block(
     src: &dyn FrameSource,
     block: usize,
-    mut visit: impl FnMut(usize, &[[f32; 3]]),
+    mut visit: impl FnMut(&[[f32; 3]]),
 ) -> Result<(), InputError> {
     let f = src.frame_count();
     let mut start = 0;
     while start < f {
         let end = (start + block.max(1)).min(f);
         let frames = src.read(start..end)?;
-        visit(start, &frames);
+        visit(&frames);
         start = end;
     }
     Ok(())

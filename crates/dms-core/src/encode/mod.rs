@@ -22,7 +22,7 @@ use crate::cluster;
 use crate::config::{Clusters, Coder, EncoderConfig, Limits, Trajectories, Transform, MAX_QUANT_BITS};
 use crate::container::{BaseLayer, ChunkRecord, Header, TransformSpec};
 use crate::error::{ConfigError, Error, InputError, InputErrorKind};
-use crate::sequence::Sequence;
+use crate::sequence::{Bounds, Sequence};
 use crate::source::{self, FrameSource};
 use crate::transform::{sgwt_lambda_max, Spatial};
 use crate::connectivity;
@@ -169,24 +169,19 @@ impl Scan {
     fn new(src: &dyn FrameSource) -> Result<Scan, InputError> {
         let n = src.vertex_count();
         let mut centroids = Vec::with_capacity(src.frame_count());
-        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        let mut bounds = Bounds::default();
         let mut dev2 = 0.0;
-        source::for_each_block(src, SCAN_BLOCK, |_, frames| {
+        source::for_each_block(src, SCAN_BLOCK, |frames| {
+            bounds.add(frames);
             for fr in frames.chunks_exact(n) {
                 let c = cluster::centroid(fr);
                 centroids.push(c);
-                for p in fr {
-                    for a in 0..3 {
-                        lo[a] = lo[a].min(p[a] as f64);
-                        hi[a] = hi[a].max(p[a] as f64);
-                    }
-                }
                 dev2 += fr.iter().map(|p| (0..3).map(|a| (p[a] as f64 - c[a]).powi(2)).sum::<f64>()).sum::<f64>();
             }
         })?;
         Ok(Scan {
             curvature: cluster::curvature(&centroids),
-            bbox_diagonal: (0..3).map(|a| (hi[a] - lo[a]).powi(2)).sum::<f64>().sqrt(),
+            bbox_diagonal: bounds.diagonal(),
             dev2: dev2.max(f64::MIN_POSITIVE),
         })
     }
