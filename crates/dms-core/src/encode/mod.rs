@@ -383,7 +383,7 @@ fn build_all(
             let errors = if measure {
                 let mut r = replay::ClusterReplay::new(&header, &ctx.spatial, &stream.record, &stream.side, &stream.truth)?;
                 let chunks = cluster_chunks(&stream, levels, 0);
-                Some(replay::errors(&mut r, chunks.iter().map(|(rec, data)| (rec, *data)))?)
+                Some(replay::errors(&mut r, chunks.iter().map(|(rec, g, i)| (rec, stream.units[*g][*i].as_slice())))?)
             } else {
                 None
             };
@@ -405,9 +405,12 @@ fn build_all(
     let mut err0 = Vec::with_capacity(count);
     let mut truth = Vec::with_capacity(count);
     let mut per_cluster = Vec::with_capacity(count);
-    for (k, out) in outs.into_iter().enumerate() {
-        let chunks: Vec<(ChunkRecord, Vec<u8>)> =
-            cluster_chunks(&out.stream, levels, k).into_iter().map(|(r, d)| (r, d.to_vec())).collect();
+    for (k, mut out) in outs.into_iter().enumerate() {
+        // The units move into the file's chunk list (no copy).
+        let chunks: Vec<(ChunkRecord, Vec<u8>)> = cluster_chunks(&out.stream, levels, k)
+            .into_iter()
+            .map(|(r, g, i)| (r, std::mem::take(&mut out.stream.units[g][i])))
+            .collect();
         let (e0, after) = out.errors.unwrap_or((f64::NAN, vec![f64::NAN; chunks.len()]));
         records.push(out.stream.record);
         sides.push(out.stream.side);
@@ -437,8 +440,8 @@ fn build_all(
 }
 
 /// A cluster's chunks in its own order (by level, then band group), one plane each, as cluster
-/// `k` of a stream of `levels` levels.
-fn cluster_chunks(stream: &build::ClusterStream, levels: u8, k: usize) -> Vec<(ChunkRecord, &[u8])> {
+/// `k` of a stream of `levels` levels: each record with the (band group, plane) of its unit.
+fn cluster_chunks(stream: &build::ClusterStream, levels: u8, k: usize) -> Vec<(ChunkRecord, usize, usize)> {
     let nbp = stream.record.planes;
     let first = levels - nbp;
     let mut out = Vec::new();
@@ -455,7 +458,7 @@ fn cluster_chunks(stream: &build::ClusterStream, levels: u8, k: usize) -> Vec<(C
                     span: 1,
                     kg_after: f32::NAN,
                 };
-                out.push((rec, data.as_slice()));
+                out.push((rec, g, i));
             }
         }
     }
