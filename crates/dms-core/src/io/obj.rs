@@ -90,10 +90,7 @@ pub(crate) fn parse_one(bytes: &[u8]) -> Result<Sequence, InputError> {
 /// `NoFrames` for an empty list; otherwise the first problem, in frame order, with its file,
 /// frame and line.
 pub fn read_obj_sequence(paths: &[PathBuf]) -> Result<Sequence, InputError> {
-    // At most two threads: the machines this runs on are small and shared, and with two,
-    // reading is already a small part of an encode.
-    let threads = std::thread::available_parallelism().map_or(1, |p| p.get()).min(2);
-    read_with_threads(paths, threads)
+    read_with_threads(paths, reader_threads())
 }
 
 fn read_with_threads(paths: &[PathBuf], threads: usize) -> Result<Sequence, InputError> {
@@ -111,6 +108,12 @@ fn read_with_threads(paths: &[PathBuf], threads: usize) -> Result<Sequence, Inpu
             _ => e,
         }
     })
+}
+
+/// Threads that parse OBJ frames: at most two, because the machines this runs on are small and
+/// shared, and with two, reading is already a small part of an encode.
+fn reader_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |p| p.get()).min(2)
 }
 
 /// [`read_frames`] on up to `threads` threads, appended to `out`.
@@ -190,8 +193,7 @@ impl crate::source::FrameSource for ObjFrames {
     fn read(&self, frames: std::ops::Range<usize>) -> Result<std::borrow::Cow<'_, [[f32; 3]]>, InputError> {
         crate::source::check_range(&frames, self.paths.len())?;
         let mut out = Vec::new();
-        let threads = std::thread::available_parallelism().map_or(1, |p| p.get()).min(2);
-        read_frames_on(&self.paths[frames.clone()], frames.start, self.n, &self.reference, threads, &mut out)?;
+        read_frames_on(&self.paths[frames.clone()], frames.start, self.n, &self.reference, reader_threads(), &mut out)?;
         Ok(std::borrow::Cow::Owned(out))
     }
     fn cleanup(&self) -> crate::sequence::Cleanup {
