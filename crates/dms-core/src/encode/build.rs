@@ -15,7 +15,7 @@ use std::sync::Arc;
 /// CSPECK streams, its finest band on its own (`transform::group_bands`), which decoders run on
 /// two cores. Below it the decode time saved is worth less than the second stream's index
 /// records; a file cut to a budget decodes fast anyway, and there the second stream's cut costs
-/// error (the README's pipeline table has the figures).
+/// error (`docs/experiments.md`, the pipeline's coefficients entry, has the figures).
 const TWO_STREAMS: usize = 1 << 20;
 
 /// What every cluster of one candidate shares.
