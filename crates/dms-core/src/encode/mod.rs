@@ -20,7 +20,7 @@ mod replay;
 
 use crate::cluster;
 use crate::config::{Clusters, Coder, EncoderConfig, Limits, Trajectories, Transform, MAX_QUANT_BITS};
-use crate::container::{BaseLayer, ChunkRecord, Header, TransformSpec};
+use crate::container::{BaseLayer, ChunkRecord, ClusterRecord, Header, TransformSpec};
 use crate::error::{ConfigError, Error, InputError, InputErrorKind};
 use crate::sequence::{Bounds, Sequence};
 use crate::source::{self, FrameSource};
@@ -349,7 +349,11 @@ impl Built {
 
 /// One cluster's part of a candidate, as its worker leaves it.
 struct ClusterOut {
-    stream: build::ClusterStream,
+    record: ClusterRecord,
+    side: Vec<u8>,
+    units: Vec<Vec<Vec<u8>>>,
+    /// Its truth, if the analyses are kept (else dropped by the worker).
+    truth: Option<Truth>,
     /// Squared errors before and after each of its chunks, if measured.
     errors: Option<(f64, Vec<f64>)>,
 }
@@ -376,23 +380,20 @@ fn build_all(
         let outs = par_map(ctx.threads, count, |i| -> Result<Result<ClusterOut, u8>, Error> {
             let an = analysed.get(ctx, i)?;
             let factor = factors.get(i).copied().unwrap_or(1.0);
-            let mut stream = match build::cluster(ctx, an, design, factor, levels) {
+            let build::ClusterStream { record, side, units, truth } = match build::cluster(ctx, an, design, factor, levels) {
                 Ok(s) => s,
                 Err(planes) => return Ok(Err(planes)),
             };
             let errors = if measure {
-                let mut r = replay::ClusterReplay::new(&header, &ctx.spatial, &stream.record, &stream.side, &stream.truth)?;
-                let chunks = cluster_chunks(&stream, levels, 0);
-                Some(replay::errors(&mut r, chunks.iter().map(|(rec, g, i)| (rec, stream.units[*g][*i].as_slice())))?)
+                let mut r = replay::ClusterReplay::new(&header, &ctx.spatial, &record, &side, &truth)?;
+                let chunks = cluster_chunks(&record, &units, levels, 0);
+                Some(replay::errors(&mut r, chunks.iter().map(|(rec, g, i)| (rec, units[*g][*i].as_slice())))?)
             } else {
                 None
             };
-            if !keep_truth {
-                stream.truth = Truth { centred: Default::default(), norm2: [0.0; 3] };
-            }
-            Ok(Ok(ClusterOut { stream, errors }))
+            Ok(Ok(ClusterOut { record, side, units, truth: keep_truth.then_some(truth), errors }))
         })?;
-        let actual = outs.iter().map(|o| o.as_ref().map_or_else(|&p| p, |o| o.stream.record.planes)).max().unwrap_or(0);
+        let actual = outs.iter().map(|o| o.as_ref().map_or_else(|&p| p, |o| o.record.planes)).max().unwrap_or(0);
         if actual == levels && outs.iter().all(Result::is_ok) {
             break outs.into_iter().filter_map(Result::ok).collect::<Vec<_>>();
         }
@@ -407,15 +408,15 @@ fn build_all(
     let mut per_cluster = Vec::with_capacity(count);
     for (k, mut out) in outs.into_iter().enumerate() {
         // The units move into the file's chunk list (no copy).
-        let chunks: Vec<(ChunkRecord, Vec<u8>)> = cluster_chunks(&out.stream, levels, k)
+        let chunks: Vec<(ChunkRecord, Vec<u8>)> = cluster_chunks(&out.record, &out.units, levels, k)
             .into_iter()
-            .map(|(r, g, i)| (r, std::mem::take(&mut out.stream.units[g][i])))
+            .map(|(r, g, i)| (r, std::mem::take(&mut out.units[g][i])))
             .collect();
         let (e0, after) = out.errors.unwrap_or((f64::NAN, vec![f64::NAN; chunks.len()]));
-        records.push(out.stream.record);
-        sides.push(out.stream.side);
+        records.push(out.record);
+        sides.push(out.side);
         err0.push(e0);
-        truth.push(keep_truth.then_some(out.stream.truth));
+        truth.push(out.truth);
         per_cluster.push(chunks.into_iter().zip(after).collect::<Vec<_>>().into_iter());
     }
     // Level-major: each cluster's chunks are already in (level, group) order.
@@ -441,12 +442,12 @@ fn build_all(
 
 /// A cluster's chunks in its own order (by level, then band group), one plane each, as cluster
 /// `k` of a stream of `levels` levels: each record with the (band group, plane) of its unit.
-fn cluster_chunks(stream: &build::ClusterStream, levels: u8, k: usize) -> Vec<(ChunkRecord, usize, usize)> {
-    let nbp = stream.record.planes;
+fn cluster_chunks(record: &ClusterRecord, units: &[Vec<Vec<u8>>], levels: u8, k: usize) -> Vec<(ChunkRecord, usize, usize)> {
+    let nbp = record.planes;
     let first = levels - nbp;
     let mut out = Vec::new();
     for i in 0..nbp as usize {
-        for (g, gp) in stream.units.iter().enumerate() {
+        for (g, gp) in units.iter().enumerate() {
             if let Some(data) = gp.get(i) {
                 let rec = ChunkRecord {
                     offset: 0,
