@@ -13,6 +13,7 @@
 //! unsafe code here is only the pointer handling at the JavaScript boundary.
 
 use dms_core::{Event, Limits, ProgressiveDecoder, Want};
+use std::ops::Range;
 
 /// One decoder and the buffers it hands out.
 pub struct Decoder {
@@ -66,6 +67,14 @@ pub extern "C" fn dms_new() -> *mut Decoder {
 pub unsafe extern "C" fn dms_drop(d: *mut Decoder) {
     if !d.is_null() {
         drop(Box::from_raw(d));
+    }
+}
+
+impl Decoder {
+    /// Keeps `ranges` for [`dms_wanted_ptr`] as (start, end) f64 pairs; returns their count.
+    fn set_wanted(&mut self, ranges: Vec<Range<u64>>) -> u32 {
+        self.wanted = ranges.into_iter().flat_map(|r| [r.start as f64, r.end as f64]).collect();
+        (self.wanted.len() / 2) as u32
     }
 }
 
@@ -133,8 +142,44 @@ pub unsafe extern "C" fn dms_wanted(d: *mut Decoder, mode: u32, arg: f64) -> u32
         3 => Want::Levels(arg.clamp(0.0, 255.0) as u8),
         _ => Want::All,
     };
-    d.wanted = d.dec.wanted(want).into_iter().flat_map(|r| [r.start as f64, r.end as f64]).collect();
-    (d.wanted.len() / 2) as u32
+    let ranges = d.dec.wanted(want);
+    d.set_wanted(ranges)
+}
+
+/// Missing byte ranges of the chunks of the clusters that hold frames `start..end`, their first
+/// `levels` bit-plane levels only: what a viewer seeking to those frames fetches, a level at a
+/// time, so the frames sharpen while they play. The library's [`Want::Frames`] (which clusters)
+/// and [`Want::Levels`] (how deep) intersected, so the layout is not re-derived here. Returns
+/// the count, read like [`dms_wanted`]'s through [`dms_wanted_ptr`].
+///
+/// # Safety
+/// `d` from [`dms_new`].
+#[no_mangle]
+pub unsafe extern "C" fn dms_wanted_frames(d: *mut Decoder, start: f64, end: f64, levels: f64) -> u32 {
+    let Some(d) = dec(d) else { return 0 };
+    // `as` saturates: a negative or NaN frame is 0, a huge one past the end (nothing held).
+    let frames = d.dec.wanted(Want::Frames { start: start as usize, end: end as usize });
+    let deep = d.dec.wanted(Want::Levels(levels.clamp(0.0, 255.0) as u8));
+    d.set_wanted(intersect(&frames, &deep))
+}
+
+/// The byte ranges in both `a` and `b` (each sorted and disjoint, as `wanted` returns them).
+/// Both are unions of whole chunks, so the result is the chunks in both.
+fn intersect(a: &[Range<u64>], b: &[Range<u64>]) -> Vec<Range<u64>> {
+    let (mut i, mut j, mut out) = (0, 0, Vec::new());
+    while let (Some(x), Some(y)) = (a.get(i), b.get(j)) {
+        let (lo, hi) = (x.start.max(y.start), x.end.min(y.end));
+        if lo < hi {
+            out.push(lo..hi);
+        }
+        // Drop whichever ends first: it cannot meet anything further on.
+        if x.end <= y.end {
+            i += 1;
+        } else {
+            j += 1;
+        }
+    }
+    out
 }
 
 /// # Safety
@@ -186,6 +231,22 @@ pub unsafe extern "C" fn dms_chunk(d: *mut Decoder, index: u32, field: u32) -> f
         4 => f64::from(c.group),
         5 => f64::from(c.level),
         6 => f64::from(c.kg_after),
+        _ => f64::NAN,
+    }
+}
+
+/// Frame `field` (0 first, 1 one past the last) of temporal cluster `index`, from the base
+/// layer's [`dms_core::FileInfo::cluster_frames`]; NaN before the base layer or for no such
+/// cluster. The count is [`dms_info`] field 3.
+///
+/// # Safety
+/// `d` from [`dms_new`].
+#[no_mangle]
+pub unsafe extern "C" fn dms_cluster(d: *mut Decoder, index: u32, field: u32) -> f64 {
+    let Some(c) = dec(d).and_then(|d| d.dec.info()).and_then(|i| i.cluster_frames.get(index as usize)) else { return f64::NAN };
+    match field {
+        0 => c.start as f64,
+        1 => c.end as f64,
         _ => f64::NAN,
     }
 }
@@ -290,5 +351,71 @@ mod tests {
             dms_drop(e);
             dms_drop(d);
         }
+    }
+
+    /// Seeking as the viewer does it: the clusters' frame ranges, then a middle cluster's
+    /// chunks a level at a time (only that cluster's, only that level's), after which its frames
+    /// are the full decode's.
+    #[test]
+    fn wanted_frames_fetches_one_cluster_level_by_level() {
+        let seq = dms_core::synth::Wander::new(60, 300, 1).sequence();
+        let file = dms_core::encode(&seq, &dms_core::EncoderConfig { max_cluster_len: 100, ..Default::default() }).unwrap();
+        let mut full = ProgressiveDecoder::new(Limits::default());
+        full.feed(0, &file).unwrap();
+        let info = full.info().unwrap().clone();
+        assert!(info.clusters >= 3, "{} clusters", info.clusters);
+        unsafe {
+            let d = dms_new();
+            let feed = |r: Range<usize>| {
+                let p = dms_alloc(r.len());
+                std::ptr::copy_nonoverlapping(file[r.clone()].as_ptr(), p, r.len());
+                assert!(dms_feed(d, r.start as f64, p, r.len()) >= 0);
+                dms_free(p, r.len());
+            };
+            let wanted = |n: u32| -> Vec<Range<usize>> {
+                let v = std::slice::from_raw_parts(dms_wanted_ptr(d), 2 * n as usize);
+                v.chunks(2).map(|p| p[0] as usize..p[1] as usize).collect()
+            };
+            assert!(dms_cluster(d, 0, 0).is_nan(), "no clusters before the base layer");
+            assert_eq!(dms_wanted_frames(d, 0.0, 1.0, 1.0), 1, "the preamble first");
+            feed(0..32);
+            let base = wanted(dms_wanted_frames(d, 0.0, 1.0, 1.0));
+            assert_eq!(base, vec![32..info.base_len as usize], "then the base layer");
+            feed(base[0].clone());
+            for (k, c) in info.cluster_frames.iter().enumerate() {
+                assert_eq!((dms_cluster(d, k as u32, 0), dms_cluster(d, k as u32, 1)), (c.start as f64, c.end as f64));
+            }
+            assert!(dms_cluster(d, info.clusters as u32, 0).is_nan());
+            let k = info.clusters / 2;
+            let frames = info.cluster_frames[k].clone();
+            let f = (frames.start + 1) as f64;
+            for level in 0..info.levels {
+                let got = wanted(dms_wanted_frames(d, f, f + 1.0, f64::from(level) + 1.0));
+                let expect: Vec<&dms_core::container::ChunkRecord> =
+                    info.chunks.iter().filter(|c| c.cluster as usize == k && c.level == level && c.len > 0).collect();
+                let bytes: usize = got.iter().map(|r| r.len()).sum();
+                assert_eq!(bytes, expect.iter().map(|c| c.len as usize).sum::<usize>(), "level {level}");
+                for r in &got {
+                    assert!(expect.iter().any(|c| c.offset as usize <= r.start && r.end <= (c.offset + u64::from(c.len)) as usize), "{r:?}");
+                }
+                got.into_iter().for_each(feed);
+            }
+            assert_eq!(dms_wanted_frames(d, f, f + 1.0, 255.0), 0, "the cluster is complete");
+            assert!(dms_wanted(d, 0, 0.0) > 0, "the others are not");
+            let n = info.vertices;
+            let got = std::slice::from_raw_parts(dms_frames(d).cast::<[f32; 3]>(), n * info.frames);
+            let exp = full.window(frames.clone()).unwrap().unwrap();
+            assert!(got[frames.start * n..frames.end * n] == exp[..], "the cluster decodes as in the full file");
+            dms_drop(d);
+        }
+    }
+
+    #[test]
+    #[allow(clippy::single_range_in_vec_init)] // lists of one range, not the range's integers
+    fn intersect_keeps_what_both_hold() {
+        assert_eq!(intersect(&[0..10, 20..30], &[5..25]), vec![5..10, 20..25]);
+        assert_eq!(intersect(&[0..10], &[10..20]), vec![]);
+        assert_eq!(intersect(&[0..5, 6..9], &[0..100]), vec![0..5, 6..9]);
+        assert_eq!(intersect(&[], &[0..1]), vec![]);
     }
 }
