@@ -1,6 +1,7 @@
 // The dms viewer in headless Chromium, against a real dms-server on loopback: the page loads,
 // streams a sequence by range requests, and the positions it decoded in wasm (read back from
-// the page) equal the native decoder's for the same bytes. Screenshots go to target/.
+// the page) equal the native decoder's for the same bytes; the frame slider seeks (the cluster
+// under it is fetched first) and playback pauses. Screenshots go to target/viewer.
 //
 // Needs: target/release/{dms,dms-server}, web/viewer/dms.wasm (scripts/build-wasm.sh),
 // /usr/bin/chromium (Debian's chromium package), `npm ci` here. Run: `npm test` (node --test).
@@ -28,11 +29,44 @@ function readPc2(path) {
   return new Float32Array(b.buffer.slice(b.byteOffset + 32, b.byteOffset + b.length));
 }
 
-function decodeNative(args) {
-  const out = join(work, `native-${args.join('_') || 'full'}.pc2`);
-  execFileSync(bin('dms'), ['decode', join(work, 'seqs/cyl.dms'), '-o', out, '-q', ...args]);
+function decodeNative(args, seq = 'cyl') {
+  const out = join(work, `native-${seq}-${args.join('_') || 'full'}.pc2`);
+  execFileSync(bin('dms'), ['decode', join(work, `seqs/${seq}.dms`), '-o', out, '-q', ...args]);
   return readPc2(out);
 }
+
+// The chunk table and clusters of a fixture, as the native tool reads them (not the page).
+function infoNative(seq) {
+  const v = JSON.parse(execFileSync(bin('dms'), ['info', join(work, `seqs/${seq}.dms`), '--json', '--chunks'], { encoding: 'utf8' }));
+  return { ...v, clusters: v.clusters.map((c) => [c.start, c.start + c.frames]) };
+}
+
+// The chunks that [a, b) overlaps; asserts that they cover it (a response is whole chunks, or
+// pieces of them under a bandwidth limit, never bytes between them).
+function chunksOf(info, [a, b]) {
+  const hit = info.chunks.filter((c) => c.offset < b && a < c.offset + c.length);
+  const covered = hit.reduce((n, c) => n + Math.min(b, c.offset + c.length) - Math.max(a, c.offset), 0);
+  assert.equal(covered, b - a, `bytes ${a}..${b} are chunk bytes`);
+  return hit;
+}
+
+// Every byte of the file fetched exactly once.
+function assertOnce(fetched, fileLen) {
+  const spans = fetched.map(([a, b]) => [a, b]).sort((x, y) => x[0] - y[0]);
+  for (let i = 1; i < spans.length; i++) assert.ok(spans[i - 1][1] <= spans[i][0], `fetched twice: ${spans[i - 1]} and ${spans[i]}`);
+  assert.equal(spans.reduce((n, [a, b]) => n + b - a, 0), fileLen, 'the whole file');
+}
+
+// The levels of the chunks a run of responses hit, in order: each response is one level's.
+function levelsOf(info, responses) {
+  return responses.map((r) => {
+    const levels = [...new Set(chunksOf(info, r).map((c) => c.level))];
+    assert.equal(levels.length, 1, `response ${r} holds one level`);
+    return levels[0];
+  });
+}
+
+const ascending = (xs) => xs.every((x, i) => i === 0 || xs[i - 1] <= x);
 
 function compare(page, native, what) {
   assert.ok(page, `${what}: the page has positions`);
@@ -52,6 +86,8 @@ before(async () => {
   mkdirSync(join(work, 'seqs'));
   mkdirSync(shots, { recursive: true });
   execFileSync(bin('dms'), ['encode', 'builtin:cylinder', '--clusters', '3', '-o', join(work, 'seqs/cyl.dms'), '-q']);
+  // Ten clusters of at most 128 frames (0.5 s to encode), for seeking.
+  execFileSync(bin('dms'), ['encode', 'builtin:wander:600x1200', '--max-cluster-len', '128', '-o', join(work, 'seqs/wander.dms'), '-q']);
   server = spawn(bin('dms-server'), ['--root', join(work, 'seqs'), '--listen', '127.0.0.1:0', '--web', join(repo, 'web/viewer')], {
     stdio: ['ignore', 'ignore', 'pipe'],
     env: { ...process.env, RUST_LOG: 'info', NO_COLOR: '1' },
@@ -128,6 +164,110 @@ test('the page refines while it plays under a bandwidth limit and ends at the fu
   await page.screenshot({ path: join(shots, 'viewer-done.png') });
   const webgl = await page.evaluate(() => window.dmsViewer.webgl);
   console.log(`# webgl2: ${webgl}; screenshots in ${shots}`);
+  assert.deepEqual(errors, []);
+  await page.close();
+});
+
+// The viewer's state with its decoder's info, the frame's positions and the slider, read at one
+// instant (one evaluate: the stream cannot move in between).
+const snapshot = (page, frame) => page.evaluate((f) => {
+  const v = window.dmsViewer;
+  return { st: { ...v.state, fetched: v.state.fetched.map((r) => [...r]) }, frame: f === undefined ? null : v.framePositions(f), slider: document.querySelector('#slider').valueAsNumber, shown: document.querySelector('#frameno').textContent };
+}, frame);
+
+test('a frame in a middle cluster: its cluster streams first, level by level, then the rest; nothing twice', async () => {
+  const info = infoNative('wander');
+  assert.equal(info.clusters.length, 10);
+  const f = 700; // cluster 6 of 10
+  const k = info.clusters.findIndex(([a, b]) => a <= f && f < b);
+  const { page, errors } = await open(`seq=wander&autoplay=1&frame=${f}`);
+  await page.waitForFunction(() => window.dmsViewer.state.seek?.doneAt != null || window.dmsViewer.state.status === 'error', null, { timeout: 60000 });
+  const { st, frame } = await snapshot(page, f);
+  assert.equal(st.error, null, `${errors}`);
+  assert.equal(st.seek.cluster, k);
+  // The base layer, then that cluster's chunks and only those, lowest level first.
+  const base = st.fetched.findIndex(([a]) => a >= info.base_layer_bytes);
+  assert.equal(st.fetched[base - 1][1], info.base_layer_bytes, 'the base layer first');
+  const first = st.fetched.slice(base, st.seek.doneAt);
+  const mine = info.chunks.filter((c) => c.cluster === k && c.length > 0);
+  for (const r of first) assert.ok(chunksOf(info, r).every((c) => c.cluster === k), `bytes ${r} belong to cluster ${k}`);
+  assert.equal(first.reduce((n, [a, b]) => n + b - a, 0), mine.reduce((n, c) => n + c.length, 0), 'all of it');
+  assert.deepEqual(levelsOf(info, first), [...new Set(mine.map((c) => c.level))], 'a level at a time');
+  // Its frames are those of `dms decode --frames`, which reads only that cluster's chunks.
+  compare(frame, decodeNative(['--frames', String(f)], 'wander'), `frame ${f} once its cluster is in`);
+  // Then the rest, level by level in file order, each byte once.
+  await page.waitForFunction(() => ['done', 'error'].includes(window.dmsViewer.state.status), null, { timeout: 60000 });
+  const end = await snapshot(page, 0);
+  assert.equal(end.st.status, 'done', `${end.st.error}`);
+  assert.ok(ascending(levelsOf(info, end.st.fetched.slice(st.seek.doneAt))), 'the rest level by level');
+  assertOnce(end.st.fetched, info.bytes);
+  assert.equal(end.st.received, info.bytes);
+  compare(end.frame, decodeNative(['--frames', '0'], 'wander'), 'frame 0 at the end');
+  assert.deepEqual(errors, []);
+  await page.close();
+});
+
+test('moving the slider mid-stream turns the stream to the new cluster without fetching anything twice', async () => {
+  const info = infoNative('wander');
+  const f = 1000; // cluster 8 of 10
+  const k = info.clusters.findIndex(([a, b]) => a <= f && f < b);
+  const { page, errors } = await open('seq=wander&autoplay=1&limit=40000');
+  await page.waitForFunction(() => window.dmsViewer.state.levelsDone >= 8, null, { timeout: 60000 });
+  await page.locator('#slider').fill(String(f));
+  await page.waitForFunction(() => window.dmsViewer.state.seek?.doneAt != null, null, { timeout: 60000 });
+  const { st, frame } = await snapshot(page, f);
+  assert.equal(st.status, 'streaming', 'the seek came before the end');
+  // The sought cluster sharp, the rest of the file still coarse.
+  await page.screenshot({ path: join(shots, 'viewer-seek.png') });
+  assert.equal(st.seeks, 1, 'one input event, one seek');
+  assert.equal(st.seek.cluster, k);
+  // What was asked for after the seek, until the cluster was complete, is that cluster's
+  // remaining levels in order; a piece in flight at the seek still counts for the old plan.
+  const after = st.fetched.slice(0, st.seek.doneAt).filter(([, , seeks]) => seeks === 1);
+  assert.ok(after.length > 0, 'the cluster still had levels to fetch');
+  for (const r of after) assert.ok(chunksOf(info, r).every((c) => c.cluster === k), `bytes ${r} belong to cluster ${k}`);
+  assert.ok(ascending(levelsOf(info, after)), 'lowest level first');
+  compare(frame, decodeNative(['--frames', String(f)], 'wander'), `frame ${f} once its cluster is in`);
+  await page.waitForFunction(() => ['done', 'error'].includes(window.dmsViewer.state.status), null, { timeout: 60000 });
+  const end = await snapshot(page);
+  assert.equal(end.st.status, 'done', `${end.st.error}`);
+  assertOnce(end.st.fetched, info.bytes);
+  assert.ok(end.st.info.complete, 'every chunk applied');
+  assert.deepEqual(errors, []);
+  await page.close();
+});
+
+test('pause stops the frame counter (button and space key); the slider and the frame number follow', async () => {
+  const { page, errors } = await open('seq=wander&autoplay=1&levels=2');
+  await page.waitForFunction(() => ['done', 'error'].includes(window.dmsViewer.state.status), null, { timeout: 60000 });
+  const frameAfter = async (ms) => { await page.waitForTimeout(ms); return (await snapshot(page)).st.frame; };
+  const f0 = await frameAfter(0);
+  assert.ok((await frameAfter(400)) > f0, 'playing: the frame advances');
+  await page.keyboard.press('Space');
+  const paused = await snapshot(page);
+  assert.ok(paused.st.paused, 'space pauses');
+  assert.equal(await frameAfter(400), paused.st.frame, 'paused: the frame stays');
+  await page.waitForTimeout(100); // one more animation frame for the controls
+  const shown = await snapshot(page);
+  assert.equal(shown.slider, paused.st.frame, 'the slider shows the frame');
+  assert.match(shown.shown, new RegExp(`^frame ${paused.st.frame} of 1200, paused$`));
+  assert.equal(await page.textContent('#pause'), 'Play');
+  // Space on the focused button toggles once (not once as a key and again as a click).
+  await page.focus('#pause');
+  await page.keyboard.press('Space');
+  assert.equal((await snapshot(page)).st.paused, false, 'space plays again');
+  assert.ok((await frameAfter(400)) > paused.st.frame, 'the frame advances again');
+  await page.click('#pause');
+  const clicked = await snapshot(page);
+  assert.ok(clicked.st.paused, 'the button pauses');
+  // Seeking while paused shows that frame and stays paused.
+  await page.locator('#slider').fill('300');
+  await page.waitForTimeout(100);
+  const sought = await snapshot(page);
+  assert.equal(sought.st.frame, 300);
+  assert.ok(sought.st.paused);
+  assert.match(sought.shown, /^frame 300 of 1200, paused$/);
+  assert.equal(await frameAfter(300), 300);
   assert.deepEqual(errors, []);
   await page.close();
 });

@@ -36,7 +36,17 @@ export class Decoder {
 
   // Missing [start, end) ranges: mode 'all', 'bytes' (arg = budget), 'kg' (arg = %), 'levels' (arg = n).
   wanted(mode = 'all', arg = 0) {
-    const n = this.x.dms_wanted(this.d, { all: 0, bytes: 1, kg: 2, levels: 3 }[mode], arg);
+    return this.ranges(this.x.dms_wanted(this.d, { all: 0, bytes: 1, kg: 2, levels: 3 }[mode], arg));
+  }
+
+  // Missing [start, end) ranges of the chunks of the clusters holding frames [start, end),
+  // their first `levels` levels only (seeking: fetch these first, a level at a time).
+  wantedFrames(start, end, levels) {
+    return this.ranges(this.x.dms_wanted_frames(this.d, start, end, levels));
+  }
+
+  // The n (start, end) pairs the last wanted call left in wasm memory.
+  ranges(n) {
     const v = new Float64Array(this.mem, this.x.dms_wanted_ptr(this.d), 2 * n);
     const out = [];
     for (let i = 0; i < n; i++) out.push([v[2 * i], v[2 * i + 1]]);
@@ -55,6 +65,13 @@ export class Decoder {
   chunk(i) {
     const f = (k) => this.x.dms_chunk(this.d, i, k);
     return { offset: f(0), len: f(1), crc: f(2), cluster: f(3), group: f(4), level: f(5), kgAfter: f(6) };
+  }
+
+  // The frames [start, end) of every temporal cluster, in order.
+  clusters() {
+    const i = this.info();
+    const f = (k, e) => this.x.dms_cluster(this.d, k, e);
+    return i ? Array.from({ length: i.clusters }, (_, k) => [f(k, 0), f(k, 1)]) : [];
   }
 
   // The current reconstruction, vertices * frames * 3 floats (a view: copy it to keep it).

@@ -1,9 +1,13 @@
 // dms viewer: lists the server's sequences, streams one by range requests (level by level, so
 // the whole animation refines together while it plays), decodes in wasm, draws with WebGL2.
+// The frame slider seeks: the temporal cluster holding the frame is fetched first, a level at a
+// time (it shows at once, coarse, and sharpens while it plays), then the rest of the file in the
+// usual order. Space or the Pause button pauses. Frames count from 0, as in `dms decode --frames`.
 //
 // URL parameters (all optional): seq=ID (preselect), autoplay=1, limit=BYTES_PER_S,
-// levels=N (stop after N bit-plane levels), src=URL (a .dms URL instead of the list).
-// For tests, window.dmsViewer exposes the state and the decoded positions.
+// levels=N (stop after N bit-plane levels), src=URL (a .dms URL instead of the list),
+// frame=F (start at frame F: its cluster streams first).
+// For tests, window.dmsViewer exposes the state, the decoded positions and every range fetched.
 
 import { Decoder } from './dms.js';
 
@@ -16,14 +20,43 @@ const state = {
   error: null,
   received: 0, // bytes fed to the decoder
   requests: 0,
-  levelsDone: 0,
+  levelsDone: 0, // levels complete in every cluster
   levelsTotal: 0,
+  levelsWanted: 0, // where the stream stops (levels=N, else all)
   frame: 0,
+  paused: true,
   info: null,
   rejected: 0,
+  fetched: [], // every response, in order: [start, end, seeks] (state.seeks when it was asked for)
+  seeks: 0, // seeks so far: a fetch planned before the latest one stops at its next piece
+  seek: null, // { frame, cluster, levels (of it complete), doneAt (fetched.length when complete) }
 };
 let dec = null;
 let run = 0; // increments on every play; an old stream stops when it sees a newer run
+let have = []; // byte spans fetched by this stream: never asked for again
+let retries = new Map(); // chunk index -> times it failed its checksum
+let pendingSeek = null; // a seek asked for before the base layer could place it
+
+// --- byte spans: sorted, disjoint [start, end) pairs -----------------------------------------
+function addSpan(spans, a, b) {
+  const out = [];
+  for (const [s, e] of spans) {
+    if (e < a || s > b) out.push([s, e]);
+    else [a, b] = [Math.min(a, s), Math.max(b, e)]; // touching or overlapping: merge
+  }
+  out.push([a, b]);
+  return out.sort((x, y) => x[0] - y[0]);
+}
+
+function removeSpan(spans, a, b) {
+  return spans.flatMap(([s, e]) => [[s, Math.min(e, a)], [Math.max(s, b), e]]).filter(([s, e]) => s < e);
+}
+
+// The parts of `ranges` not yet fetched. The decoder's wanted lists name whole chunks; a chunk
+// whose fetch a seek cut short is partly here already, and only the rest may be asked for.
+function missing(ranges) {
+  return have.reduce((out, [a, b]) => removeSpan(out, a, b), ranges);
+}
 
 // --- bandwidth limit: range requests cut into pieces, spaced to average `bps` -------------
 const throttle = {
@@ -52,58 +85,123 @@ async function getRange(url, start, end) {
   throw new Error(`${url}: HTTP ${r.status}`);
 }
 
-function feed(offset, bytes) {
-  for (const e of dec.feed(offset, bytes)) if ('rejected' in e) state.rejected++;
+// Hands bytes to the decoder and logs them. A chunk that fails its checksum is taken out of
+// `have`, so the stream fetches it again (at most five times).
+function take(offset, bytes, seeks) {
+  state.fetched.push([offset, offset + bytes.length, seeks]);
   state.received += bytes.length;
+  have = addSpan(have, offset, offset + bytes.length);
+  for (const e of dec.feed(offset, bytes)) if ('rejected' in e) refetch(e.rejected);
 }
 
-// Fetches [a, b) in throttled pieces. Returns true if the server sent the whole file instead.
-async function fetchRange(url, a, b, me) {
-  for (let s = a; s < b && me === run; ) {
+function refetch(i) {
+  const n = (retries.get(i) || 0) + 1;
+  if (n > 5) throw new Error(`chunk ${i} keeps failing its checksum`);
+  retries.set(i, n);
+  state.rejected++;
+  const c = dec.chunk(i);
+  have = removeSpan(have, c.offset, c.offset + c.len);
+}
+
+// Fetches [a, b) in throttled pieces for stream `me`. `plan` is state.seeks when the range was
+// chosen: a later seek stops it at the next piece, so the stream can turn to the new frame
+// (null: the base layer, which every plan needs). Returns true if the server sent the whole
+// file instead.
+async function fetchRange(url, a, b, me, plan = null) {
+  const current = () => me === run && (plan === null || plan === state.seeks);
+  for (let s = a; s < b && current(); ) {
     const e = Math.min(b, s + throttle.piece());
+    const seeks = state.seeks;
     const r = await getRange(url, s, e);
-    if (r.whole) {
-      feed(0, r.bytes);
-      return true;
-    }
-    feed(r.offset, r.bytes);
+    if (me !== run) return false; // a newer stream has dropped this decoder
+    take(r.offset, r.bytes, seeks);
+    if (r.whole) return true;
     await throttle.wait(r.bytes.length);
-    if (r.offset + r.bytes.length < e) break; // the file ends there
+    if (r.offset + r.bytes.length < e) { // the file ends there: nothing more to ask for
+      have = addSpan(have, s, e);
+      break;
+    }
     s = e;
   }
   return false;
 }
 
+// The preamble, then the base layer it points to: two small requests, and no chunk byte
+// arrives before the stream asks for it.
+async function fetchBase(url, me) {
+  for (let i = 0; me === run && !dec.info(); i++) {
+    if (i > 5) throw new Error('no base layer');
+    for (const [a, b] of missing(dec.wanted('all'))) if (await fetchRange(url, a, b, me)) return;
+  }
+}
+
+// What to fetch next: the seeked cluster's lowest missing level while it has one, so it
+// sharpens first; else the lowest missing level of the whole file. Null when all is in.
+function nextRanges() {
+  const s = state.seek;
+  for (let L = 1; s && L <= state.levelsWanted; L++) {
+    const r = missing(dec.wantedFrames(s.frame, s.frame + 1, L));
+    if (r.length) return r;
+  }
+  for (let L = 1; L <= state.levelsWanted; L++) {
+    const r = missing(dec.wanted('levels', L));
+    if (r.length) return r;
+  }
+  return null;
+}
+
+// Fetches `ranges` in order, until done or until a seek wants something else first.
+async function fetchPlan(url, ranges, me) {
+  const plan = state.seeks;
+  for (const [a, b] of ranges) {
+    if (await fetchRange(url, a, b, me, plan)) return; // the server sent the whole file
+    if (plan !== state.seeks) return;
+  }
+}
+
+// How many of the first `state.levelsWanted` levels `wanted(L)` (the decoder's list of missing
+// chunks below level L) says are complete.
+function levelsComplete(wanted) {
+  let L = 0;
+  while (L < state.levelsWanted && !wanted(L + 1).length) L++;
+  return L;
+}
+
+// After each batch of ranges: the levels complete everywhere and in the seeked cluster.
+function progress() {
+  const before = state.levelsDone;
+  state.levelsDone = levelsComplete((L) => dec.wanted('levels', L));
+  const s = state.seek;
+  if (s) {
+    s.levels = levelsComplete((L) => dec.wantedFrames(s.frame, s.frame + 1, L));
+    if (s.levels === state.levelsWanted && s.doneAt === null) s.doneAt = state.fetched.length;
+  }
+  if (state.levelsDone !== before) refit();
+}
+
 async function stream(url) {
   const me = ++run;
+  // The old stream's decoder goes now; that stream notices `run` and stops before using it.
   if (dec) dec.free();
-  dec = await Decoder.load();
-  Object.assign(state, { status: 'streaming', error: null, received: 0, requests: 0, levelsDone: 0, rejected: 0, info: null });
+  dec = null;
+  dropMesh();
+  const d = await Decoder.load();
+  if (me !== run) return d.free();
+  dec = d;
+  have = [];
+  retries = new Map();
+  Object.assign(state, {
+    status: 'streaming', error: null, received: 0, requests: 0, levelsDone: 0, rejected: 0, info: null, fetched: [], seek: null,
+  });
   state.startedMs = performance.now();
   throttle.set(throttle.bps);
   try {
-    // The preamble, then the base layer it points to: two small requests, and no chunk byte
-    // arrives before the loop below asks for it.
-    let whole = await fetchRange(url, 0, 32, me);
-    for (let i = 0; !dec.info() && !whole; i++) {
-      if (i > 5) throw new Error('no base layer');
-      for (const [a, b] of dec.wanted('all')) whole = whole || (await fetchRange(url, a, b, me));
-    }
-    state.info = dec.info();
-    let top = 0;
-    for (let i = 0; i < state.info.chunkCount; i++) top = Math.max(top, dec.chunk(i).level + 1);
-    state.levelsTotal = top;
-    setupMesh();
-    const stop = Math.min(top, Number(params.get('levels') || top));
-    for (let L = 1; L <= stop && me === run; L++) {
-      for (let tries = 0; ; tries++) {
-        const want = dec.wanted('levels', L);
-        if (!want.length || whole) break;
-        if (tries > 5) throw new Error(`level ${L - 1}: chunks keep failing their checksum`);
-        for (const [a, b] of want) whole = whole || (await fetchRange(url, a, b, me));
-      }
-      state.levelsDone = L;
-      refit();
+    await fetchBase(url, me);
+    if (me !== run) return;
+    begin();
+    for (let next; me === run && (next = nextRanges()); ) {
+      await fetchPlan(url, next, me);
+      if (me === run) progress();
     }
     if (me === run) {
       state.status = 'done';
@@ -116,13 +214,65 @@ async function stream(url) {
       $('error').textContent = state.error;
     }
   }
+  if (me === run) state.info = dec.info();
+}
+
+// The base layer is in: what it says, the mesh, the controls, and a seek that was waiting.
+function begin() {
   state.info = dec.info();
+  let top = 0;
+  for (let i = 0; i < state.info.chunkCount; i++) top = Math.max(top, dec.chunk(i).level + 1);
+  state.levelsTotal = top;
+  state.levelsWanted = Math.min(top, Number(params.get('levels') || top));
+  setupMesh();
+  setupControls(state.info);
+  if (pendingSeek !== null) seek(pendingSeek);
+  pendingSeek = null;
+}
+
+// --- playback ---------------------------------------------------------------------------------
+// While playing, the frame shown is `clock.frame` plus the frames elapsed since `clock.t`;
+// seeking and pausing re-base the clock, so playback goes on from the new frame.
+const clock = { frame: 0, t: 0 };
+const fps = () => Number(state.fps) || 30;
+
+function showFrame(frame) {
+  Object.assign(clock, { frame, t: performance.now() });
+  state.frame = frame;
+}
+
+function tick(now, frames) {
+  // max(0): a requestAnimationFrame time can be a little older than the clock's re-basing.
+  if (!state.paused) state.frame = (clock.frame + Math.floor((Math.max(0, now - clock.t) * fps()) / 1000)) % frames;
+}
+
+function setPaused(paused) {
+  showFrame(state.frame);
+  state.paused = paused;
+  $('pause').textContent = paused ? 'Play' : 'Pause';
+}
+
+// Shows `frame` and makes its cluster what the stream fetches next: the current fetch stops
+// at its next piece (state.seeks changes) and the loop in `stream` plans again. Until the
+// stream has read the base layer (`begin`) there are no clusters, so the seek waits for it.
+function seek(frame) {
+  state.seeks++;
+  const info = dec && state.info;
+  if (!info) {
+    pendingSeek = frame;
+    return;
+  }
+  frame = Math.min(Math.max(0, Math.floor(frame) || 0), info.frames - 1);
+  const cluster = dec.clusters().findIndex(([a, b]) => a <= frame && frame < b);
+  state.seek = { frame, cluster, levels: 0, doneAt: null };
+  showFrame(frame);
+  progress(); // already complete, if it was fetched before
 }
 
 // --- WebGL2 ---------------------------------------------------------------------------------
 const canvas = $('view');
 const gl = canvas.getContext('webgl2', { antialias: true, preserveDrawingBuffer: true });
-let mesh = null; // { vbo, ibo, count, center, radius }
+let mesh = null; // { vao, vbo, ibo, count, radius }
 let prog = null;
 
 const VS = `#version 300 es
@@ -152,13 +302,11 @@ function compile() {
   return p;
 }
 
-// The bounding sphere of every frame as decoded so far (the base layer alone gives only the
-// clusters' mean motion, so it is recomputed as levels arrive).
-function bounds() {
-  const pos = dec.frames();
+// The bounding sphere of positions [from, to) (x y z floats).
+function sphere(pos, from, to) {
   const lo = [Infinity, Infinity, Infinity];
   const hi = [-Infinity, -Infinity, -Infinity];
-  for (let i = 0; i < pos.length; i++) {
+  for (let i = from; i < to; i++) {
     lo[i % 3] = Math.min(lo[i % 3], pos[i]);
     hi[i % 3] = Math.max(hi[i % 3], pos[i]);
   }
@@ -167,13 +315,34 @@ function bounds() {
   return { center, radius };
 }
 
+// The camera follows the frame shown (a long sequence may wander far from where it starts) at
+// one distance for all frames: from the largest frame as decoded so far (the base layer alone
+// gives only the clusters' mean motion, so it is recomputed as levels arrive).
+function largestRadius() {
+  const pos = dec.frames();
+  const n = dec.info().vertices * 3;
+  let r = 0;
+  for (let f = 0; f < pos.length; f += n) r = Math.max(r, sphere(pos, f, f + n).radius);
+  return r || 1;
+}
+
 function refit() {
-  if (mesh) Object.assign(mesh, bounds());
+  if (mesh) mesh.radius = largestRadius();
+}
+
+// The old sequence's buffers, when a new stream starts.
+function dropMesh() {
+  if (mesh && gl) {
+    gl.deleteVertexArray(mesh.vao);
+    gl.deleteBuffer(mesh.vbo);
+    gl.deleteBuffer(mesh.ibo);
+  }
+  mesh = null;
 }
 
 function setupMesh() {
   const info = dec.info();
-  const { center, radius } = bounds();
+  const radius = largestRadius();
   if (!gl) return;
   prog = prog || compile();
   const vao = gl.createVertexArray();
@@ -187,7 +356,7 @@ function setupMesh() {
   const ibo = gl.createBuffer();
   gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, ibo);
   gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, dec.faces(), gl.STATIC_DRAW);
-  mesh = { vao, vbo, count: info.triangles * 3, center, radius };
+  mesh = { vao, vbo, ibo, count: info.triangles * 3, radius };
 }
 
 function perspective(fovy, aspect, near, far) {
@@ -221,15 +390,12 @@ addEventListener('pointermove', (e) => {
   if (dragging !== null) { yaw += (e.clientX - dragging) * 0.01; dragging = e.clientX; }
 });
 
-let playStart = performance.now();
-let playing = false;
-const fps = () => Number(state.fps) || 30;
-
 function draw(now) {
   requestAnimationFrame(draw);
   const info = dec && dec.info();
   if (info) {
-    if (playing) state.frame = Math.floor(((now - playStart) * fps()) / 1000) % info.frames;
+    tick(now, info.frames);
+    followSlider(info);
     readout(info);
   }
   if (!gl) return;
@@ -243,8 +409,10 @@ function draw(now) {
   const n = info.vertices * 3;
   const all = dec.frames();
   gl.bindBuffer(gl.ARRAY_BUFFER, mesh.vbo);
-  gl.bufferSubData(gl.ARRAY_BUFFER, 0, all.subarray(state.frame * n, state.frame * n + n));
-  const { center: c, radius: r } = mesh;
+  const shown = all.subarray(state.frame * n, state.frame * n + n);
+  gl.bufferSubData(gl.ARRAY_BUFFER, 0, shown);
+  const r = mesh.radius;
+  const c = sphere(shown, 0, n).center;
   const eye = [c[0] + 1.9 * r * Math.sin(yaw), c[1] + 0.6 * r, c[2] + 1.9 * r * Math.cos(yaw)];
   const mvp = mul(perspective(0.8, canvas.width / canvas.height, 0.05 * r, 10 * r), lookAt(eye, c));
   gl.enable(gl.DEPTH_TEST);
@@ -259,7 +427,8 @@ function readout(info) {
   $('readout').textContent =
     `${state.status.padEnd(9)} ${String(state.received).padStart(9)} / ${info.fileLen} bytes` +
     `   ${bpfv.toFixed(3)} bpfv   planes ${state.levelsDone}/${state.levelsTotal}` +
-    `   chunks ${info.chunksApplied}/${info.chunkCount}   frame ${state.frame + 1}/${info.frames}` +
+    `   chunks ${info.chunksApplied}/${info.chunkCount}   frame ${state.frame}/${info.frames}` +
+    (state.seek ? `   seek: cluster ${state.seek.cluster} planes ${state.seek.levels}/${state.levelsWanted}` : '') +
     `   ${info.vertices} vertices   ${throttle.bps > 0 ? `limit ${throttle.bps / 1000} KB/s` : 'no limit'}` +
     (state.rejected ? `   ${state.rejected} chunks refetched` : '') +
     (gl ? '' : '   (no WebGL2: decoding only)');
@@ -285,23 +454,66 @@ $('limit').value = String(throttle.bps);
 if ($('limit').value === '') $('limit').append(new Option(`${throttle.bps / 1000} KB/s`, throttle.bps)), ($('limit').value = String(throttle.bps));
 $('limit').addEventListener('change', () => throttle.set(Number($('limit').value)));
 
+// Starts streaming the chosen sequence from its first frame, or from frame=F of the URL.
 function play() {
   const e = entries[Number($('seq').value)];
   if (!e) return;
   state.fps = e.fps;
-  playing = true;
-  playStart = performance.now();
+  showFrame(0);
+  setPaused(false);
+  pendingSeek = params.has('frame') ? Number(params.get('frame')) : null;
   $('play').textContent = 'Restart';
   $('error').textContent = '';
   stream(new URL(e.stream, location.href).href);
 }
 $('play').addEventListener('click', play);
 
+// The slider shows the playing frame, except while the user holds it (it would jump back
+// under the pointer); moving it seeks.
+const slider = $('slider');
+let sliderHeld = false;
+slider.addEventListener('pointerdown', () => { sliderHeld = true; });
+addEventListener('pointerup', () => { sliderHeld = false; });
+slider.addEventListener('input', () => seek(slider.valueAsNumber));
+
+function setupControls(info) {
+  slider.max = String(info.frames - 1);
+  slider.disabled = false;
+  $('pause').disabled = false;
+}
+
+function followSlider(info) {
+  if (!sliderHeld && slider.valueAsNumber !== state.frame) slider.value = String(state.frame);
+  const text = `frame ${state.frame} of ${info.frames}${state.paused ? ', paused' : ''}`;
+  if ($('frameno').textContent !== text) $('frameno').textContent = text;
+}
+
+$('pause').addEventListener('click', () => setPaused(!state.paused));
+// Space pauses and plays wherever the focus is. Prevented by default: a focused button would
+// also take it as a click, and a select would open.
+addEventListener('keydown', (e) => {
+  if (e.code !== 'Space') return;
+  e.preventDefault();
+  if (!e.repeat) setPaused(!state.paused);
+});
+addEventListener('keyup', (e) => { if (e.code === 'Space') e.preventDefault(); });
+
 window.dmsViewer = {
   state,
   positions: () => (dec && dec.frames() ? Array.from(dec.frames()) : null),
+  // Frame f's positions as drawn (vertices * 3 floats).
+  framePositions(f) {
+    const all = dec && dec.frames();
+    const n = all ? dec.info().vertices * 3 : 0;
+    return all ? Array.from(all.subarray(f * n, f * n + n)) : null;
+  },
   webgl: !!gl,
-  pause(frame) { playing = false; if (frame !== undefined) state.frame = frame; },
+  seek,
+  pause(frame) {
+    setPaused(true);
+    if (frame !== undefined) showFrame(frame);
+  },
+  play: () => setPaused(false),
 };
 
 list()
