@@ -139,15 +139,20 @@ pub fn mean_trajectory(t: &DMatrix<f64>) -> Vec<f64> {
     (0..m).map(|f| t.row(f).sum() / n.max(1) as f64).collect()
 }
 
-/// max |B^T T'|, computed a block of vertices at a time (no r x N matrix).
+/// max |B^T T'|, computed a block of vertices at a time: no r x N matrix (at 3030 vertices x
+/// 250 frames, joint, 18 MB per worker). B^T is formed once: nalgebra's `tr_mul` works by dot
+/// products and took 1.5x the encode's CPU time.
 pub fn max_abs_projection(basis: &DMatrix<f64>, centred: &DMatrix<f64>) -> f64 {
-    const BLOCK: usize = 4096;
+    const BLOCK: usize = 256;
     let n = centred.ncols();
-    let mut max = 0.0f64;
     let bt = basis.transpose();
+    let mut block = DMatrix::zeros(bt.nrows(), BLOCK.min(n));
+    let mut max = 0.0f64;
     for v0 in (0..n).step_by(BLOCK) {
         let w = BLOCK.min(n - v0);
-        max = max.max((&bt * centred.columns(v0, w)).amax());
+        let mut out = block.columns_mut(0, w);
+        out.gemm(1.0, &bt, &centred.columns(v0, w), 0.0);
+        max = max.max(out.amax());
     }
     max
 }
@@ -213,18 +218,14 @@ fn eigen(g: DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
     }
 }
 
-/// From this many entries (rows x N) on, [`gram`] sums blocks of vertices instead of forming
-/// T'^T, which would double the cluster's largest matrix (1 000 000 vertices x 100 frames:
-/// 2.4 GB more). Below it, one product (its rounding is the files' of before).
-const GRAM_BY_BLOCKS: usize = 1 << 25;
+/// Vertices per block of [`gram`]: T'^T in full would double the cluster's largest matrix
+/// (3030 vertices x 250 frames, joint: 18 MB more per worker; 1 000 000 x 100: 2.4 GB), a
+/// block of it is 3m x 256.
+const GRAM_BLOCK: usize = 256;
 
 /// T' T'^T (rows x rows).
 fn gram(centred: &DMatrix<f64>) -> DMatrix<f64> {
-    let (rows, n) = centred.shape();
-    if rows * n < GRAM_BY_BLOCKS {
-        return centred * centred.transpose();
-    }
-    gram_by_blocks(centred, 4096)
+    gram_by_blocks(centred, GRAM_BLOCK)
 }
 
 /// T' T'^T as the sum over blocks of `block` vertices.
@@ -233,7 +234,7 @@ fn gram_by_blocks(centred: &DMatrix<f64>, block: usize) -> DMatrix<f64> {
     let mut g = DMatrix::zeros(rows, rows);
     for v0 in (0..n).step_by(block.max(1)) {
         let b = centred.columns(v0, block.max(1).min(n - v0));
-        g += b * b.transpose();
+        g.gemm(1.0, &b, &b.transpose(), 1.0);
     }
     g
 }
