@@ -177,42 +177,45 @@ fn fetch_report_into_a_closed_pipe_still_completes() {
 /// of the clusters holding the window, nothing else, and give the full decode's positions there.
 #[test]
 fn a_frame_window_transfers_its_clusters_only() {
+    // Seeking at scale (issue 16): a 100-frame window in the middle of 10 000 frames, clusters
+    // of at most 50 frames, costs the base layer plus at most twice the window's share.
     let tmp = TempDir::new("window");
     let file = tmp.join("long.dms");
-    let r = dms(&["encode", "builtin:wander:30x2000", "--max-cluster-len", "100", "-o", file.to_str().unwrap(), "-q"]);
+    let r = dms(&["encode", "builtin:wander:300x10000", "--max-cluster-len", "50", "-o", file.to_str().unwrap(), "-q"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let bytes = std::fs::read(&file).unwrap();
     let info = info_of(&bytes);
-    assert_eq!(info.clusters, 20);
+    assert_eq!(info.clusters, 200);
     let full = local(&bytes, &(0..info.chunks.len()).collect::<Vec<_>>());
     let n = info.vertices;
     let s = serve(&tmp, &[("long.dms", &bytes)]);
-    let window = 950..1050;
+    let window = 4950..5050;
     let touched = |c: &dms_core::container::ChunkRecord| {
         let k = &info.cluster_frames[c.cluster as usize];
         k.start < window.end && window.start < k.end
     };
     let theirs: u64 = info.chunks.iter().filter(|c| touched(c)).map(|c| c.len as u64).sum();
     let out = tmp.join("window.pc2");
-    let err = fetch(&format!("{}/v1/sequences/long", s.base), &out, &["--frames", "950..1050"]);
+    let err = fetch(&format!("{}/v1/sequences/long", s.base), &out, &["--frames", "4950..5050"]);
     // "... chunks, X of Y bytes in ..."
     let line = err.lines().find(|l| l.contains(" chunks, ") && l.contains(" requests")).unwrap_or_else(|| panic!("{err}"));
     let got: u64 = line.split(" chunks, ").nth(1).and_then(|t| t.split(' ').next()).and_then(|t| t.parse().ok()).unwrap_or_else(|| panic!("{err}"));
     assert!(got <= 2048.max(info.base_len) + theirs, "{got} bytes fetched, base {} + window clusters {theirs}\n{err}", info.base_len);
-    assert!(got < info.file_len / 4, "{got} of {}", info.file_len);
+    let share = (info.file_len - info.base_len) as f64 * window.len() as f64 / info.frames as f64;
+    assert!((got - info.base_len) as f64 <= 2.0 * share, "{got} bytes fetched: base {} + more than twice the window's share {share:.0}", info.base_len);
     same(&read_pc2(&out), &full[window.start * n..window.end * n]);
 
     let out = tmp.join("decoded.pc2");
-    let r = dms(&["decode", file.to_str().unwrap(), "--frames", "950..1050", "-o", out.to_str().unwrap()]);
+    let r = dms(&["decode", file.to_str().unwrap(), "--frames", "4950..5050", "-o", out.to_str().unwrap()]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     same(&read_pc2(&out), &full[window.start * n..window.end * n]);
     // One frame, and a window past the end (an error naming the flag, nothing written).
-    let r = dms(&["decode", file.to_str().unwrap(), "--frames", "1999", "-o", out.to_str().unwrap()]);
+    let r = dms(&["decode", file.to_str().unwrap(), "--frames", "9999", "-o", out.to_str().unwrap()]);
     assert!(r.status.success());
-    same(&read_pc2(&out), &full[1999 * n..2000 * n]);
+    same(&read_pc2(&out), &full[9999 * n..10000 * n]);
     let bad = tmp.join("bad.pc2");
-    let r = dms(&["decode", file.to_str().unwrap(), "--frames", "1990..2001", "-o", bad.to_str().unwrap()]);
+    let r = dms(&["decode", file.to_str().unwrap(), "--frames", "9990..10001", "-o", bad.to_str().unwrap()]);
     assert_eq!(r.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&r.stderr).contains("--frames 1990..2001: the sequence has 2000 frames"));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("--frames 9990..10001: the sequence has 10000 frames"));
     assert!(!bad.exists());
 }
