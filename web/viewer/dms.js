@@ -81,6 +81,14 @@ export class Decoder {
     return i && p ? new Float32Array(this.mem, p, i.vertices * i.frames * 3) : null;
   }
 
+  // Frame t alone, vertices * 3 floats (a view: copy it to keep it). A player draws with this:
+  // it synthesizes one frame, where frames() synthesizes every frame of a changed cluster.
+  frame(t) {
+    const i = this.info();
+    const p = this.x.dms_frame(this.d, t);
+    return i && p ? new Float32Array(this.mem, p, i.vertices * 3) : null;
+  }
+
   faces() {
     const i = this.info();
     const p = this.x.dms_faces(this.d);

@@ -316,18 +316,10 @@ function sphere(pos, from, to) {
 }
 
 // The camera follows the frame shown (a long sequence may wander far from where it starts) at
-// one distance for all frames: from the largest frame as decoded so far (the base layer alone
-// gives only the clusters' mean motion, so it is recomputed as levels arrive).
-function largestRadius() {
-  const pos = dec.frames();
-  const n = dec.info().vertices * 3;
-  let r = 0;
-  for (let f = 0; f < pos.length; f += n) r = Math.max(r, sphere(pos, f, f + n).radius);
-  return r || 1;
-}
-
+// one distance: the largest radius of the frames drawn since the last level arrived (a full
+// synthesis of every frame to find the largest would cost what drawing one frame saves).
 function refit() {
-  if (mesh) mesh.radius = largestRadius();
+  if (mesh) mesh.radius = 0;
 }
 
 // The old sequence's buffers, when a new stream starts.
@@ -342,7 +334,6 @@ function dropMesh() {
 
 function setupMesh() {
   const info = dec.info();
-  const radius = largestRadius();
   if (!gl) return;
   prog = prog || compile();
   const vao = gl.createVertexArray();
@@ -356,7 +347,7 @@ function setupMesh() {
   const ibo = gl.createBuffer();
   gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, ibo);
   gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, dec.faces(), gl.STATIC_DRAW);
-  mesh = { vao, vbo, ibo, count: info.triangles * 3, radius };
+  mesh = { vao, vbo, ibo, count: info.triangles * 3, radius: 0 };
 }
 
 function perspective(fovy, aspect, near, far) {
@@ -407,12 +398,13 @@ function draw(now) {
   gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
   if (!mesh || !info) return;
   const n = info.vertices * 3;
-  const all = dec.frames();
+  const shown = dec.frame(state.frame);
+  if (!shown) return;
   gl.bindBuffer(gl.ARRAY_BUFFER, mesh.vbo);
-  const shown = all.subarray(state.frame * n, state.frame * n + n);
   gl.bufferSubData(gl.ARRAY_BUFFER, 0, shown);
-  const r = mesh.radius;
-  const c = sphere(shown, 0, n).center;
+  const s = sphere(shown, 0, n);
+  const r = (mesh.radius = Math.max(mesh.radius, s.radius));
+  const c = s.center;
   const eye = [c[0] + 1.9 * r * Math.sin(yaw), c[1] + 0.6 * r, c[2] + 1.9 * r * Math.cos(yaw)];
   const mvp = mul(perspective(0.8, canvas.width / canvas.height, 0.05 * r, 10 * r), lookAt(eye, c));
   gl.enable(gl.DEPTH_TEST);
@@ -503,9 +495,8 @@ window.dmsViewer = {
   positions: () => (dec && dec.frames() ? Array.from(dec.frames()) : null),
   // Frame f's positions as drawn (vertices * 3 floats).
   framePositions(f) {
-    const all = dec && dec.frames();
-    const n = all ? dec.info().vertices * 3 : 0;
-    return all ? Array.from(all.subarray(f * n, f * n + n)) : null;
+    const one = dec && dec.frame(f);
+    return one ? Array.from(one) : null;
   },
   webgl: !!gl,
   seek,

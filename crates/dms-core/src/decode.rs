@@ -107,6 +107,14 @@ impl Stream<'_> {
     }
 }
 
+/// Group g's p_g x N coefficients as views of the vertex-major N x c signals (column stride c).
+fn coef_views(x: &[f32], components: [u16; 3], n: usize) -> [pca::Coefs<'_, f32>; 3] {
+    let p = components.map(usize::from);
+    let c: usize = p.iter().sum();
+    let starts = [0, p[0], p[0] + p[1]];
+    std::array::from_fn(|g| pca::Coefs::from_slice_with_strides(x.get(starts[g]..).unwrap_or(&[]), p[g], n, 1, c))
+}
+
 #[derive(Clone)]
 pub(crate) struct ClusterState {
     pub rec: ClusterRecord,
@@ -118,7 +126,26 @@ pub(crate) struct ClusterState {
     channels: Vec<Vec<usize>>,
     groups: Vec<GroupState>,
     first_level: u8,
+    /// A chunk changed the cluster since `ProgressiveDecoder::frames` last synthesized it.
     pub dirty: bool,
+    /// What synthesis needs, kept until a chunk changes the cluster: a player drawing one frame
+    /// at a time then costs one frame's products, not an inverse transform per frame.
+    synthesis: Option<Arc<Synthesis>>,
+}
+
+/// A cluster's bases and coefficient signals in f32, as synthesis takes them.
+struct Synthesis {
+    bases: [DMatrix<f32>; 3],
+    /// N x c, vertex-major (see [`Model::signals`]).
+    coefs: Vec<f32>,
+}
+
+impl ClusterState {
+    /// Marks the cluster changed by a chunk.
+    fn touch(&mut self) {
+        self.dirty = true;
+        self.synthesis = None;
+    }
 }
 
 /// A decoded base layer plus the coefficient state of every cluster.
@@ -192,6 +219,7 @@ impl Model {
                 groups,
                 first_level: h.levels - rec.planes,
                 dirty: true,
+                synthesis: None,
             });
         }
         Ok(Model { header, faces, clusters, spatial, band_lens, weights })
@@ -228,7 +256,7 @@ impl Model {
             if mine.is_empty() {
                 continue;
             }
-            cl.dirty = true;
+            cl.touch();
             let mut columns = Some(&mut cl.columns);
             for (g, (state, channels)) in cl.groups.iter_mut().zip(&cl.channels).enumerate() {
                 let mut chain: Vec<_> = mine.iter().filter(|j| j.1.group as usize == g).copied().collect();
@@ -285,7 +313,7 @@ impl Model {
 
     fn stream(&mut self, rec: &ChunkRecord) -> Option<Stream<'_>> {
         let cl = self.clusters.get_mut(rec.cluster as usize)?;
-        cl.dirty = true;
+        cl.touch();
         let g = rec.group as usize;
         Some(Stream {
             state: cl.groups.get_mut(g)?,
@@ -302,21 +330,46 @@ impl Model {
 
     /// Reconstructs cluster `k` into `out` (its `len * N` positions, frame-major).
     pub fn reconstruct_cluster(&mut self, k: usize, out: &mut [[f32; 3]]) {
-        let x = self.signals(k);
         let n = self.header.vertices as usize;
-        let Some(cl) = self.clusters.get_mut(k) else { return };
-        let m = cl.rec.len as usize;
-        let p = cl.rec.components.map(usize::from);
-        let c: usize = p.iter().sum();
-        if x.len() != n * c || out.len() < m * n || cl.means.iter().any(|mu| mu.len() != m) {
+        let joint = self.header.joint;
+        let Some((cl, syn)) = self.synthesis(k) else { return };
+        if out.len() < cl.rec.len as usize * n {
             return;
         }
-        let bases = cl.columns.matrices().each_ref().map(|b| b.map(|v| v as f32));
-        let x: Vec<f32> = x.iter().map(|&v| v as f32).collect();
-        // x is vertex-major, so group g's p_g x N coefficients are a view with column stride c.
-        let starts = [0, p[0], p[0] + p[1]];
-        let coefs = std::array::from_fn(|g| pca::Coefs::from_slice_with_strides(x.get(starts[g]..).unwrap_or(&[]), p[g], n, 1, c));
-        pca::synthesize(&bases, &coefs, &cl.means, &cl.rotation, self.header.joint, out);
+        let coefs = coef_views(&syn.coefs, cl.rec.components, n);
+        pca::synthesize(&syn.bases, &coefs, &cl.means, &cl.rotation, joint, out);
+    }
+
+    /// Reconstructs frame `f` of cluster `k` (0 <= f < its length) into `out` (N positions),
+    /// bit for bit the same as that frame of [`Model::reconstruct_cluster`].
+    pub fn reconstruct_frame(&mut self, k: usize, f: usize, out: &mut [[f32; 3]]) {
+        let n = self.header.vertices as usize;
+        let joint = self.header.joint;
+        let Some((cl, syn)) = self.synthesis(k) else {
+            out.fill([0.0; 3]);
+            return;
+        };
+        let coefs = coef_views(&syn.coefs, cl.rec.components, n);
+        pca::synthesize_frame(&syn.bases, &coefs, &cl.means, &cl.rotation, joint, f, out);
+    }
+
+    /// Cluster `k` and its synthesis inputs (made now if a chunk changed it since), if its
+    /// state is consistent.
+    fn synthesis(&mut self, k: usize) -> Option<(&ClusterState, Arc<Synthesis>)> {
+        let n = self.header.vertices as usize;
+        if self.clusters.get(k)?.synthesis.is_none() {
+            let x = self.signals(k);
+            let cl = self.clusters.get_mut(k)?;
+            let c: usize = cl.rec.components.iter().map(|&p| p as usize).sum();
+            let m = cl.rec.len as usize;
+            if x.len() != n * c || cl.means.iter().any(|mu| mu.len() != m) {
+                return None;
+            }
+            let bases = cl.columns.matrices().each_ref().map(|b| b.map(|v| v as f32));
+            cl.synthesis = Some(Arc::new(Synthesis { bases, coefs: x.iter().map(|&v| v as f32).collect() }));
+        }
+        let cl = self.clusters.get(k)?;
+        Some((cl, cl.synthesis.clone()?))
     }
 
     /// The current estimate of cluster `k`'s PCA coefficient signals: N x c, vertex-major

@@ -266,10 +266,7 @@ pub fn synthesize(bases: &[DMatrix<f32>; 3], coefs: &[Coefs<'_, f32>; 3], means:
     if m == 0 || n == 0 || out.len() < m * n || means.iter().any(|mu| mu.len() != m) {
         return;
     }
-    let rows = group_rows(m, joint);
-    let live: [bool; 3] = std::array::from_fn(|g| {
-        bases[g].nrows() == rows[g] && bases[g].ncols() > 0 && bases[g].ncols() == coefs[g].nrows() && coefs[g].ncols() == n
-    });
+    let live = live_groups(bases, coefs, m, joint);
     let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).min(m);
     let per = m.div_ceil(threads);
     let run = |f0: usize, out: &mut [[f32; 3]]| synthesize_frames(bases, coefs, &live, means, u, joint, f0..(f0 + per).min(m), out);
@@ -289,6 +286,31 @@ pub fn synthesize(bases: &[DMatrix<f32>; 3], coefs: &[Coefs<'_, f32>; 3], means:
     }
 }
 
+/// One frame `f` (0 <= f < m) of [`synthesize`]'s output into `out` (N positions), bit for bit
+/// what `synthesize` writes there: every frame's arithmetic is the same whatever range of
+/// frames it is computed with. A player shows one frame at a time: this costs N x p products
+/// where the whole cluster costs m times that.
+pub fn synthesize_frame(bases: &[DMatrix<f32>; 3], coefs: &[Coefs<'_, f32>; 3], means: &[Vec<f64>; 3], u: &Rotation, joint: bool, f: usize, out: &mut [[f32; 3]]) {
+    let m = means[0].len();
+    let n = coefs[0].ncols();
+    if f >= m || n == 0 || out.len() < n || means.iter().any(|mu| mu.len() != m) {
+        return;
+    }
+    let live = live_groups(bases, coefs, m, joint);
+    synthesize_frames(bases, coefs, &live, means, u, joint, f..f + 1, &mut out[..n]);
+}
+
+/// The smallest dimension nalgebra's gemm hands to matrixmultiply (its `SMALL_DIM` is 5).
+const GEMM_MIN: usize = 6;
+
+/// Which groups take part: a group whose basis does not match its coefficients (not received
+/// yet) contributes zero.
+fn live_groups(bases: &[DMatrix<f32>; 3], coefs: &[Coefs<'_, f32>; 3], m: usize, joint: bool) -> [bool; 3] {
+    let rows = group_rows(m, joint);
+    let n = coefs[0].ncols();
+    std::array::from_fn(|g| bases[g].nrows() == rows[g] && bases[g].ncols() > 0 && bases[g].ncols() == coefs[g].nrows() && coefs[g].ncols() == n)
+}
+
 /// [`synthesize`] for the frames `fr` into `out` (those frames' positions).
 #[allow(clippy::too_many_arguments)]
 fn synthesize_frames(
@@ -305,10 +327,13 @@ fn synthesize_frames(
     // This thread's rows of each basis: frames fr of every axis the group holds.
     let axes: &[usize] = if joint { &[0, 1, 2] } else { &[0] };
     let groups = if joint { 1 } else { 3 };
+    // Every product has at least GEMM_MIN rows, columns and inner terms (zero padding, exact):
+    // nalgebra's gemm runs its own loops below that, with other rounding, and a frame must come
+    // out bit for bit the same whether synthesized alone or with its cluster.
     let sub: Vec<DMatrix<f32>> = (0..groups)
         .map(|g| {
             let cols = if live[g] { bases[g].ncols() } else { 0 };
-            let mut d = DMatrix::zeros(axes.len() * b, cols);
+            let mut d = DMatrix::zeros((axes.len() * b).max(GEMM_MIN), if cols > 0 { cols.max(GEMM_MIN) } else { 0 });
             for (k, &a) in axes.iter().enumerate() {
                 d.view_mut((k * b, 0), (b, cols)).copy_from(&bases[g].view((a * m + fr.start, 0), (b, cols)));
             }
@@ -316,14 +341,21 @@ fn synthesize_frames(
         })
         .collect();
     let mut t: Vec<DMatrix<f32>> = sub.iter().map(|d| DMatrix::zeros(d.nrows(), VERTEX_BLOCK)).collect();
+    let mut padded = DMatrix::<f32>::zeros(0, 0);
     for v0 in (0..n).step_by(VERTEX_BLOCK) {
         let nb = VERTEX_BLOCK.min(n - v0);
+        let wide = nb.max(GEMM_MIN);
         for (g, (d, tg)) in sub.iter().zip(&mut t).enumerate() {
-            let mut tv = tg.columns_mut(0, nb);
+            let mut tv = tg.columns_mut(0, wide);
             if d.ncols() == 0 {
                 tv.fill(0.0);
-            } else {
+            } else if d.ncols() == coefs[g].nrows() && wide == nb {
                 tv.gemm(1.0, d, &coefs[g].columns(v0, nb), 0.0);
+            } else {
+                padded.resize_mut(d.ncols(), wide, 0.0);
+                padded.fill(0.0);
+                padded.view_mut((0, 0), (coefs[g].nrows(), nb)).copy_from(&coefs[g].columns(v0, nb));
+                tv.gemm(1.0, d, &padded, 0.0);
             }
         }
         // Axis a of block vertex i at frame f is data[a][i * stride + offset[a] + f].

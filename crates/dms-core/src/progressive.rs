@@ -370,6 +370,41 @@ impl ProgressiveDecoder {
         Some(Ok(out))
     }
 
+    /// The current reconstruction of one frame `t` into `out` (N positions): only that frame
+    /// is synthesized (N x p products), bit for bit the frame [`ProgressiveDecoder::frames`]
+    /// gives. A player draws with this: applying a chunk then costs nothing until a frame of
+    /// its cluster is drawn, and a long file needs no F x N buffer.
+    ///
+    /// # Errors
+    /// `None` before the base layer; [`Error::Format`] for a frame outside the sequence or an
+    /// `out` that is not N positions long.
+    ///
+    /// ```
+    /// use dms_core::{encode, synth, EncoderConfig, Limits, ProgressiveDecoder};
+    /// let seq = synth::twisting_cylinder(10, 8, 24);
+    /// let file = encode(&seq, &EncoderConfig::default()).unwrap();
+    /// let mut d = ProgressiveDecoder::new(Limits::default());
+    /// d.feed(0, &file).unwrap();
+    /// let mut frame = vec![[0.0f32; 3]; seq.vertex_count()];
+    /// d.frame(5, &mut frame).unwrap().unwrap();
+    /// assert_eq!(frame[..], d.frames().unwrap()[5 * 80..6 * 80]);
+    /// ```
+    pub fn frame(&mut self, t: usize, out: &mut [[f32; 3]]) -> Option<Result<(), Error>> {
+        let State::Ready(r) = &mut self.state else { return None };
+        let n = r.info.vertices;
+        if t >= r.info.frames || out.len() != n {
+            let msg = format!("frame {t} into {} positions: the sequence has {} frames of {n} vertices", out.len(), r.info.frames);
+            return Some(Err(FormatError::invalid(0, msg).into()));
+        }
+        // Clusters are in frame order and cover the sequence (checked when the base is read).
+        let k = r.info.cluster_frames.partition_point(|c| c.end <= t);
+        let Some(start) = r.info.cluster_frames.get(k).filter(|c| c.contains(&t)).map(|c| c.start) else {
+            return Some(Err(FormatError::invalid(0, format!("no cluster holds frame {t}")).into()));
+        };
+        r.model.reconstruct_frame(k, t - start, out);
+        Some(Ok(()))
+    }
+
     /// The decoded connectivity (T triangles), once the base layer is in.
     pub fn faces(&self) -> Option<&[[u32; 3]]> {
         match &self.state {

@@ -142,9 +142,9 @@ impl Default for Bounds {
 impl Bounds {
     pub fn add(&mut self, positions: &[[f32; 3]]) {
         for p in positions {
-            for a in 0..3 {
-                self.lo[a] = self.lo[a].min(p[a] as f64);
-                self.hi[a] = self.hi[a].max(p[a] as f64);
+            for ((lo, hi), &x) in self.lo.iter_mut().zip(&mut self.hi).zip(p) {
+                *lo = lo.min(f64::from(x));
+                *hi = hi.max(f64::from(x));
             }
         }
     }

@@ -142,3 +142,36 @@ fn a_window_fetches_only_its_clusters_and_decodes_as_the_whole_file() {
     fetch(&file, &mut d, dms_core::Want::Frames { start: 0, end: 1 });
     assert!(d.window(2990..3001).unwrap().is_err());
 }
+
+#[test]
+fn one_frame_synthesized_alone_is_that_frame_of_the_whole_reconstruction() {
+    // After every chunk (file order, several clusters, both band groups of a two-stream
+    // cluster, per-axis and joint PCA), every frame equals its slice of `frames()` bit for bit.
+    for (src, cfg) in [
+        (Wander::new(40, 240, 3), EncoderConfig { max_cluster_len: 80, ..Default::default() }),
+        (Wander::new(30, 120, 4), EncoderConfig { max_cluster_len: 60, band_chunks: true, trajectories: Some(dms_core::Trajectories::PerAxis), ..Default::default() }),
+    ] {
+        let file = encode_source(&src, &cfg).unwrap();
+        let (pre, base) = container::parse_head(&file, &Limits::default()).unwrap();
+        let n = src.vertex_count();
+        let mut d = dms_core::ProgressiveDecoder::new(Limits::default());
+        d.feed(0, &file[..pre.base_len as usize]).unwrap();
+        let mut frame = vec![[0.0f32; 3]; n];
+        let mut order: Vec<_> = base.chunks.iter().collect();
+        order.sort_by_key(|c| c.offset);
+        for (i, c) in order.iter().enumerate() {
+            let at = c.offset as usize;
+            d.feed(c.offset, &file[at..at + c.len as usize]).unwrap();
+            if i % 3 != 0 && i + 1 != order.len() {
+                continue;
+            }
+            let all = d.frames().unwrap().to_vec();
+            for t in 0..src.frame_count() {
+                d.frame(t, &mut frame).unwrap().unwrap();
+                assert!(frame.iter().zip(&all[t * n..(t + 1) * n]).all(|(a, b)| a.map(f32::to_bits) == b.map(f32::to_bits)), "frame {t} after chunk {i}");
+            }
+        }
+        assert!(d.frame(src.frame_count(), &mut frame).unwrap().is_err());
+        assert!(d.frame(0, &mut frame[1..]).unwrap().is_err());
+    }
+}

@@ -22,6 +22,8 @@ pub struct Decoder {
     events: Vec<i32>,
     error: String,
     faces: Vec<u32>,
+    /// One frame's positions, for [`dms_frame`].
+    frame: Vec<[f32; 3]>,
 }
 
 /// Limits for a browser tab: up to 2^25 decoded positions (400 MB of f32) and 1 GiB of file.
@@ -58,6 +60,7 @@ pub extern "C" fn dms_new() -> *mut Decoder {
         events: Vec::new(),
         error: String::new(),
         faces: Vec::new(),
+        frame: Vec::new(),
     }))
 }
 
@@ -261,6 +264,28 @@ pub unsafe extern "C" fn dms_frames(d: *mut Decoder) -> *const f32 {
     dec(d).and_then(|d| d.dec.frames()).map_or(std::ptr::null(), |f| f.as_ptr().cast())
 }
 
+/// Frame `t` of the current reconstruction: `vertices * 3` f32 (x y z), synthesized alone
+/// (what a player draws; bit for bit that frame of [`dms_frames`], without an F x N buffer).
+/// Null before the base layer or for a frame outside the sequence (the error says which).
+///
+/// # Safety
+/// `d` from [`dms_new`].
+#[no_mangle]
+pub unsafe extern "C" fn dms_frame(d: *mut Decoder, t: f64) -> *const f32 {
+    let Some(d) = dec(d) else { return std::ptr::null() };
+    let Some(n) = d.dec.info().map(|i| i.vertices) else { return std::ptr::null() };
+    d.frame.resize(n, [0.0; 3]);
+    let t = if t >= 0.0 && t.fract() == 0.0 { t as usize } else { usize::MAX };
+    match d.dec.frame(t, &mut d.frame) {
+        Some(Ok(())) => d.frame.as_ptr().cast(),
+        Some(Err(e)) => {
+            d.error = e.to_string();
+            std::ptr::null()
+        }
+        None => std::ptr::null(),
+    }
+}
+
 /// The triangles: `triangles * 3` u32 vertex indices. Null before the base layer.
 ///
 /// # Safety
@@ -340,6 +365,14 @@ mod tests {
             let got = std::slice::from_raw_parts(dms_frames(d), n);
             let exp: Vec<f32> = want.positions().iter().flatten().copied().collect();
             assert_eq!(got.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), exp.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+            // One frame alone is that frame of the whole.
+            let per = seq.vertex_count() * 3;
+            for t in [0, 17, seq.frame_count() - 1] {
+                let one = std::slice::from_raw_parts(dms_frame(d, t as f64), per);
+                assert_eq!(one.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), exp[t * per..(t + 1) * per].iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+            }
+            assert!(dms_frame(d, seq.frame_count() as f64).is_null());
+            assert!(dms_frame(d, 1.5).is_null());
             // Garbage is a fatal, reported error.
             let e = dms_new();
             let p = dms_alloc(32);
