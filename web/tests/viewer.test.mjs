@@ -8,12 +8,12 @@
 
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
-import { spawn, execFileSync } from 'node:child_process';
-import { mkdtempSync, readFileSync, mkdirSync, rmSync } from 'node:fs';
+import { execFileSync } from 'node:child_process';
+import { mkdtempSync, mkdirSync, rmSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import { join, dirname, resolve } from 'node:path';
 import { fileURLToPath } from 'node:url';
-import { chromium } from 'playwright-core';
+import { readPc2, compare, startServer, launchBrowser } from './lib.mjs';
 
 const repo = resolve(dirname(fileURLToPath(import.meta.url)), '../..');
 const bin = (name) => join(repo, 'target/release', name);
@@ -22,12 +22,6 @@ const work = mkdtempSync(join(tmpdir(), 'dms-viewer-'));
 let server;
 let base;
 let browser;
-
-function readPc2(path) {
-  const b = readFileSync(path);
-  assert.equal(b.subarray(0, 11).toString('latin1'), 'POINTCACHE2');
-  return new Float32Array(b.buffer.slice(b.byteOffset + 32, b.byteOffset + b.length));
-}
 
 function decodeNative(args, seq = 'cyl') {
   const out = join(work, `native-${seq}-${args.join('_') || 'full'}.pc2`);
@@ -68,45 +62,14 @@ function levelsOf(info, responses) {
 
 const ascending = (xs) => xs.every((x, i) => i === 0 || xs[i - 1] <= x);
 
-function compare(page, native, what) {
-  assert.ok(page, `${what}: the page has positions`);
-  assert.equal(page.length, native.length, `${what}: position count`);
-  // Equal to within 1e-6 relative: the decoder's f32 matrix product runs different kernels
-  // natively (AVX-512 with FMA) and in wasm, so a coordinate may differ by an ulp or two.
-  let bad = 0;
-  let maxDiff = 0;
-  for (let i = 0; i < native.length; i++) {
-    if (Math.abs(Math.fround(page[i]) - native[i]) > 1e-6 * Math.max(1, Math.abs(native[i]))) bad++;
-    maxDiff = Math.max(maxDiff, Math.abs(page[i] - native[i]));
-  }
-  assert.equal(bad, 0, `${what}: ${bad} of ${native.length} coordinates differ (max ${maxDiff})`);
-}
-
 before(async () => {
   mkdirSync(join(work, 'seqs'));
   mkdirSync(shots, { recursive: true });
   execFileSync(bin('dms'), ['encode', 'builtin:cylinder', '--clusters', '3', '-o', join(work, 'seqs/cyl.dms'), '-q']);
   // Ten clusters of at most 128 frames (0.5 s to encode), for seeking.
   execFileSync(bin('dms'), ['encode', 'builtin:wander:600x1200', '--max-cluster-len', '128', '-o', join(work, 'seqs/wander.dms'), '-q']);
-  server = spawn(bin('dms-server'), ['--root', join(work, 'seqs'), '--listen', '127.0.0.1:0', '--web', join(repo, 'web/viewer')], {
-    stdio: ['ignore', 'ignore', 'pipe'],
-    env: { ...process.env, RUST_LOG: 'info', NO_COLOR: '1' },
-  });
-  base = await new Promise((ok, fail) => {
-    let log = '';
-    const t = setTimeout(() => fail(new Error(`dms-server did not start: ${log}`)), 15000);
-    server.stderr.on('data', (d) => {
-      log += d;
-      const m = /http:\/\/(127\.0\.0\.1:\d+)/.exec(log.replace(/\x1b\[[0-9;]*m/g, ''));
-      if (m) { clearTimeout(t); ok(`http://${m[1]}`); }
-    });
-    server.on('exit', (c) => fail(new Error(`dms-server exited (${c}): ${log}`)));
-  });
-  browser = await chromium.launch({
-    executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
-    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-background-networking', '--disable-component-update',
-      '--no-first-run', '--disable-sync', '--enable-unsafe-swiftshader', '--use-angle=swiftshader'],
-  });
+  ({ server, base } = await startServer(bin('dms-server'), ['--root', join(work, 'seqs'), '--listen', '127.0.0.1:0', '--web', join(repo, 'web/viewer')]));
+  browser = await launchBrowser();
 });
 
 after(async () => {

@@ -7,6 +7,9 @@
 // URL parameters (all optional): seq=ID (preselect), autoplay=1, limit=BYTES_PER_S,
 // levels=N (stop after N bit-plane levels), src=URL (a .dms URL instead of the list),
 // frame=F (start at frame F: its cluster streams first).
+// Every failure is shown on the page in words (#error): the decoder asset missing or broken,
+// an HTTP error (with the server's message), a file that is not valid .dms or whose chunks keep
+// failing their checksums, and anything unexpected (uncaught errors and rejections).
 // For tests, window.dmsViewer exposes the state, the decoded positions and every range fetched.
 
 import { Decoder } from './dms.js';
@@ -14,6 +17,49 @@ import { Decoder } from './dms.js';
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+// Shows `message` on the page (and keeps it in state.error); empty clears it.
+function showError(message) {
+  const el = $('error');
+  el.textContent = message;
+  el.hidden = !message;
+}
+
+// A failure of the stream or the page: state and page say what went wrong.
+function fail(e) {
+  state.status = 'error';
+  state.error = String((e && e.message) || e);
+  showError(state.error);
+  if (!state.info) $('readout').textContent = 'stopped: see the message above';
+}
+
+// The server's words for an HTTP error: its JSON {"error": ...} or text body, if any.
+async function httpError(what, r) {
+  let why = '';
+  try {
+    const text = (await r.text()).trim();
+    try { why = JSON.parse(text).error || text; } catch { why = text; }
+  } catch { /* no body */ }
+  return new Error(`${what}: HTTP ${r.status}${r.statusText ? ` ${r.statusText}` : ''}${why ? ` (${why.slice(0, 300)})` : ''}`);
+}
+
+// fetch, with a network failure put in words.
+async function get(url, what, init) {
+  try {
+    return await fetch(url, init);
+  } catch (e) {
+    throw new Error(`${what}: the server could not be reached (${e.message || e})`);
+  }
+}
+
+// The wasm decoder, or an error that says it could not be loaded and why.
+async function loadDecoder() {
+  try {
+    return await Decoder.load();
+  } catch (e) {
+    throw new Error(`The decoder (dms.wasm) could not be loaded: ${e.message || e}`);
+  }
+}
 
 const state = {
   status: 'idle', // idle | streaming | done | error
@@ -75,14 +121,15 @@ const throttle = {
 
 async function getRange(url, start, end) {
   state.requests++;
-  const r = await fetch(url, { headers: { Range: `bytes=${start}-${end - 1}` } });
+  const what = `Bytes ${start}-${end - 1} of ${url} could not be fetched`;
+  const r = await get(url, what, { headers: { Range: `bytes=${start}-${end - 1}` } });
   if (r.status === 206) {
     const m = /bytes (\d+)-(\d+)/.exec(r.headers.get('Content-Range') || '');
-    if (!m) throw new Error('206 without Content-Range');
+    if (!m) throw new Error(`${what}: the server answered 206 without a Content-Range`);
     return { offset: Number(m[1]), bytes: new Uint8Array(await r.arrayBuffer()), whole: false };
   }
   if (r.status === 200) return { offset: 0, bytes: new Uint8Array(await r.arrayBuffer()), whole: true };
-  throw new Error(`${url}: HTTP ${r.status}`);
+  throw await httpError(what, r);
 }
 
 // Hands bytes to the decoder and logs them. A chunk that fails its checksum is taken out of
@@ -91,12 +138,18 @@ function take(offset, bytes, seeks) {
   state.fetched.push([offset, offset + bytes.length, seeks]);
   state.received += bytes.length;
   have = addSpan(have, offset, offset + bytes.length);
-  for (const e of dec.feed(offset, bytes)) if ('rejected' in e) refetch(e.rejected);
+  let events;
+  try {
+    events = dec.feed(offset, bytes);
+  } catch (e) {
+    throw new Error(`The file is not a valid .dms file: ${e.message || e}`);
+  }
+  for (const e of events) if ('rejected' in e) refetch(e.rejected);
 }
 
 function refetch(i) {
   const n = (retries.get(i) || 0) + 1;
-  if (n > 5) throw new Error(`chunk ${i} keeps failing its checksum`);
+  if (n > 5) throw new Error(`The file is corrupt: chunk ${i} failed its checksum in ${n} downloads`);
   retries.set(i, n);
   state.rejected++;
   const c = dec.chunk(i);
@@ -130,7 +183,7 @@ async function fetchRange(url, a, b, me, plan = null) {
 // arrives before the stream asks for it.
 async function fetchBase(url, me) {
   for (let i = 0; me === run && !dec.info(); i++) {
-    if (i > 5) throw new Error('no base layer');
+    if (i > 5) throw new Error('The file has no complete base layer (is it a .dms file?)');
     for (const [a, b] of missing(dec.wanted('all'))) if (await fetchRange(url, a, b, me)) return;
   }
 }
@@ -185,9 +238,6 @@ async function stream(url) {
   if (dec) dec.free();
   dec = null;
   dropMesh();
-  const d = await Decoder.load();
-  if (me !== run) return d.free();
-  dec = d;
   have = [];
   retries = new Map();
   Object.assign(state, {
@@ -196,6 +246,9 @@ async function stream(url) {
   state.startedMs = performance.now();
   throttle.set(throttle.bps);
   try {
+    const d = await loadDecoder();
+    if (me !== run) return d.free();
+    dec = d;
     await fetchBase(url, me);
     if (me !== run) return;
     begin();
@@ -208,13 +261,9 @@ async function stream(url) {
       state.ms = performance.now() - state.startedMs;
     }
   } catch (e) {
-    if (me === run) {
-      state.status = 'error';
-      state.error = String(e.message || e);
-      $('error').textContent = state.error;
-    }
+    if (me === run) fail(e);
   }
-  if (me === run) state.info = dec.info();
+  if (me === run && dec) state.info = dec.info();
 }
 
 // The base layer is in: what it says, the mesh, the controls, and a seek that was waiting.
@@ -433,9 +482,15 @@ async function list() {
   if (params.get('src')) {
     entries = [{ id: params.get('src'), stream: params.get('src') }];
   } else {
-    const r = await fetch(new URL('v1/sequences', location.href.replace(/[^/]*$/, '')));
-    if (!r.ok) throw new Error(`sequence list: HTTP ${r.status}`);
-    entries = (await r.json()).sequences;
+    const what = 'The list of sequences could not be loaded';
+    const r = await get(new URL('v1/sequences', location.href.replace(/[^/]*$/, '')), what);
+    if (!r.ok) throw await httpError(what, r);
+    try {
+      entries = (await r.json()).sequences;
+    } catch (e) {
+      throw new Error(`${what}: the answer is not the server's JSON list (${e.message || e})`);
+    }
+    if (!entries.length) $('readout').textContent = 'the server has no sequences: put .dms files in the folder it serves (--root)';
   }
   $('seq').replaceChildren(...entries.map((e, i) => new Option(`${e.id}${e.frames ? ` (${e.vertices} v x ${e.frames} f)` : ''}`, i)));
   const want = entries.findIndex((e) => e.id === params.get('seq'));
@@ -455,7 +510,7 @@ function play() {
   setPaused(false);
   pendingSeek = params.has('frame') ? Number(params.get('frame')) : null;
   $('play').textContent = 'Restart';
-  $('error').textContent = '';
+  showError('');
   stream(new URL(e.stream, location.href).href);
 }
 $('play').addEventListener('click', play);
@@ -507,7 +562,11 @@ window.dmsViewer = {
   play: () => setPaused(false),
 };
 
+// Anything not caught above (a drawing error, a bug) is shown too, not only logged.
+addEventListener('error', (e) => fail(new Error(`Unexpected error: ${e.message}`)));
+addEventListener('unhandledrejection', (e) => fail(new Error(`Unexpected error: ${(e.reason && e.reason.message) || e.reason}`)));
+
 list()
   .then(() => { if (params.get('autoplay')) play(); })
-  .catch((e) => { state.status = 'error'; state.error = String(e.message || e); $('error').textContent = state.error; });
+  .catch(fail);
 requestAnimationFrame(draw);

@@ -46,8 +46,8 @@ struct Args {
     /// Seconds open responses get to finish after SIGINT/SIGTERM.
     #[arg(long, default_value_t = 10)]
     grace: u64,
-    /// Serve the browser viewer at `/` from this directory (normally `web/viewer`, with
-    /// `dms.wasm` built by `scripts/build-wasm.sh`).
+    /// Serve the browser viewer at `/` from this directory instead of the built-in one
+    /// (development: normally `web/viewer`; files are read on each request).
     #[arg(long)]
     web: Option<PathBuf>,
     /// Worker threads, each a single-threaded runtime with its own listener (default: one per core).

@@ -1,15 +1,31 @@
-//! The browser viewer at `/` (`dms-server --web DIR`, DIR normally `web/viewer`): the page,
-//! its two scripts and the wasm decoder (`scripts/build-wasm.sh` builds `dms.wasm`). Only these
-//! four names are served, read from DIR on each request (they are small, and a rebuilt
-//! `dms.wasm` shows up without a restart). The page then uses the API routes of [`crate::app`].
+//! The browser viewer at `/`: the page, its two scripts and the wasm decoder.
+//!
+//! Built in (the default): the four files of `web/viewer` are compiled into the binary with
+//! `include_bytes!`, so `cargo install` gives a server whose `/` plays any sequence it serves.
+//! `web/viewer/dms.wasm` is a committed build of `crates/dms-wasm`; `scripts/build-wasm.sh
+//! --check` (run by `.ci/run`) rebuilds it from the source and fails if the bytes differ (the
+//! build is reproducible; README, "Viewer"). Each file is served under a content-hashed name
+//! (`dms.0123456789abcdef.wasm`) with `Cache-Control: public, max-age=31536000, immutable`; the
+//! page (`/`, `/index.html`) names the hashed scripts and is revalidated (`no-cache`, ETag), so a
+//! new server version is picked up on the next load and an unchanged one costs one 304. The
+//! references are rewritten at startup (each must occur exactly once in its file, or the server
+//! refuses to build the table: a test catches an edit that breaks it). The unhashed names
+//! (`/dms.wasm`, `/dms.js`, `/viewer.js`) are served too, revalidated, for pages of one's own.
+//! Every file is also held gzipped (level 9, about 40 % of the wasm) and sent so to clients that
+//! accept gzip.
+//!
+//! `dms-server --web DIR` (development) serves the same four names from DIR instead, read on each
+//! request with `no-cache`, so an edited script or a rebuilt `dms.wasm` shows on reload.
 
 use axum::extract::State;
-use axum::http::{header, StatusCode};
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::Router;
+use bytes::Bytes;
+use std::io::Write;
 use std::path::PathBuf;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 /// The files of the viewer and their media types.
 const FILES: [(&str, &str); 4] = [
@@ -18,6 +34,154 @@ const FILES: [(&str, &str); 4] = [
     ("dms.js", "text/javascript; charset=utf-8"),
     ("dms.wasm", "application/wasm"),
 ];
+
+/// The viewer as compiled in: (index.html, viewer.js, dms.js, dms.wasm).
+pub const EMBEDDED: Sources = Sources {
+    page: include_bytes!("../../../web/viewer/index.html"),
+    viewer_js: include_bytes!("../../../web/viewer/viewer.js"),
+    dms_js: include_bytes!("../../../web/viewer/dms.js"),
+    wasm: include_bytes!("../../../web/viewer/dms.wasm"),
+};
+
+const IMMUTABLE: &str = "public, max-age=31536000, immutable";
+const REVALIDATE: &str = "no-cache";
+
+/// The viewer's four source files.
+#[derive(Clone, Copy)]
+pub struct Sources {
+    pub page: &'static [u8],
+    pub viewer_js: &'static [u8],
+    pub dms_js: &'static [u8],
+    pub wasm: &'static [u8],
+}
+
+/// One servable file: its bytes, gzipped bytes (when smaller), media type, caching and ETag.
+#[derive(Debug)]
+pub struct Asset {
+    pub path: String,
+    pub media: &'static str,
+    pub body: Bytes,
+    pub gzip: Option<Bytes>,
+    pub cache: &'static str,
+    pub etag: HeaderValue,
+}
+
+/// The table of built-in files, by URL path.
+#[derive(Debug)]
+pub struct Assets {
+    pub files: Vec<Asset>,
+}
+
+/// FNV-1a, 64 bits: names versions for caches (not a security hash).
+fn fnv64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
+}
+
+/// `text` with its one occurrence of `from` replaced by `to`; an error if it occurs 0 or 2+ times.
+fn replace_once(text: &[u8], file: &str, from: &str, to: &str) -> Result<Vec<u8>, String> {
+    let s = std::str::from_utf8(text).map_err(|e| format!("{file}: not UTF-8: {e}"))?;
+    match s.matches(from).count() {
+        1 => Ok(s.replacen(from, to, 1).into_bytes()),
+        n => Err(format!("{file}: expected one reference {from}, found {n}")),
+    }
+}
+
+fn gzip(bytes: &[u8]) -> Option<Bytes> {
+    let mut z = flate2::write::GzEncoder::new(Vec::with_capacity(bytes.len() / 2), flate2::Compression::best());
+    z.write_all(bytes).ok()?;
+    let out = z.finish().ok()?;
+    (out.len() < bytes.len()).then(|| Bytes::from(out))
+}
+
+impl Asset {
+    fn new(path: String, media: &'static str, body: Vec<u8>, cache: &'static str) -> Asset {
+        let etag = HeaderValue::from_str(&format!("W/\"{:016x}\"", fnv64(&body))).expect("hex is a header value");
+        let gzip = gzip(&body);
+        Asset { path, media, body: Bytes::from(body), gzip, cache, etag }
+    }
+}
+
+impl Assets {
+    /// The table for `src`: hashed names for the three the page loads (each file rewritten to
+    /// name the next one's hashed name), the page at `/` and `/index.html`, the originals.
+    pub fn build(src: Sources) -> Result<Assets, String> {
+        let hashed = |stem: &str, ext: &str, bytes: &[u8]| format!("{stem}.{:016x}.{ext}", fnv64(bytes));
+        let wasm_name = hashed("dms", "wasm", src.wasm);
+        let dms_js = replace_once(src.dms_js, "dms.js", "'dms.wasm'", &format!("'{wasm_name}'"))?;
+        let dms_name = hashed("dms", "js", &dms_js);
+        let viewer_js = replace_once(src.viewer_js, "viewer.js", "'./dms.js'", &format!("'./{dms_name}'"))?;
+        let viewer_name = hashed("viewer", "js", &viewer_js);
+        let page = replace_once(src.page, "index.html", "src=\"viewer.js\"", &format!("src=\"{viewer_name}\""))?;
+        let [(_, html), (_, js), _, (_, wasm)] = FILES;
+        let files = vec![
+            Asset::new("/".into(), html, page.clone(), REVALIDATE),
+            Asset::new("/index.html".into(), html, page, REVALIDATE),
+            Asset::new(format!("/{viewer_name}"), js, viewer_js, IMMUTABLE),
+            Asset::new(format!("/{dms_name}"), js, dms_js, IMMUTABLE),
+            Asset::new(format!("/{wasm_name}"), wasm, src.wasm.to_vec(), IMMUTABLE),
+            Asset::new("/viewer.js".into(), js, src.viewer_js.to_vec(), REVALIDATE),
+            Asset::new("/dms.js".into(), js, src.dms_js.to_vec(), REVALIDATE),
+            Asset::new("/dms.wasm".into(), wasm, src.wasm.to_vec(), REVALIDATE),
+        ];
+        Ok(Assets { files })
+    }
+
+    /// The compiled-in viewer's table, built on first use.
+    pub fn embedded() -> &'static Assets {
+        static TABLE: OnceLock<Assets> = OnceLock::new();
+        TABLE.get_or_init(|| Assets::build(EMBEDDED).expect("the built-in viewer's references (a test checks them)"))
+    }
+
+    pub fn get(&self, path: &str) -> Option<&Asset> {
+        self.files.iter().find(|a| a.path == path)
+    }
+}
+
+/// Does `Accept-Encoding` allow gzip (listed, and not with q=0)?
+fn accepts_gzip(headers: &HeaderMap) -> bool {
+    headers.get_all(header::ACCEPT_ENCODING).iter().filter_map(|v| v.to_str().ok()).flat_map(|v| v.split(',')).any(|item| {
+        let mut parts = item.split(';').map(str::trim);
+        let coding = parts.next().unwrap_or("");
+        let q0 = parts.any(|p| p.strip_prefix("q=").is_some_and(|q| q.trim().parse::<f32>().is_ok_and(|q| q == 0.0)));
+        (coding.eq_ignore_ascii_case("gzip") || coding == "*") && !q0
+    })
+}
+
+fn serve_asset(a: &Asset, req: &HeaderMap) -> Response {
+    let tag = a.etag.as_bytes();
+    let weak = |t: &[u8]| t.strip_prefix(b"W/").unwrap_or(t).to_vec();
+    let matched = req.get_all(header::IF_NONE_MATCH).iter().flat_map(|v| v.as_bytes().split(|&c| c == b',')).any(|t| {
+        let t = t.trim_ascii();
+        t == b"*" || weak(t) == weak(tag)
+    });
+    let mut h = HeaderMap::new();
+    h.insert(header::CACHE_CONTROL, HeaderValue::from_static(a.cache));
+    h.insert(header::ETAG, a.etag.clone());
+    if a.gzip.is_some() {
+        h.insert(header::VARY, HeaderValue::from_static("accept-encoding"));
+    }
+    if matched {
+        return (StatusCode::NOT_MODIFIED, h).into_response();
+    }
+    h.insert(header::CONTENT_TYPE, HeaderValue::from_static(a.media));
+    let body = match &a.gzip {
+        Some(z) if accepts_gzip(req) => {
+            h.insert(header::CONTENT_ENCODING, HeaderValue::from_static("gzip"));
+            z.clone()
+        }
+        _ => a.body.clone(),
+    };
+    (StatusCode::OK, h, body).into_response()
+}
+
+/// Routes every path of `assets`. Merge it into [`crate::app`]'s router.
+pub fn embedded_router(assets: &'static Assets) -> Router {
+    let mut r = Router::new();
+    for a in &assets.files {
+        r = r.route(&a.path, get(move |req: HeaderMap| async move { serve_asset(a, &req) }));
+    }
+    r
+}
 
 /// Routes `/` and the viewer's files, served from `dir`. Merge it into [`crate::app`]'s router.
 pub fn router(dir: impl Into<PathBuf>) -> Router {
@@ -29,18 +193,19 @@ pub fn router(dir: impl Into<PathBuf>) -> Router {
     r.with_state(dir)
 }
 
-/// `app` with the viewer merged in when `dir` is given (`dms-server --web DIR`).
+/// `app` with the viewer merged in: from `dir` when given (`dms-server --web DIR`), else the
+/// built-in one.
 pub fn with_viewer(app: Router, dir: Option<&std::path::Path>) -> Router {
     match dir {
         Some(d) => app.merge(router(d)),
-        None => app,
+        None => app.merge(embedded_router(Assets::embedded())),
     }
 }
 
 async fn file(dir: &std::path::Path, i: usize) -> Response {
     let (name, media) = FILES[i];
     match tokio::fs::read(dir.join(name)).await {
-        Ok(bytes) => (StatusCode::OK, [(header::CONTENT_TYPE, media), (header::CACHE_CONTROL, "no-cache")], bytes).into_response(),
+        Ok(bytes) => (StatusCode::OK, [(header::CONTENT_TYPE, media), (header::CACHE_CONTROL, REVALIDATE)], bytes).into_response(),
         Err(e) => {
             tracing::warn!(file = %dir.join(name).display(), error = %e, "viewer file missing");
             let hint = if name == "dms.wasm" { " (build it with scripts/build-wasm.sh)" } else { "" };
@@ -56,12 +221,116 @@ mod tests {
     use axum::http::Request;
     use tower::ServiceExt;
 
-    async fn get(app: Router, path: &str) -> (StatusCode, String, Vec<u8>) {
-        let res = app.oneshot(Request::get(path).body(Body::empty()).unwrap()).await.unwrap();
-        let status = res.status();
-        let ct = res.headers().get(header::CONTENT_TYPE).map(|v| v.to_str().unwrap().to_owned()).unwrap_or_default();
+    struct Got {
+        status: StatusCode,
+        headers: HeaderMap,
+        body: Vec<u8>,
+    }
+
+    impl Got {
+        fn header(&self, name: header::HeaderName) -> &str {
+            self.headers.get(name).map_or("", |v| v.to_str().unwrap())
+        }
+    }
+
+    async fn get_with(app: Router, path: &str, headers: &[(header::HeaderName, &str)]) -> Got {
+        let mut req = Request::get(path);
+        for (k, v) in headers {
+            req = req.header(k, *v);
+        }
+        let res = app.oneshot(req.body(Body::empty()).unwrap()).await.unwrap();
+        let (status, headers) = (res.status(), res.headers().clone());
         let body = http_body_util::BodyExt::collect(res.into_body()).await.unwrap().to_bytes().to_vec();
-        (status, ct, body)
+        Got { status, headers, body }
+    }
+
+    async fn get(app: Router, path: &str) -> (StatusCode, String, Vec<u8>) {
+        let g = get_with(app, path, &[]).await;
+        (g.status, g.header(header::CONTENT_TYPE).to_owned(), g.body)
+    }
+
+    fn gunzip(z: &[u8]) -> Vec<u8> {
+        let mut out = Vec::new();
+        std::io::Read::read_to_end(&mut flate2::read::GzDecoder::new(z), &mut out).unwrap();
+        out
+    }
+
+    /// The `name="..."`/`'...'` reference after `key` in `text`.
+    fn reference(text: &[u8], key: &str, end: char) -> String {
+        let s = std::str::from_utf8(text).unwrap();
+        let at = s.find(key).unwrap_or_else(|| panic!("no {key}")) + key.len();
+        s[at..].split(end).next().unwrap().to_owned()
+    }
+
+    #[tokio::test]
+    async fn built_in_viewer_chain_of_hashed_names_ends_at_the_committed_wasm() {
+        let assets = Assets::build(EMBEDDED).expect("the built-in files keep their references");
+        let app = embedded_router(Box::leak(Box::new(assets)));
+        let page = get_with(app.clone(), "/", &[]).await;
+        assert_eq!((page.status, page.header(header::CONTENT_TYPE)), (StatusCode::OK, "text/html; charset=utf-8"));
+        assert_eq!(page.header(header::CACHE_CONTROL), "no-cache");
+        let viewer = reference(&page.body, "src=\"", '"');
+        assert!(viewer.starts_with("viewer.") && viewer.ends_with(".js") && viewer.len() == "viewer..js".len() + 16, "{viewer}");
+        let v = get_with(app.clone(), &format!("/{viewer}"), &[]).await;
+        assert_eq!((v.status, v.header(header::CONTENT_TYPE)), (StatusCode::OK, "text/javascript; charset=utf-8"));
+        assert_eq!(v.header(header::CACHE_CONTROL), IMMUTABLE);
+        let dms = reference(&v.body, "from './", '\'');
+        assert!(dms.starts_with("dms.") && dms.ends_with(".js"), "{dms}");
+        let d = get_with(app.clone(), &format!("/{dms}"), &[]).await;
+        assert_eq!((d.status, d.header(header::CACHE_CONTROL)), (StatusCode::OK, IMMUTABLE));
+        let wasm = reference(&d.body, "new URL('", '\'');
+        assert_eq!(wasm, format!("dms.{:016x}.wasm", fnv64(EMBEDDED.wasm)));
+        let w = get_with(app.clone(), &format!("/{wasm}"), &[]).await;
+        assert_eq!((w.status, w.header(header::CONTENT_TYPE), w.header(header::CACHE_CONTROL)), (StatusCode::OK, "application/wasm", IMMUTABLE));
+        assert_eq!(w.body, EMBEDDED.wasm, "the committed web/viewer/dms.wasm");
+        assert_eq!(&w.body[..4], b"\0asm");
+        // The unhashed names: the original files, revalidated.
+        for (path, want) in [("/viewer.js", EMBEDDED.viewer_js), ("/dms.js", EMBEDDED.dms_js), ("/dms.wasm", EMBEDDED.wasm)] {
+            let g = get_with(app.clone(), path, &[]).await;
+            assert_eq!((g.status, g.header(header::CACHE_CONTROL), g.body.as_slice()), (StatusCode::OK, "no-cache", want), "{path}");
+        }
+        assert_eq!(get_with(app, "/secret.txt", &[]).await.status, StatusCode::NOT_FOUND);
+    }
+
+    #[tokio::test]
+    async fn built_in_files_gzip_when_accepted_and_revalidate_with_304() {
+        let app = embedded_router(Assets::embedded());
+        let plain = get_with(app.clone(), "/dms.wasm", &[]).await;
+        assert_eq!(plain.header(header::CONTENT_ENCODING), "");
+        let z = get_with(app.clone(), "/dms.wasm", &[(header::ACCEPT_ENCODING, "gzip, deflate, br")]).await;
+        assert_eq!((z.header(header::CONTENT_ENCODING), z.header(header::VARY)), ("gzip", "accept-encoding"));
+        assert!(z.body.len() < plain.body.len() * 6 / 10, "{} of {} bytes", z.body.len(), plain.body.len());
+        assert_eq!(gunzip(&z.body), plain.body);
+        let refused = get_with(app.clone(), "/", &[(header::ACCEPT_ENCODING, "gzip;q=0, identity")]).await;
+        assert_eq!(refused.header(header::CONTENT_ENCODING), "");
+        // The ETag of either encoding revalidates.
+        let tag = z.header(header::ETAG).to_owned();
+        assert!(tag.starts_with("W/\""), "{tag}");
+        let again = get_with(app.clone(), "/dms.wasm", &[(header::IF_NONE_MATCH, tag.as_str())]).await;
+        assert_eq!((again.status, again.body.len()), (StatusCode::NOT_MODIFIED, 0));
+        assert_eq!(again.header(header::CACHE_CONTROL), "no-cache");
+        let other = get_with(app, "/dms.wasm", &[(header::IF_NONE_MATCH, "W/\"0\"")]).await;
+        assert_eq!(other.status, StatusCode::OK);
+    }
+
+    #[test]
+    fn a_viewer_file_that_loses_its_reference_is_refused_at_build() {
+        let broken = Sources { dms_js: b"fetch('other.wasm')", ..EMBEDDED };
+        let e = Assets::build(broken).unwrap_err();
+        assert!(e.contains("dms.js") && e.contains("found 0"), "{e}");
+        let twice = Sources { page: b"<script src=\"viewer.js\"></script><script src=\"viewer.js\"></script>", ..EMBEDDED };
+        assert!(Assets::build(twice).unwrap_err().contains("found 2"));
+    }
+
+    #[test]
+    fn gzip_accepted_parsing() {
+        let h = |v: &str| {
+            let mut m = HeaderMap::new();
+            m.insert(header::ACCEPT_ENCODING, HeaderValue::from_str(v).unwrap());
+            accepts_gzip(&m)
+        };
+        assert!(h("gzip") && h("br, gzip;q=0.5") && h("*") && h("GZIP"));
+        assert!(!h("br") && !h("gzip;q=0") && !h("gzip; q=0.0") && !h("identity") && !accepts_gzip(&HeaderMap::new()));
     }
 
     #[tokio::test]
@@ -86,9 +355,16 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         std::fs::write(dir.path().join("viewer.js"), "//").unwrap();
         let state = crate::AppState::dir(dir.path(), crate::Config::default()).unwrap();
-        let app = crate::app(state).merge(router(dir.path()));
+        let app = crate::app(state.clone()).merge(router(dir.path()));
         let (s, ct, _) = get(app.clone(), "/viewer.js").await;
         assert_eq!((s, ct.as_str()), (StatusCode::OK, "text/javascript; charset=utf-8"));
+        let (s, ct, _) = get(app, "/v1/sequences").await;
+        assert_eq!((s, ct.as_str()), (StatusCode::OK, "application/json"));
+        // Without --web: the built-in viewer at `/`, the API beside it.
+        let app = with_viewer(crate::app(state), None);
+        let (s, ct, body) = get(app.clone(), "/").await;
+        assert_eq!((s, ct.as_str()), (StatusCode::OK, "text/html; charset=utf-8"));
+        assert!(String::from_utf8(body).unwrap().contains("dms viewer"));
         let (s, ct, _) = get(app, "/v1/sequences").await;
         assert_eq!((s, ct.as_str()), (StatusCode::OK, "application/json"));
     }
