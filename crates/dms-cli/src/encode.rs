@@ -99,14 +99,13 @@ impl CodecArgs {
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// OBJ directory, glob ("dir/*.obj"), list file (.txt/.lst), .pc2 (with --faces), builtin:cylinder.
+    /// OBJ directory, glob ("dir/*.obj"), list file (.txt/.lst), .pc2 (with --faces), .gltf/.glb, builtin:cylinder.
     pub input: String,
     /// Output .dms file.
     #[arg(short, long)]
     pub output: PathBuf,
-    /// OBJ file with the connectivity for a .pc2 input.
-    #[arg(long)]
-    pub faces: Option<PathBuf>,
+    #[command(flatten)]
+    pub source: input::InputArgs,
     #[command(flatten)]
     pub codec: CodecArgs,
     /// Keep only the first N bit-plane levels (the paper's sm).
@@ -129,12 +128,13 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     let progress = output::Progress::new(a.quiet);
     progress.step(format!("reading {}", a.input));
-    let src = input::open(&a.input, a.faces.as_ref())?;
+    let src = input::open(&a.input, &a.source)?;
     let cleanup = src.cleanup();
     progress.step(format!(
-        "{} vertices, {} frames, {} triangles{}",
+        "{} vertices, {} frames{}, {} triangles{}",
         src.vertex_count(),
         src.frame_count(),
+        src.frame_rate().map_or(String::new(), |r| format!(" at {r} fps")),
         src.faces().len(),
         if cleanup.degenerate_faces + cleanup.duplicate_faces > 0 {
             format!(" ({} degenerate and {} duplicate faces dropped)", cleanup.degenerate_faces, cleanup.duplicate_faces)

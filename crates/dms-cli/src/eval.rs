@@ -13,8 +13,8 @@ pub struct Args {
     /// As for `dms encode`; builtin:cylinder is the default demo.
     #[arg(default_value = "builtin:cylinder")]
     pub input: String,
-    #[arg(long)]
-    pub faces: Option<PathBuf>,
+    #[command(flatten)]
+    pub source: input::InputArgs,
     #[command(flatten)]
     pub codec: CodecArgs,
     /// Bit-plane counts sm for the speck rows.
@@ -122,7 +122,7 @@ fn run_one(seq: &Sequence, cfg: &EncoderConfig, mode: String, setting: String) -
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let seq = input::read(&a.input, a.faces.as_ref())?;
+    let seq = input::read(&a.input, &a.source)?;
     let base = a.codec.config()?;
     let transform = a.codec.transform.clone();
     let mut rows = Vec::new();

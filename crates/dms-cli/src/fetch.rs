@@ -94,7 +94,7 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     let progress = Progress::new(a.quiet);
     let start = Instant::now();
-    let original = a.original.as_deref().map(|o| crate::input::read(o, a.faces.as_ref())).transpose()?;
+    let original = a.original.as_deref().map(|o| crate::input::read(o, &crate::input::InputArgs::faces(a.faces.as_ref()))).transpose()?;
     let retry = Retry { attempts: a.retries.max(1), base: Duration::from_millis(a.backoff_ms), max: Duration::from_secs(10) };
     let timeout = Duration::from_secs_f64(a.timeout.max(0.1));
     let mut src = Source::new(&a.url, retry, timeout);

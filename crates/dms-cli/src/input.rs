@@ -4,20 +4,73 @@ use anyhow::{bail, Context, Result};
 use dms_core::{synth, FrameSource, Sequence};
 use std::path::PathBuf;
 
+/// How INPUT is read beyond its path (flattened into `encode` and `eval`).
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct InputArgs {
+    /// OBJ file with the connectivity for a .pc2 input.
+    #[arg(long)]
+    pub faces: Option<PathBuf>,
+    /// glTF input: the mesh, by name or index (default: the file's only mesh).
+    #[arg(long)]
+    pub mesh: Option<String>,
+    /// glTF input: the primitive of the mesh, by index (default: its only one).
+    #[arg(long)]
+    pub primitive: Option<usize>,
+    /// glTF input: the animation, by name or index (default: the file's only one).
+    #[arg(long)]
+    pub animation: Option<String>,
+    /// glTF input: sample the animation at this many frames per second (default: at its
+    /// keyframes when they are evenly spaced, else 30).
+    #[arg(long)]
+    pub fps: Option<f64>,
+}
+
+impl InputArgs {
+    /// Only the faces file (for `fetch --original`).
+    pub fn faces(faces: Option<&PathBuf>) -> InputArgs {
+        InputArgs { faces: faces.cloned(), ..Default::default() }
+    }
+
+    /// The first input flag that is set, if any.
+    fn set_flag(&self) -> Option<&'static str> {
+        [
+            (self.faces.is_some(), "--faces"),
+            (self.mesh.is_some(), "--mesh"),
+            (self.primitive.is_some(), "--primitive"),
+            (self.animation.is_some(), "--animation"),
+            (self.fps.is_some(), "--fps"),
+        ]
+        .into_iter()
+        .find_map(|(set, flag)| set.then_some(flag))
+    }
+
+    fn options(&self) -> dms_core::io::InputOptions {
+        dms_core::io::InputOptions {
+            faces: self.faces.clone(),
+            gltf: dms_core::io::gltf::GltfOptions {
+                mesh: self.mesh.clone(),
+                primitive: self.primitive,
+                animation: self.animation.clone(),
+                fps: self.fps,
+            },
+        }
+    }
+}
+
 /// Built-in sequences, so that the CLI can be tried without data: `builtin:cylinder`
 /// (a twisting, bending cylinder, 1200 vertices x 120 frames), `builtin:grid`, and
 /// `builtin:wander[:NxF]`, a tube whose motion never repeats (`synth::Wander`, default
 /// 3000 x 1600), generated frame by frame.
-pub fn read(input: &str, faces: Option<&PathBuf>) -> Result<Sequence> {
-    if input.starts_with("builtin:") {
-        return Ok(dms_core::source::to_sequence(&*open(input, faces)?)?);
-    }
-    dms_core::io::read_input(input, faces.map(PathBuf::as_path)).with_context(|| format!("reading {input}"))
+pub fn read(input: &str, args: &InputArgs) -> Result<Sequence> {
+    Ok(dms_core::source::to_sequence(&*open(input, args)?).with_context(|| format!("reading {input}"))?)
 }
 
 /// INPUT opened for reading frames on demand (`dms_core::io::open_input`), or a built-in one.
-pub fn open(input: &str, faces: Option<&PathBuf>) -> Result<Box<dyn FrameSource>> {
+pub fn open(input: &str, args: &InputArgs) -> Result<Box<dyn FrameSource>> {
     if let Some(name) = input.strip_prefix("builtin:") {
+        if let Some(flag) = args.set_flag() {
+            bail!("{flag} does not apply to a built-in sequence");
+        }
         return Ok(match name.split_once(':') {
             None if name == "cylinder" => Box::new(synth::twisting_cylinder(40, 30, 120)),
             None if name == "grid" => Box::new(synth::waving_grid(40, 30, 100)),
@@ -32,7 +85,14 @@ pub fn open(input: &str, faces: Option<&PathBuf>) -> Result<Box<dyn FrameSource>
             _ => bail!("unknown built-in sequence {name:?} (expected cylinder, grid, wander or wander:NxF)"),
         });
     }
-    dms_core::io::open_input(input, faces.map(PathBuf::as_path)).with_context(|| format!("reading {input}"))
+    // An input error names its file already ("reading X: X: ..." said it twice).
+    dms_core::io::open_input_with(input, &args.options()).map_err(|e| {
+        if e.location.file.is_some() {
+            anyhow::Error::new(e)
+        } else {
+            anyhow::Error::new(e).context(format!("reading {input}"))
+        }
+    })
 }
 
 /// `--frames A..B` (frames A to B - 1, from 0) or `--frames A` (one frame).

@@ -140,3 +140,26 @@ fn closed_stdout_ends_quietly() {
     assert!(status.success(), "exit {status:?}, stderr {err:?}");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+#[test]
+fn gltf_out_and_in() {
+    let dir = tmp("gltf");
+    let dms_file = dir.join("c.dms");
+    ok(&dms(&["encode", "builtin:cylinder", "-o", s(&dms_file), "-q"]));
+    let glb = dir.join("c.glb");
+    ok(&dms(&["decode", s(&dms_file), "-o", s(&glb)]));
+    // The decoded frames as morph targets, read back as a morph-target animation at 30 fps.
+    let again = dir.join("again.dms");
+    let log = String::from_utf8_lossy(&dms(&["encode", s(&glb), "-o", s(&again)]).stderr).into_owned();
+    assert!(log.contains("1200 vertices, 120 frames at 30 fps"), "{log}");
+    assert!(again.is_file());
+    // A choice the file does not have: exit 2, the list of what it has, no output.
+    let out = dir.join("none.dms");
+    fails(&dms(&["encode", s(&glb), "-o", s(&out), "--animation", "walk"]), "animation 0 \"dms\"");
+    assert!(!out.exists());
+    fails(&dms(&["encode", s(&glb), "-o", s(&out), "--mesh", "7"]), "mesh 0 \"dms\"");
+    // glTF-only flags are refused for other inputs, naming the flag.
+    fails(&dms(&["encode", "builtin:cylinder", "-o", s(&out), "--animation", "0"]), "--animation");
+    assert!(!out.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -149,6 +149,12 @@ impl Bounds {
         }
     }
 
+    /// The lowest and highest corner (as f32: the positions' own values).
+    #[cfg_attr(not(feature = "io"), allow(dead_code))]
+    pub fn corners(&self) -> ([f32; 3], [f32; 3]) {
+        (self.lo.map(|x| x as f32), self.hi.map(|x| x as f32))
+    }
+
     pub fn diagonal(&self) -> f64 {
         (0..3).map(|a| (self.hi[a] - self.lo[a]).powi(2)).sum::<f64>().sqrt()
     }

@@ -43,6 +43,11 @@ pub trait FrameSource: Sync {
     fn cleanup(&self) -> Cleanup {
         Cleanup::default()
     }
+    /// Frames per second, where the input says (a PC2 sample rate, MDD frame times, glTF
+    /// keyframe times); `None` where it does not.
+    fn frame_rate(&self) -> Option<f64> {
+        None
+    }
 }
 
 impl FrameSource for Sequence {

@@ -5,6 +5,9 @@
 //! - an existing directory: its `*.obj` files ([`obj_files_in_dir`]), one frame each;
 //! - an existing file ending in `.pc2`: a point cache ([`read_pc2`]); it carries no faces, so
 //!   the connectivity comes from the OBJ file given as `faces` (required, and only allowed, here);
+//! - an existing file ending in `.gltf` or `.glb`: one mesh primitive animated by morph targets
+//!   or a skin ([`gltf::GltfFrames`]; which mesh, primitive and animation, and the sampling
+//!   rate, from [`InputOptions`]);
 //! - an existing file ending in `.txt` or `.lst`: a list of OBJ paths, one per line, relative to
 //!   the list file's directory; blank lines and lines starting with `#` are skipped;
 //! - an existing file ending in `.obj`: a one-frame sequence;
@@ -29,6 +32,7 @@
 //! name: see [`write_obj_sequence`] for the directory rules.
 
 mod atomic;
+pub mod gltf;
 pub mod obj;
 pub mod pc2;
 #[cfg(test)]
@@ -60,7 +64,61 @@ pub fn read_input(input: &str, faces: Option<&Path>) -> Result<Sequence, InputEr
         InputKind::List => read_obj_sequence(&read_list_file(path)?),
         InputKind::Obj => read_obj_sequence(&[path.to_path_buf()]),
         InputKind::Glob => read_obj_sequence(&expand_glob(input)?),
+        InputKind::Gltf => crate::source::to_sequence(&gltf::GltfFrames::open(path, &Default::default())?),
     }
+}
+
+/// How to read an input beyond its path: the faces of a point cache, the choices of a glTF file.
+///
+/// ```
+/// use dms_core::io::InputOptions;
+/// let o = InputOptions { faces: Some("mesh.obj".into()), ..Default::default() };
+/// assert!(o.gltf.mesh.is_none());
+/// ```
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct InputOptions {
+    /// The OBJ file with the connectivity of a `.pc2` input (`--faces`).
+    pub faces: Option<PathBuf>,
+    /// Mesh, primitive, animation and sampling rate of a `.gltf`/`.glb` input.
+    pub gltf: gltf::GltfOptions,
+}
+
+impl InputOptions {
+    /// The flags that only a glTF input uses and that are set (for the error when the input is not glTF).
+    fn gltf_flags(&self) -> Vec<&'static str> {
+        let g = &self.gltf;
+        [(g.mesh.is_some(), "--mesh"), (g.primitive.is_some(), "--primitive"), (g.animation.is_some(), "--animation")]
+            .into_iter()
+            .filter_map(|(set, flag)| set.then_some(flag))
+            .collect()
+    }
+}
+
+/// [`open_input`] with every option: a glTF input's choices, which other inputs refuse.
+///
+/// # Errors
+/// As [`open_input`]; a glTF-only choice given for another kind of input is a `Parse` error
+/// naming the flag.
+///
+/// ```
+/// use dms_core::io::{open_input_with, InputOptions};
+/// let opts = InputOptions { gltf: dms_core::io::gltf::GltfOptions { mesh: Some("0".into()), ..Default::default() }, ..Default::default() };
+/// let dir = std::env::temp_dir().join(format!("dms-doc-open-with-{}", std::process::id()));
+/// dms_core::io::write_obj_sequence(&dir, &dms_core::synth::twisting_cylinder(8, 6, 2)).unwrap();
+/// let e = open_input_with(dir.to_str().unwrap(), &opts).err().unwrap();
+/// assert!(e.to_string().contains("--mesh"));
+/// # std::fs::remove_dir_all(&dir).unwrap();
+/// ```
+pub fn open_input_with(input: &str, opts: &InputOptions) -> Result<Box<dyn FrameSource>, InputError> {
+    let kind = classify_with(input, opts.faces.as_deref())?;
+    let flags = opts.gltf_flags();
+    if kind != InputKind::Gltf && !flags.is_empty() {
+        return Err(parse_error(format!("{} only apply to a .gltf or .glb input", flags.join(", "))).in_file(Path::new(input)));
+    }
+    if kind == InputKind::Gltf {
+        return Ok(Box::new(gltf::GltfFrames::open(Path::new(input), &opts.gltf)?));
+    }
+    open_input(input, opts.faces.as_deref())
 }
 
 /// Opens the same inputs as [`read_input`] for reading frames on demand, so that an encoder
@@ -82,6 +140,7 @@ pub fn open_input(input: &str, faces: Option<&Path>) -> Result<Box<dyn FrameSour
         InputKind::List => Box::new(obj::ObjFrames::open(read_list_file(path)?)?),
         InputKind::Obj => Box::new(read_obj_sequence(&[path.to_path_buf()])?),
         InputKind::Glob => Box::new(obj::ObjFrames::open(expand_glob(input)?)?),
+        InputKind::Gltf => Box::new(gltf::GltfFrames::open(path, &Default::default())?),
     })
 }
 
@@ -92,6 +151,7 @@ enum InputKind {
     List,
     Obj,
     Glob,
+    Gltf,
 }
 
 /// [`classify`], and a faces file only where it is used.
@@ -119,10 +179,12 @@ fn classify(input: &str) -> Result<InputKind, InputError> {
             Ok(InputKind::List)
         } else if has_extension(path, &["obj"]) {
             Ok(InputKind::Obj)
+        } else if has_extension(path, &["gltf", "glb"]) {
+            Ok(InputKind::Gltf)
         } else {
             Err(parse_error(
                 "unsupported input: expected a directory of OBJ files, a glob pattern, a .pc2 file, \
-                 a .txt/.lst list of OBJ files or an .obj file",
+                 a .txt/.lst list of OBJ files, an .obj file, or a .gltf/.glb file",
             )
             .in_file(path))
         };

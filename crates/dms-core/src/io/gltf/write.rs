@@ -1,0 +1,228 @@
+//! A sequence as a binary glTF: frame 0 is the mesh, every later frame a morph target (its
+//! displacement from frame 0), played by a weights animation with one key per frame.
+
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+use std::io::{self, Write};
+use std::path::Path;
+
+use gltf::json;
+use json::validation::{Checked::Valid, USize64};
+
+use crate::sequence::Sequence;
+
+/// Up to this many weight values (frames x targets) the weights track is dense; above, it is
+/// a sparse accessor of one value per key (a dense one grows with the square of F).
+const DENSE_WEIGHTS: usize = 1 << 22;
+
+/// Writes `seq` as a `.glb` file, atomically (a complete file appears or nothing changes):
+/// one mesh whose rest pose is frame 0, F - 1 morph targets (frame k minus frame 0) and, for
+/// F > 1, an animation of the mesh's weights with frame k at time k / `fps` (30 fps when
+/// `None`), linear between keys. Vertex order and triangles are the sequence's. Positions
+/// come back as frame 0 + 1.0 x (frame k - frame 0) in f32, within a few units in the last
+/// place of frame k.
+///
+/// # Errors
+/// I/O errors naming the path; `InvalidInput` for a file over the 4 GiB a GLB can hold or a
+/// non-positive `fps`.
+///
+/// ```
+/// use dms_core::{io::gltf::write_glb, synth};
+/// let seq = synth::twisting_cylinder(8, 6, 4);
+/// let path = std::env::temp_dir().join(format!("dms-doc-write-{}.glb", std::process::id()));
+/// write_glb(&path, &seq, Some(25.0)).unwrap();
+/// let glb = gltf::Gltf::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+/// assert_eq!(glb.meshes().next().unwrap().primitives().next().unwrap().morph_targets().len(), 3);
+/// # std::fs::remove_file(&path).unwrap();
+/// ```
+pub fn write_glb(path: &Path, seq: &Sequence, fps: Option<f64>) -> io::Result<()> {
+    let fps = fps.unwrap_or(super::DEFAULT_FPS);
+    if !(fps.is_finite() && fps > 0.0) {
+        return Err(io::Error::new(io::ErrorKind::InvalidInput, format!("frame rate {fps}: expected > 0")));
+    }
+    let (n, f) = (seq.vertex_count(), seq.frame_count());
+    let mut bin: Vec<u8> = Vec::new();
+    let mut root = json::Root::default();
+    root.asset.generator = Some(format!("dms {}", env!("CARGO_PKG_VERSION")));
+    let buffer = json::Index::new(0);
+
+    let view = |root: &mut json::Root, bin: &mut Vec<u8>, bytes: &[u8], target: Option<json::buffer::Target>| {
+        while bin.len() % 4 != 0 {
+            bin.push(0);
+        }
+        let offset = bin.len();
+        bin.extend_from_slice(bytes);
+        root.push(json::buffer::View {
+            buffer,
+            byte_length: USize64::from(bytes.len()),
+            byte_offset: Some(USize64::from(offset)),
+            byte_stride: None,
+            extensions: None,
+            extras: Default::default(),
+            name: None,
+            target: target.map(Valid),
+        })
+    };
+    use json::accessor::{ComponentType as C, Type as T};
+
+    let frame0 = seq.frame(0);
+    let v = view(&mut root, &mut bin, &f32_bytes(frame0.iter().flatten()), Some(json::buffer::Target::ArrayBuffer));
+    let positions = root.push(with_bounds(accessor_template(Some(v), n, C::F32, T::Vec3), bounds(frame0)));
+    let indices: Vec<u8> = seq.faces().iter().flatten().flat_map(|i| i.to_le_bytes()).collect();
+    let v = view(&mut root, &mut bin, &indices, Some(json::buffer::Target::ElementArrayBuffer));
+    let indices = root.push(accessor_template(Some(v), 3 * seq.faces().len(), C::U32, T::Scalar));
+
+    let mut targets = Vec::with_capacity(f.saturating_sub(1));
+    for k in 1..f {
+        let d: Vec<[f32; 3]> = seq.frame(k).iter().zip(frame0).map(|(p, q)| [p[0] - q[0], p[1] - q[1], p[2] - q[2]]).collect();
+        let v = view(&mut root, &mut bin, &f32_bytes(d.iter().flatten()), Some(json::buffer::Target::ArrayBuffer));
+        let a = root.push(with_bounds(accessor_template(Some(v), n, C::F32, T::Vec3), bounds(&d)));
+        targets.push(json::mesh::MorphTarget { positions: Some(a), normals: None, tangents: None });
+    }
+    let primitive = json::mesh::Primitive {
+        attributes: BTreeMap::from([(Valid(json::mesh::Semantic::Positions), positions)]),
+        extensions: None,
+        extras: Default::default(),
+        indices: Some(indices),
+        material: None,
+        mode: Valid(json::mesh::Mode::Triangles),
+        targets: (!targets.is_empty()).then_some(targets),
+    };
+    let mesh = root.push(json::Mesh {
+        extensions: None,
+        extras: Default::default(),
+        name: Some("dms".into()),
+        primitives: vec![primitive],
+        weights: (f > 1).then(|| vec![0.0; f - 1]),
+    });
+    let node = root.push(json::Node { mesh: Some(mesh), name: Some("dms".into()), ..Default::default() });
+    let scene = root.push(json::Scene { extensions: None, extras: Default::default(), name: None, nodes: vec![node] });
+    root.scene = Some(scene);
+
+    if f > 1 {
+        let times: Vec<f32> = (0..f).map(|k| (k as f64 / fps) as f32).collect();
+        let v = view(&mut root, &mut bin, &f32_bytes(times.iter()), None);
+        let input = root.push(json::Accessor {
+            min: Some(json::Value::from(vec![0.0f32])),
+            max: Some(json::Value::from(vec![times[f - 1]])),
+            ..accessor_template(Some(v), f, C::F32, T::Scalar)
+        });
+        // Key k: weight 1 on target k - 1 (key 0: all zero).
+        let count = f * (f - 1);
+        let output = if count <= DENSE_WEIGHTS {
+            let mut w = vec![0.0f32; count];
+            for k in 1..f {
+                w[k * (f - 1) + k - 1] = 1.0;
+            }
+            let v = view(&mut root, &mut bin, &f32_bytes(w.iter()), None);
+            root.push(accessor_template(Some(v), count, C::F32, T::Scalar))
+        } else {
+            let idx: Vec<u8> = (1..f).flat_map(|k| ((k * (f - 1) + k - 1) as u32).to_le_bytes()).collect();
+            let iv = view(&mut root, &mut bin, &idx, None);
+            let vv = view(&mut root, &mut bin, &f32_bytes(std::iter::repeat_n(&1.0f32, f - 1)), None);
+            root.push(json::Accessor {
+                sparse: Some(json::accessor::sparse::Sparse {
+                    count: USize64::from(f - 1),
+                    indices: json::accessor::sparse::Indices {
+                        buffer_view: iv,
+                        byte_offset: USize64(0),
+                        component_type: Valid(json::accessor::IndexComponentType(C::U32)),
+                        extensions: None,
+                        extras: Default::default(),
+                    },
+                    values: json::accessor::sparse::Values {
+                        buffer_view: vv,
+                        byte_offset: USize64(0),
+                        extensions: None,
+                        extras: Default::default(),
+                    },
+                    extensions: None,
+                    extras: Default::default(),
+                }),
+                ..accessor_template(None, count, C::F32, T::Scalar)
+            })
+        };
+        let sampler = json::animation::Sampler {
+            extensions: None,
+            extras: Default::default(),
+            input,
+            interpolation: Valid(json::animation::Interpolation::Linear),
+            output,
+        };
+        let channel = json::animation::Channel {
+            sampler: json::Index::new(0),
+            target: json::animation::Target {
+                extensions: None,
+                extras: Default::default(),
+                node,
+                path: Valid(json::animation::Property::MorphTargetWeights),
+            },
+            extensions: None,
+            extras: Default::default(),
+        };
+        root.push(json::Animation {
+            extensions: None,
+            extras: Default::default(),
+            channels: vec![channel],
+            name: Some("dms".into()),
+            samplers: vec![sampler],
+        });
+    }
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    root.push(json::Buffer { byte_length: USize64::from(bin.len()), extensions: None, extras: Default::default(), name: None, uri: None });
+
+    let mut text = json::serialize::to_vec(&root).map_err(io::Error::other)?;
+    while text.len() % 4 != 0 {
+        text.push(b' ');
+    }
+    let length = 12 + 8 + text.len() + 8 + bin.len();
+    let length = u32::try_from(length)
+        .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, format!("{length} bytes: more than a GLB file can hold (4 GiB)")))?;
+    let glb = gltf::binary::Glb {
+        header: gltf::binary::Header { magic: *b"glTF", version: 2, length },
+        json: Cow::Owned(text),
+        bin: Some(Cow::Owned(bin)),
+    };
+    super::super::atomic::write_file(path, |w| {
+        let bytes = glb.to_vec().map_err(io::Error::other)?;
+        w.write_all(&bytes)
+    })
+}
+
+fn accessor_template(
+    view: Option<json::Index<json::buffer::View>>,
+    count: usize,
+    component: json::accessor::ComponentType,
+    ty: json::accessor::Type,
+) -> json::Accessor {
+    json::Accessor {
+        buffer_view: view,
+        byte_offset: view.map(|_| USize64(0)),
+        count: USize64::from(count),
+        component_type: Valid(json::accessor::GenericComponentType(component)),
+        extensions: None,
+        extras: Default::default(),
+        type_: Valid(ty),
+        min: None,
+        max: None,
+        name: None,
+        normalized: false,
+        sparse: None,
+    }
+}
+
+fn with_bounds(a: json::Accessor, (lo, hi): ([f32; 3], [f32; 3])) -> json::Accessor {
+    json::Accessor { min: Some(json::Value::from(lo.to_vec())), max: Some(json::Value::from(hi.to_vec())), ..a }
+}
+
+fn f32_bytes<'a>(values: impl Iterator<Item = &'a f32>) -> Vec<u8> {
+    values.flat_map(|v| v.to_le_bytes()).collect()
+}
+
+fn bounds(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
+    let mut b = crate::sequence::Bounds::default();
+    b.add(points);
+    b.corners()
+}

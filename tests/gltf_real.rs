@@ -1,0 +1,75 @@
+//! glTF in and out on the morph-target animals of `../shared/data/gltf-morph-animals`
+//! (skipped, with a message, when the data is absent).
+
+use dms_core::io::gltf::{write_glb, GltfFrames, GltfOptions};
+use dms_core::metrics::distortion;
+use dms_core::{decode, encode_source, source, EncoderConfig, FrameSource, Limits};
+use std::path::PathBuf;
+
+fn animal(name: &str) -> Option<PathBuf> {
+    let Some(root) = dms_e2e::data_root() else {
+        eprintln!("skipping: real data not found (set DMS_DATA or provide ../shared/data)");
+        return None;
+    };
+    let p = root.join("gltf-morph-animals").join(format!("{name}.glb"));
+    if !p.is_file() {
+        eprintln!("skipping: {} not found", p.display());
+        return None;
+    }
+    Some(p)
+}
+
+#[test]
+fn horse_through_the_codec_and_back_to_glb() {
+    let Some(path) = animal("Horse") else { return };
+    let src = GltfFrames::open(&path, &GltfOptions::default()).unwrap();
+    // 16 keys 0.1 s apart; the primitive's 796 vertices (split at UV seams) kept as they are.
+    assert_eq!((src.vertex_count(), src.frame_count(), src.faces().len(), src.frame_rate()), (796, 16, 984, Some(10.0)));
+    let seq = source::to_sequence(&src).unwrap();
+    // Frame k is the base plus the weights at key k: the weights are one-hot per key here, so
+    // frame 0 is the base mesh itself (the node has no transform).
+    let bytes = encode_source(&src, &EncoderConfig::default()).unwrap();
+    let dec = decode(&bytes, &Limits::default()).unwrap();
+    let kg = distortion(&seq, dec.positions()).kg;
+    eprintln!("Horse: {} bytes, KG {kg:.5} %", bytes.len());
+    assert!(kg < 0.05, "KG {kg} %");
+
+    // Resampled at 30 fps: 46 frames over 1.5 s, the keys among them.
+    let at30 = GltfFrames::open(&path, &GltfOptions { fps: Some(30.0), ..Default::default() }).unwrap();
+    assert_eq!(at30.frame_count(), 46);
+    let (a, b) = (at30.read(3..4).unwrap(), src.read(1..2).unwrap());
+    let diff = a.iter().zip(b.iter()).flat_map(|(p, q)| (0..3).map(move |c| (p[c] - q[c]).abs())).fold(0.0f32, f32::max);
+    // Frame 3 at 30 fps is t = 0.1 s; key 1 is stored as the f32 nearest 0.1.
+    assert!(diff <= 1e-4 * seq.bbox_diagonal() as f32, "{diff}");
+
+    // Out as .glb: the gltf crate reads back base + target k = the decoded frame k.
+    let out = std::env::temp_dir().join(format!("dms-gltf-real-{}.glb", std::process::id()));
+    write_glb(&out, &dec, Some(10.0)).unwrap();
+    let g = gltf::Gltf::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    std::fs::remove_file(&out).unwrap();
+    let blob = g.blob.as_deref().unwrap();
+    let prim = g.meshes().next().unwrap().primitives().next().unwrap();
+    let r = prim.reader(|_| Some(blob));
+    let base: Vec<[f32; 3]> = r.read_positions().unwrap().collect();
+    assert_eq!(base, dec.frame(0));
+    let tol = 1e-6 * dec.bbox_diagonal() as f32;
+    let mut worst = 0.0f32;
+    for (k, (d, _, _)) in r.read_morph_targets().enumerate() {
+        for ((b, d), want) in base.iter().zip(d.unwrap()).zip(dec.frame(k + 1)) {
+            for c in 0..3 {
+                worst = worst.max((b[c] + d[c] - want[c]).abs());
+            }
+        }
+    }
+    assert!(worst <= tol, "{worst} > {tol}");
+}
+
+#[test]
+fn draco_compressed_animals_are_refused_by_name() {
+    for name in ["Flamingo", "Parrot"] {
+        let Some(path) = animal(name) else { return };
+        let e = GltfFrames::open(&path, &GltfOptions::default()).err().expect("Draco is not decoded");
+        let msg = e.to_string();
+        assert!(msg.contains("KHR_draco_mesh_compression") && msg.contains(&format!("{name}.glb")), "{msg}");
+    }
+}
