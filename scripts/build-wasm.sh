@@ -21,7 +21,7 @@ root=$(pwd)
 cargo_home=${CARGO_HOME:-$HOME/.cargo}
 RUSTFLAGS="--remap-path-prefix=$root=/dms --remap-path-prefix=$cargo_home=/cargo" \
   cargo build --locked -p dms-wasm --target wasm32-unknown-unknown --profile wasm
-built=target/wasm32-unknown-unknown/wasm/dms_wasm.wasm
+built=${CARGO_TARGET_DIR:-target}/wasm32-unknown-unknown/wasm/dms_wasm.wasm
 if [ -n "$check" ]; then
   if cmp -s "$built" web/viewer/dms.wasm; then
     echo "web/viewer/dms.wasm matches the source ($(wc -c < "$built") bytes, $(rustc -V))"
