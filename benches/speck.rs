@@ -2,7 +2,8 @@
 //! coefficients in 150 channels with decaying magnitudes (spectral-like: Laplacian noise under
 //! an envelope falling along each channel and from channel to channel).
 //!
-//! Raw bits for both sizes, and the adaptive range coder (`Coder::Adaptive`) for 1M.
+//! Raw bits for both sizes, and the adaptive range coders (`Coder::Adaptive`, `Coder::Siblings`:
+//! the one files use) for 1M.
 //!
 //! `cargo bench --bench speck`
 
@@ -64,21 +65,24 @@ fn bench(c: &mut Criterion) {
             })
         });
         if total == 1_000_000 {
-            let planes = encode_coded(&coefs, &lens, nbp, Coder::Adaptive);
-            let bytes: usize = planes.iter().map(Vec::len).sum();
-            eprintln!("speck bench: adaptive {:.3} bits/coef", bytes as f64 * 8.0 / total as f64);
-            g.bench_with_input(BenchmarkId::new("encode_adaptive", total), &total, |b, _| {
-                b.iter(|| encode_coded(black_box(&coefs), &lens, nbp, Coder::Adaptive))
-            });
-            g.bench_with_input(BenchmarkId::new("decode_adaptive", total), &total, |b, _| {
-                b.iter(|| {
-                    let mut d = Decoder::with_coder(&lens, nbp, Coder::Adaptive);
-                    for p in &planes {
-                        let _ = d.decode_plane(black_box(p));
-                    }
-                    out.copy_from_slice(d.estimates());
-                })
-            });
+            // The adaptive coders: Siblings is what files use (speck-adaptive).
+            for (name, coder) in [("adaptive", Coder::Adaptive), ("siblings", Coder::Siblings)] {
+                let planes = encode_coded(&coefs, &lens, nbp, coder);
+                let bytes: usize = planes.iter().map(Vec::len).sum();
+                eprintln!("speck bench: {name} {:.3} bits/coef", bytes as f64 * 8.0 / total as f64);
+                g.bench_with_input(BenchmarkId::new(format!("encode_{name}"), total), &total, |b, _| {
+                    b.iter(|| encode_coded(black_box(&coefs), &lens, nbp, coder))
+                });
+                g.bench_with_input(BenchmarkId::new(format!("decode_{name}"), total), &total, |b, _| {
+                    b.iter(|| {
+                        let mut d = Decoder::with_coder(&lens, nbp, coder);
+                        for p in &planes {
+                            let _ = d.decode_plane(black_box(p));
+                        }
+                        out.copy_from_slice(d.estimates());
+                    })
+                });
+            }
         }
     }
     g.finish();
