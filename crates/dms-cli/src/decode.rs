@@ -9,7 +9,7 @@ use std::path::PathBuf;
 pub struct Args {
     /// The .dms file.
     pub input: PathBuf,
-    /// A directory for OBJ frames, a .pc2 point cache, or a .glb glTF (frames as morph targets).
+    /// A directory for OBJ frames, a .pc2 or .mdd point cache, or a .glb glTF (frames as morph targets).
     #[arg(short, long)]
     pub output: PathBuf,
     /// Decode only the first B bytes of the file (as an interrupted download would).
@@ -52,12 +52,14 @@ pub fn run(a: Args) -> Result<()> {
     Ok(())
 }
 
-/// OUT ending in .pc2 is a point cache, .glb a binary glTF; anything else is a directory of
+/// OUT ending in .pc2 or .mdd is a point cache, .glb a binary glTF; anything else is a directory of
 /// OBJ frames.
 pub fn write_sequence(out: &std::path::Path, seq: &dms_core::Sequence) -> Result<()> {
     let ext = |x: &str| out.extension().is_some_and(|e| e.eq_ignore_ascii_case(x));
     if ext("pc2") {
         dms_core::io::write_pc2(out, seq).with_context(|| format!("writing {}", out.display()))
+    } else if ext("mdd") {
+        dms_core::io::write_mdd(out, seq, None).with_context(|| format!("writing {}", out.display()))
     } else if ext("glb") {
         dms_core::io::gltf::write_glb(out, seq, None).with_context(|| format!("writing {}", out.display()))
     } else {

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 /// How INPUT is read beyond its path (flattened into `encode` and `eval`).
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct InputArgs {
-    /// OBJ file with the connectivity for a .pc2 input.
+    /// OBJ file with the connectivity for a .pc2 or .mdd input.
     #[arg(long)]
     pub faces: Option<PathBuf>,
     /// glTF input: the mesh, by name or index (default: the file's only mesh).

@@ -163,3 +163,22 @@ fn gltf_out_and_in() {
     assert!(!out.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn mdd_out_and_in_with_faces() {
+    let dir = tmp("mdd");
+    let dms_file = dir.join("c.dms");
+    ok(&dms(&["encode", "builtin:grid", "-o", s(&dms_file), "-q"]));
+    let mdd = dir.join("c.mdd");
+    ok(&dms(&["decode", s(&dms_file), "-o", s(&mdd)]));
+    let faces = dir.join("faces");
+    ok(&dms(&["decode", s(&dms_file), "-o", s(&faces), "--frames", "0"]));
+    let face_obj = std::fs::read_dir(&faces).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|e| e == "obj")).unwrap();
+    let again = dir.join("again.dms");
+    ok(&dms(&["encode", s(&mdd), "--faces", s(&face_obj), "-o", s(&again), "-q"]));
+    let a = ok(&dms(&["info", s(&again), "--json"]));
+    assert!(a.contains("\"frames\": 100"), "{a}");
+    fails(&dms(&["encode", s(&mdd), "-o", s(&dir.join("x.dms"))]), "--faces");
+    assert!(!dir.join("x.dms").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

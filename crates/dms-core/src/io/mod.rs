@@ -5,6 +5,8 @@
 //! - an existing directory: its `*.obj` files ([`obj_files_in_dir`]), one frame each;
 //! - an existing file ending in `.pc2`: a point cache ([`read_pc2`]); it carries no faces, so
 //!   the connectivity comes from the OBJ file given as `faces` (required, and only allowed, here);
+//! - an existing file ending in `.mdd`: a big-endian point cache with frame times
+//!   ([`read_mdd`]), faces from `faces` as for PC2;
 //! - an existing file ending in `.gltf` or `.glb`: one mesh primitive animated by morph targets
 //!   or a skin ([`gltf::GltfFrames`]; which mesh, primitive and animation, and the sampling
 //!   rate, from [`InputOptions`]);
@@ -33,6 +35,7 @@
 
 mod atomic;
 pub mod gltf;
+pub mod mdd;
 pub mod obj;
 pub mod pc2;
 #[cfg(test)]
@@ -46,6 +49,7 @@ use crate::sequence::Sequence;
 use crate::source::FrameSource;
 
 pub use obj::{read_obj_sequence, write_obj_sequence};
+pub use mdd::{read_mdd, write_mdd};
 pub use pc2::{read_pc2, write_pc2};
 
 /// Reads a mesh sequence from a directory, glob pattern, `.pc2` file, `.txt`/`.lst` list of OBJ
@@ -59,7 +63,11 @@ pub fn read_input(input: &str, faces: Option<&Path>) -> Result<Sequence, InputEr
         InputKind::Dir => read_obj_sequence(&obj_files_in_dir(path)?),
         InputKind::Pc2 => match faces {
             Some(faces) => read_pc2(path, faces),
-            None => Err(parse_error("a .pc2 input needs an OBJ file that gives the faces").in_file(path)),
+            None => Err(needs_faces(path)),
+        },
+        InputKind::Mdd => match faces {
+            Some(faces) => read_mdd(path, faces),
+            None => Err(needs_faces(path)),
         },
         InputKind::List => read_obj_sequence(&read_list_file(path)?),
         InputKind::Obj => read_obj_sequence(&[path.to_path_buf()]),
@@ -135,7 +143,11 @@ pub fn open_input(input: &str, faces: Option<&Path>) -> Result<Box<dyn FrameSour
         InputKind::Dir => Box::new(obj::ObjFrames::open(obj_files_in_dir(path)?)?),
         InputKind::Pc2 => match faces {
             Some(faces) => Box::new(pc2::Pc2Frames::open(path, faces)?),
-            None => return Err(parse_error("a .pc2 input needs an OBJ file that gives the faces").in_file(path)),
+            None => return Err(needs_faces(path)),
+        },
+        InputKind::Mdd => match faces {
+            Some(faces) => Box::new(mdd::open_mdd(path, faces)?),
+            None => return Err(needs_faces(path)),
         },
         InputKind::List => Box::new(obj::ObjFrames::open(read_list_file(path)?)?),
         InputKind::Obj => Box::new(read_obj_sequence(&[path.to_path_buf()])?),
@@ -144,10 +156,16 @@ pub fn open_input(input: &str, faces: Option<&Path>) -> Result<Box<dyn FrameSour
     })
 }
 
+/// A point cache without the OBJ file of its faces.
+fn needs_faces(cache: &Path) -> InputError {
+    parse_error("a point cache has no faces: give an OBJ file with them (--faces mesh.obj)").in_file(cache)
+}
+
 #[derive(Debug, PartialEq, Eq)]
 enum InputKind {
     Dir,
     Pc2,
+    Mdd,
     List,
     Obj,
     Glob,
@@ -157,9 +175,9 @@ enum InputKind {
 /// [`classify`], and a faces file only where it is used.
 fn classify_with(input: &str, faces: Option<&Path>) -> Result<InputKind, InputError> {
     let kind = classify(input)?;
-    if faces.is_some() && kind != InputKind::Pc2 {
+    if faces.is_some() && !matches!(kind, InputKind::Pc2 | InputKind::Mdd) {
         return Err(parse_error(
-            "an OBJ file for the faces is only used with a .pc2 input (OBJ frames carry their own)",
+            "an OBJ file for the faces is only used with a .pc2 or .mdd input (the others carry their own)",
         )
         .in_file(Path::new(input)));
     }
@@ -175,6 +193,8 @@ fn classify(input: &str) -> Result<InputKind, InputError> {
     if path.is_file() {
         return if has_extension(path, &["pc2"]) {
             Ok(InputKind::Pc2)
+        } else if has_extension(path, &["mdd"]) {
+            Ok(InputKind::Mdd)
         } else if has_extension(path, &["txt", "lst"]) {
             Ok(InputKind::List)
         } else if has_extension(path, &["obj"]) {
@@ -183,7 +203,7 @@ fn classify(input: &str) -> Result<InputKind, InputError> {
             Ok(InputKind::Gltf)
         } else {
             Err(parse_error(
-                "unsupported input: expected a directory of OBJ files, a glob pattern, a .pc2 file, \
+                "unsupported input: expected a directory of OBJ files, a glob pattern, a .pc2 or .mdd file, \
                  a .txt/.lst list of OBJ files, an .obj file, or a .gltf/.glb file",
             )
             .in_file(path))

@@ -52,6 +52,10 @@ pub struct Pc2Frames {
     samples: usize,
     faces: Vec<[u32; 3]>,
     cleanup: crate::sequence::Cleanup,
+    /// Where the first sample starts, and the byte order (MDD caches are read by this too).
+    data_start: u64,
+    big_endian: bool,
+    fps: Option<f64>,
 }
 
 impl Pc2Frames {
@@ -60,15 +64,29 @@ impl Pc2Frames {
     /// # Errors
     /// As [`read_pc2`], except that non-finite coordinates are found when their frame is read.
     pub fn open(path: &Path, faces_obj: &Path) -> Result<Pc2Frames, InputError> {
-        let mesh = read_obj_mesh(faces_obj)?;
         let (file, points, samples) = open_checked(path)?;
+        Pc2Frames::with_cache(file, path, faces_obj, (points, samples), (HEADER_LEN, false), None)
+    }
+
+    /// A cache already opened and checked: `counts` (points, samples), `layout` (offset of
+    /// the first sample, big-endian), with the faces of `faces_obj`.
+    pub(super) fn with_cache(
+        file: File,
+        path: &Path,
+        faces_obj: &Path,
+        (points, samples): (usize, usize),
+        (data_start, big_endian): (u64, bool),
+        fps: Option<f64>,
+    ) -> Result<Pc2Frames, InputError> {
+        let mesh = read_obj_mesh(faces_obj)?;
         if points != mesh.positions.len() {
             return Err(points_mismatch(points, faces_obj, mesh.positions.len()).in_file(path));
         }
         // The faces' own positions only serve validation of the connectivity.
         let seq = Sequence::new(points, mesh.triangles, mesh.positions).map_err(|e| e.in_file(faces_obj))?;
         let (faces, cleanup) = (seq.faces().to_vec(), seq.cleanup());
-        Ok(Pc2Frames { file: std::sync::Mutex::new(file), path: path.to_path_buf(), points, samples, faces, cleanup })
+        let file = std::sync::Mutex::new(file);
+        Ok(Pc2Frames { file, path: path.to_path_buf(), points, samples, faces, cleanup, data_start, big_endian, fps })
     }
 }
 
@@ -88,13 +106,16 @@ impl crate::source::FrameSource for Pc2Frames {
         let n = self.points;
         let io_err = |e: io::Error, frame: usize| InputError::new(InputErrorKind::Io(e)).in_file(&self.path).at_frame(frame);
         let mut file = self.file.lock().unwrap_or_else(|e| e.into_inner());
-        file.seek(SeekFrom::Start(HEADER_LEN + (frames.start * n) as u64 * POINT_LEN)).map_err(|e| io_err(e, frames.start))?;
+        file.seek(SeekFrom::Start(self.data_start + (frames.start * n) as u64 * POINT_LEN)).map_err(|e| io_err(e, frames.start))?;
         let mut out = Vec::with_capacity(frames.len() * n);
         let mut block = vec![0u8; n * POINT_LEN as usize];
         for f in frames {
             file.read_exact(&mut block).map_err(|e| io_err(e, f))?;
             for (v, c) in block.chunks_exact(POINT_LEN as usize).enumerate() {
-                let p = std::array::from_fn(|i| f32::from_le_bytes([c[4 * i], c[4 * i + 1], c[4 * i + 2], c[4 * i + 3]]));
+                let p = std::array::from_fn(|i| {
+                    let b = [c[4 * i], c[4 * i + 1], c[4 * i + 2], c[4 * i + 3]];
+                    if self.big_endian { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) }
+                });
                 if !p.iter().all(|x: &f32| x.is_finite()) {
                     return Err(InputError::new(InputErrorKind::NonFinite { vertex: v }).in_file(&self.path).at_frame(f));
                 }
@@ -105,6 +126,9 @@ impl crate::source::FrameSource for Pc2Frames {
     }
     fn cleanup(&self) -> crate::sequence::Cleanup {
         self.cleanup
+    }
+    fn frame_rate(&self) -> Option<f64> {
+        self.fps
     }
 }
 
