@@ -20,6 +20,8 @@ fn fixtures() -> Vec<(&'static str, EncoderConfig)> {
         ("cylinder-range.dms", EncoderConfig { coder: dms_core::Coder::Range, quant_bits: 10, ..Default::default() }),
         // Written by 2.2: the staged lifting prediction (transform 3); earlier lifting files are 2.
         ("cylinder-staged.dms", EncoderConfig::default()),
+        // Written by 2.2 before 2.3 added the frame rate: two clusters, a chunk per band.
+        ("cylinder-2.2-bands.dms", EncoderConfig { clusters: dms_core::Clusters::Fixed(2), min_cluster_len: 4, band_chunks: true, ..Default::default() }),
     ]
 }
 
@@ -75,7 +77,7 @@ fn fixtures_cover_every_coder_and_transform() {
         dms_core::container::parse_head(&bytes, &Limits::default()).unwrap().1.header
     };
     let got: Vec<u8> = fixtures().iter().map(|(name, _)| header(name).coder).collect();
-    assert_eq!(got, [2, 2, 3, 2, 0, 3]);
+    assert_eq!(got, [2, 2, 3, 2, 0, 3, 3]);
     let staged: Vec<Option<bool>> = fixtures()
         .iter()
         .map(|(name, _)| match header(name).transform {
@@ -83,7 +85,7 @@ fn fixtures_cover_every_coder_and_transform() {
             _ => None,
         })
         .collect();
-    assert_eq!(staged, [Some(false), Some(false), Some(false), None, Some(false), Some(true)]);
+    assert_eq!(staged, [Some(false), Some(false), Some(false), None, Some(false), Some(true), Some(true)]);
 }
 
 #[test]
