@@ -4,7 +4,8 @@
 # file), then runs headless Chromium against dms-server on loopback: viewer.test.mjs against
 # `dms-server --web web/viewer`, and install.test.mjs against the server as `cargo install
 # --path crates/dms-server --root DIR --locked` puts it into a fresh folder DIR (its built-in
-# viewer, started with only --root and --listen). The install builds in target/ (shared with the
+# viewer, started with only --root and --listen), and three.test.mjs: the three.js loader
+# (web/three) on its example page. The install builds in target/ (shared with the
 # workspace's release build, so only dms-server is compiled again); DMS_INSTALL_TARGET_DIR
 # chooses another build folder (empty: cargo's own temporary one, a cold build). Run by .ci/run.
 # A missing prerequisite that cannot be installed here skips the test with a loud message (the
@@ -35,5 +36,6 @@ if ! [ -x /usr/bin/chromium ]; then
 fi
 command -v npm >/dev/null || skip "no npm"
 (cd web/tests && npm ci --no-audit --no-fund --loglevel=error) || skip "npm ci failed (no registry?)"
+(cd web/three && npm ci --no-audit --no-fund --loglevel=error) || skip "npm ci of web/three (three.js) failed (no registry?)"
 echo "viewer test prerequisites ready in $(( $(date +%s) - t0 )) s"
 cd web/tests && npm test
