@@ -181,7 +181,7 @@ components:
         vertices: { type: integer }
         frames: { type: integer }
         bytes: { type: integer }
-        fps: { type: [number, 'null'], minimum: 0.001, maximum: 1000, description: From the optional sidecar ID.json (a value outside 0.001 to 1000 is ignored). }
+        fps: { type: [number, 'null'], minimum: 0.001, maximum: 1000, description: The file's recorded frame rate (format 2.3), or the optional sidecar ID.json's, which overrides it (a sidecar value outside 0.001 to 1000 is ignored). }
         duration_s: { type: [number, 'null'] }
         etag: { type: string }
         manifest: { type: string }

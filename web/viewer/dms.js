@@ -59,6 +59,7 @@ export class Decoder {
     return {
       vertices: f(0), frames: f(1), triangles: f(2), clusters: f(3), levels: f(4), baseLen: f(5),
       fileLen: f(6), chunkCount: f(7), chunksApplied: f(8), chunkBytesApplied: f(9), complete: f(10) === 1,
+      fps: Number.isNaN(f(11)) ? null : f(11),
     };
   }
 

@@ -283,7 +283,7 @@ function begin() {
 // While playing, the frame shown is `clock.frame` plus the frames elapsed since `clock.t`;
 // seeking and pausing re-base the clock, so playback goes on from the new frame.
 const clock = { frame: 0, t: 0 };
-const fps = () => Number(state.fps) || 30;
+const fps = () => Number(state.fps) || Number(state.info && state.info.fps) || 30;
 
 function showFrame(frame) {
   Object.assign(clock, { frame, t: performance.now() });

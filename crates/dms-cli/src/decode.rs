@@ -30,13 +30,14 @@ pub fn run(a: Args) -> Result<()> {
     let progress = output::Progress::new(a.quiet);
     let limits = Limits::default();
     if let Some(frames) = a.frames.clone() {
-        let seq = decode_window(&a.input, frames.clone(), &limits).with_context(|| format!("decoding {}", a.input.display()))?;
+        let (seq, fps) = decode_window(&a.input, frames.clone(), &limits).with_context(|| format!("decoding {}", a.input.display()))?;
         progress.step(format!("decoded {} vertices x frames {}..{}", seq.vertex_count(), frames.start, frames.end));
-        write_sequence(&a.output, &seq)?;
+        write_sequence(&a.output, &seq, fps)?;
         progress.step(format!("wrote {}", a.output.display()));
         return Ok(());
     }
     let bytes = std::fs::read(&a.input).with_context(|| format!("reading {}", a.input.display()))?;
+    let fps = dms_core::container::parse_head(&bytes, &limits).ok().and_then(|(_, b)| b.header.fps);
     let seq = if let Some(b) = a.bytes {
         let cut = bytes.len().min(usize::try_from(b).unwrap_or(usize::MAX));
         dms_core::decode_prefix(&bytes[..cut], &limits)
@@ -47,21 +48,22 @@ pub fn run(a: Args) -> Result<()> {
     }
     .with_context(|| format!("decoding {}", a.input.display()))?;
     progress.step(format!("decoded {} vertices x {} frames", seq.vertex_count(), seq.frame_count()));
-    write_sequence(&a.output, &seq)?;
+    write_sequence(&a.output, &seq, fps)?;
     progress.step(format!("wrote {}", a.output.display()));
     Ok(())
 }
 
 /// OUT ending in .pc2 or .mdd is a point cache, .glb a binary glTF; anything else is a directory of
 /// OBJ frames.
-pub fn write_sequence(out: &std::path::Path, seq: &dms_core::Sequence) -> Result<()> {
+/// `fps`: the file's frame rate (MDD frame times and the glTF animation; 30 fps where none).
+pub fn write_sequence(out: &std::path::Path, seq: &dms_core::Sequence, fps: Option<f64>) -> Result<()> {
     let ext = |x: &str| out.extension().is_some_and(|e| e.eq_ignore_ascii_case(x));
     if ext("pc2") {
         dms_core::io::write_pc2(out, seq).with_context(|| format!("writing {}", out.display()))
     } else if ext("mdd") {
-        dms_core::io::write_mdd(out, seq, None).with_context(|| format!("writing {}", out.display()))
+        dms_core::io::write_mdd(out, seq, fps).with_context(|| format!("writing {}", out.display()))
     } else if ext("glb") {
-        dms_core::io::gltf::write_glb(out, seq, None).with_context(|| format!("writing {}", out.display()))
+        dms_core::io::gltf::write_glb(out, seq, fps).with_context(|| format!("writing {}", out.display()))
     } else {
         dms_core::io::write_obj_sequence(out, seq).with_context(|| format!("writing {}", out.display()))
     }
@@ -85,7 +87,7 @@ fn decode_levels(bytes: &[u8], levels: u8, limits: &Limits) -> dms_core::Result<
 
 /// Frames `frames` of the file `path`: its preamble, base layer and the chunks of the clusters
 /// holding them, each read by seek (a window of a long file costs the window).
-fn decode_window(path: &std::path::Path, frames: std::ops::Range<usize>, limits: &Limits) -> Result<dms_core::Sequence> {
+fn decode_window(path: &std::path::Path, frames: std::ops::Range<usize>, limits: &Limits) -> Result<(dms_core::Sequence, Option<f64>)> {
     use std::io::{Read, Seek, SeekFrom};
     let mut file = std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
     let len = file.metadata().with_context(|| format!("reading {}", path.display()))?.len();
@@ -110,5 +112,6 @@ fn decode_window(path: &std::path::Path, frames: std::ops::Range<usize>, limits:
     for r in d.wanted(Want::Frames { start: frames.start, end: frames.end }) {
         read(&mut d, r)?;
     }
-    crate::input::window_sequence(&mut d, frames)
+    let fps = d.info().and_then(|i| i.fps);
+    Ok((crate::input::window_sequence(&mut d, frames)?, fps))
 }

@@ -128,7 +128,17 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     let progress = output::Progress::new(a.quiet);
     progress.step(format!("reading {}", a.input));
-    let src = input::open(&a.input, &a.source)?;
+    input::check_fps(&a.source)?;
+    let opened = input::open(&a.input, &a.source)?;
+    // A glTF source is sampled at --fps already; the others get it as their recorded rate.
+    let with_rate;
+    let src: &dyn dms_core::FrameSource = match a.source.fps {
+        Some(r) if opened.frame_rate() != Some(r) => {
+            with_rate = dms_core::source::WithFrameRate(&*opened, r);
+            &with_rate
+        }
+        _ => &*opened,
+    };
     let cleanup = src.cleanup();
     progress.step(format!(
         "{} vertices, {} frames{}, {} triangles{}",
@@ -151,7 +161,7 @@ pub fn run(a: Args) -> Result<()> {
         _ => None,
     };
     progress.step("encoding");
-    let bytes = output::with_spinner(a.quiet, "encoding", || dms_core::encode_source(&*src, &cfg))
+    let bytes = output::with_spinner(a.quiet, "encoding", || dms_core::encode_source(src, &cfg))
         .with_context(|| format!("encoding {}", a.input))?;
     output::write_atomic(&a.output, &bytes)?;
     let rate = metrics::bpfv(bytes.len() as u64, src.vertex_count(), src.frame_count());

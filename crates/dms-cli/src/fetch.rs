@@ -230,7 +230,7 @@ pub fn run(a: Args) -> Result<()> {
             Some(f) => crate::input::window_sequence(&mut s.dec, f)?,
             None => s.sequence()?,
         };
-        write_sequence(out, &seq)?;
+        write_sequence(out, &seq, s.dec.info().and_then(|i| i.fps))?;
         progress.step(format!("wrote {}", out.display()));
         if let Some(p) = &partial {
             drop(s.log.take());

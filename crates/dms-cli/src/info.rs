@@ -60,7 +60,7 @@ pub fn run(a: Args) -> Result<()> {
             "bpfv": metrics::bpfv(pre.file_len, n, f),
             "connectivity_bits_per_triangle": 8.0 * base.connectivity.len() as f64 / (h.triangles.max(1) as f64),
             "transform": transform, "pca": if h.joint { "joint" } else { "axis" }, "coder": coder, "quant_bits": h.quant_bits, "levels": h.levels,
-            "step": h.step, "clusters": clusters, "chunk_count": base.chunks.len(), "kg_full": kg,
+            "step": h.step, "clusters": clusters, "chunk_count": base.chunks.len(), "kg_full": kg, "fps": h.fps,
         });
         if a.chunks {
             v["chunks"] = base
@@ -73,7 +73,10 @@ pub fn run(a: Args) -> Result<()> {
         return Ok(());
     }
     say!("{}: .dms {}.{}", a.input.display(), pre.major, pre.minor);
-    say!("  sequence      {n} vertices x {f} frames, {} triangles", h.triangles);
+    say!("  sequence      {n} vertices x {f} frames, {} triangles, {}", h.triangles, match h.fps {
+        Some(r) => format!("{r} fps ({:.3} s)", f as f64 / r),
+        None => "no frame rate recorded".to_string(),
+    });
     say!("  size          {} bytes = {:.4} bpfv (whole file)", pre.file_len, metrics::bpfv(pre.file_len, n, f));
     say!("  base layer    {} bytes: connectivity {} ({:.2} bits/triangle), rotations and means {frame_side}",
         pre.base_len, base.connectivity.len(), 8.0 * base.connectivity.len() as f64 / h.triangles.max(1) as f64);

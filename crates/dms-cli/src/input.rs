@@ -19,8 +19,9 @@ pub struct InputArgs {
     /// glTF input: the animation, by name or index (default: the file's only one).
     #[arg(long)]
     pub animation: Option<String>,
-    /// glTF input: sample the animation at this many frames per second (default: at its
-    /// keyframes when they are evenly spaced, else 30).
+    /// Frames per second: a glTF animation is sampled at this rate (default: at its keyframes
+    /// when evenly spaced, else 30); for other inputs it is the rate recorded in the file
+    /// (replacing an MDD's own).
     #[arg(long)]
     pub fps: Option<f64>,
 }
@@ -38,7 +39,6 @@ impl InputArgs {
             (self.mesh.is_some(), "--mesh"),
             (self.primitive.is_some(), "--primitive"),
             (self.animation.is_some(), "--animation"),
-            (self.fps.is_some(), "--fps"),
         ]
         .into_iter()
         .find_map(|(set, flag)| set.then_some(flag))
@@ -61,6 +61,17 @@ impl InputArgs {
 /// (a twisting, bending cylinder, 1200 vertices x 120 frames), `builtin:grid`, and
 /// `builtin:wander[:NxF]`, a tube whose motion never repeats (`synth::Wander`, default
 /// 3000 x 1600), generated frame by frame.
+/// `--fps` checked against what the format records, before any frame is read.
+pub fn check_fps(args: &InputArgs) -> Result<()> {
+    match args.fps {
+        Some(f) if !dms_core::container::FPS_RANGE.contains(&f) => {
+            let r = dms_core::container::FPS_RANGE;
+            bail!("--fps {f}: expected {} to {} frames per second", r.start(), r.end())
+        }
+        _ => Ok(()),
+    }
+}
+
 pub fn read(input: &str, args: &InputArgs) -> Result<Sequence> {
     Ok(dms_core::source::to_sequence(&*open(input, args)?).with_context(|| format!("reading {input}"))?)
 }

@@ -182,3 +182,21 @@ fn mdd_out_and_in_with_faces() {
     assert!(!dir.join("x.dms").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn frame_rate_from_fps_to_info_and_outputs() {
+    let dir = tmp("fps");
+    let f = dir.join("c.dms");
+    ok(&dms(&["encode", "builtin:grid", "-o", s(&f), "--fps", "24", "-q"]));
+    assert!(ok(&dms(&["info", s(&f)])).contains("24 fps"));
+    assert!(ok(&dms(&["info", s(&f), "--json"])).contains("\"fps\": 24.0"));
+    let glb = dir.join("c.glb");
+    ok(&dms(&["decode", s(&f), "-o", s(&glb)]));
+    let log = String::from_utf8_lossy(&dms(&["encode", s(&glb), "-o", s(&dir.join("g.dms"))]).stderr).into_owned();
+    assert!(log.contains("at 24 fps"), "{log}");
+    assert!(ok(&dms(&["info", s(&dir.join("g.dms"))])).contains("24 fps"));
+    let out = dir.join("x.dms");
+    fails(&dms(&["encode", "builtin:grid", "-o", s(&out), "--fps", "0"]), "--fps 0");
+    assert!(!out.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

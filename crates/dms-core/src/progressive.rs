@@ -43,6 +43,8 @@ pub struct FileInfo {
     /// The encoder's coefficient coder ([`coder_name`]).
     pub coder: &'static str,
     pub transform: &'static str,
+    /// Frames per second, where the file records it (format 2.3); `None` otherwise.
+    pub fps: Option<f64>,
 }
 
 impl FileInfo {
@@ -496,6 +498,7 @@ fn file_info(pre: &Preamble, base: &BaseLayer) -> FileInfo {
             container::TransformSpec::Sgwt { .. } => "sgwt",
             container::TransformSpec::Lifting { .. } => "lifting",
         },
+        fps: h.fps,
     }
 }
 

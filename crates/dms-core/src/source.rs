@@ -70,6 +70,38 @@ impl FrameSource for Sequence {
     }
 }
 
+/// A source with its frame rate set (or replaced): `dms encode --fps` for OBJ folders and
+/// built-in sequences, whose files carry none.
+///
+/// ```
+/// use dms_core::{source::WithFrameRate, synth, FrameSource};
+/// let seq = synth::twisting_cylinder(8, 6, 10);
+/// let src = WithFrameRate(&seq as &dyn FrameSource, 25.0);
+/// assert_eq!((src.frame_rate(), src.frame_count()), (Some(25.0), 10));
+/// ```
+pub struct WithFrameRate<'a>(pub &'a dyn FrameSource, pub f64);
+
+impl FrameSource for WithFrameRate<'_> {
+    fn vertex_count(&self) -> usize {
+        self.0.vertex_count()
+    }
+    fn frame_count(&self) -> usize {
+        self.0.frame_count()
+    }
+    fn faces(&self) -> &[[u32; 3]] {
+        self.0.faces()
+    }
+    fn read(&self, frames: Range<usize>) -> Result<Cow<'_, [[f32; 3]]>, InputError> {
+        self.0.read(frames)
+    }
+    fn cleanup(&self) -> Cleanup {
+        self.0.cleanup()
+    }
+    fn frame_rate(&self) -> Option<f64> {
+        Some(self.1)
+    }
+}
+
 /// An error unless `frames` lies within `0..count` (and is not reversed).
 pub(crate) fn check_range(frames: &Range<usize>, count: usize) -> Result<(), InputError> {
     if frames.start > frames.end || frames.end > count {

@@ -95,3 +95,33 @@ fn encoding_is_deterministic() {
         assert_eq!(encode(&seq, &cfg).unwrap(), encode(&seq, &cfg).unwrap(), "{name}");
     }
 }
+
+/// 2.3's RATE section: written when the source has a rate, read back into the header and
+/// `FileInfo`; absent in 2.2 files (whose other bytes are laid out the same); a rate outside
+/// `FPS_RANGE` is a format error.
+#[test]
+fn frame_rate_is_recorded_from_2_3_on() {
+    use dms_core::{container, source::WithFrameRate, FrameSource, ProgressiveDecoder};
+    let seq = synth::twisting_cylinder(8, 10, 16);
+    let src = WithFrameRate(&seq as &dyn FrameSource, 24.0);
+    let bytes = dms_core::encode_source(&src, &EncoderConfig::default()).unwrap();
+    let (pre, base) = container::parse_head(&bytes, &Limits::default()).unwrap();
+    assert_eq!((pre.major, pre.minor, base.header.fps), (2, 3, Some(24.0)));
+    let mut d = ProgressiveDecoder::new(Limits::default());
+    d.feed(0, &bytes).unwrap();
+    assert_eq!(d.info().unwrap().fps, Some(24.0));
+    // Without a rate: no RATE section, 8 + 8 bytes smaller, same positions.
+    let plain = encode(&seq, &EncoderConfig::default()).unwrap();
+    assert_eq!(plain.len() + 16, bytes.len());
+    assert_eq!(decode(&plain, &Limits::default()).unwrap(), decode(&bytes, &Limits::default()).unwrap());
+    for (name, _) in fixtures() {
+        let old = std::fs::read(data(name)).unwrap();
+        assert_eq!(container::parse_head(&old, &Limits::default()).unwrap().1.header.fps, None, "{name}");
+    }
+    // A rate out of range, written with valid checksums, is refused by name.
+    let mut bad = base.clone();
+    bad.header.fps = Some(0.0);
+    let chunks: Vec<&[u8]> = base.chunks.iter().map(|c| &bytes[c.offset as usize..(c.offset + c.len as u64) as usize]).collect();
+    let e = decode(&container::write(&bad, &chunks), &Limits::default()).unwrap_err().to_string();
+    assert!(e.contains("frame rate 0"), "{e}");
+}

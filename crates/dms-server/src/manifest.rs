@@ -45,6 +45,8 @@ pub struct Summary {
     pub file_len: u64,
     pub clusters: Vec<ClusterRow>,
     pub chunks: Vec<ChunkRecord>,
+    /// Frames per second recorded in the file (format 2.3), if any.
+    pub fps: Option<f64>,
 }
 
 /// One row of the cluster table, for the manifest.
@@ -108,6 +110,7 @@ pub async fn load(id: &str, obj: &dyn Object, max_base: u64) -> Result<Summary, 
             .map(|c| ClusterRow { start_frame: c.start, frames: c.len, planes: c.planes, bands: c.groups })
             .collect(),
         chunks: base.chunks,
+        fps: h.fps,
     })
 }
 

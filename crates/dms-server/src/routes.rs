@@ -57,7 +57,7 @@ pub async fn list(State(s): State<AppState>, headers: HeaderMap) -> Result<Respo
     for id in &ids {
         match s.open(id).await {
             Ok((_, sum)) => {
-                let fps = fps(&s, id).await;
+                let fps = fps(&s, id).await.or(sum.fps);
                 rows.push((id, sum, fps));
             }
             // Debug only: a corrupt file was logged when judged, and listings are frequent.
@@ -136,7 +136,7 @@ struct Manifest<'a> {
 pub async fn manifest(State(s): State<AppState>, id: Result<Path<String>, PathRejection>, headers: HeaderMap) -> Result<Response, ServeError> {
     let id = path_id(id)?;
     let (_, sum) = s.open(&id).await?;
-    let fps = fps(&s, &id).await;
+    let fps = fps(&s, &id).await.or(sum.fps);
     let pre = dms_core::container::PREAMBLE_LEN as u64;
     let m = Manifest {
         id: &id,
@@ -196,7 +196,7 @@ pub const MIN_FPS: f64 = 0.001;
 /// See [`MIN_FPS`].
 pub const MAX_FPS: f64 = 1000.0;
 
-/// Frames per second from the optional sidecar `ID.json` (the format stores no frame rate):
+/// Frames per second from the optional sidecar `ID.json` (it overrides the file's own rate):
 /// a number from [`MIN_FPS`] to [`MAX_FPS`]; anything else (not a number, out of range) is ignored.
 async fn fps(s: &AppState, id: &str) -> Option<f64> {
     let bytes = s.store().sidecar(id).await.ok()??;

@@ -194,7 +194,7 @@ pub unsafe extern "C" fn dms_wanted_ptr(d: *mut Decoder) -> *const f64 {
 
 /// A field of the base layer, NaN before it has arrived: 0 vertices, 1 frames, 2 triangles,
 /// 3 clusters, 4 levels, 5 base_len, 6 file_len, 7 chunk count, 8 chunks applied, 9 bytes of
-/// chunks applied, 10 complete (0/1).
+/// chunks applied, 10 complete (0/1), 11 frames per second (NaN where the file records none).
 ///
 /// # Safety
 /// `d` from [`dms_new`].
@@ -214,6 +214,7 @@ pub unsafe extern "C" fn dms_info(d: *mut Decoder, field: u32) -> f64 {
         8 => d.dec.applied().0 as f64,
         9 => d.dec.applied().1 as f64,
         10 => f64::from(u8::from(d.dec.is_complete())),
+        11 => i.fps.unwrap_or(f64::NAN),
         _ => f64::NAN,
     }
 }

@@ -18,7 +18,8 @@ pub use write::write;
 /// First four bytes of every `.dms` file (0x89 keeps text tools from taking it for text).
 pub const MAGIC: [u8; 4] = [0x89, b'D', b'M', b'S'];
 pub const MAJOR: u16 = 2;
-pub const MINOR: u16 = 2;
+/// 2.3: the optional RATE section (frames per second); 2.2 files are 2.3 files without it.
+pub const MINOR: u16 = 3;
 pub const PREAMBLE_LEN: usize = 32;
 pub const CHUNK_RECORD_LEN: usize = 28;
 pub const CLUSTER_RECORD_LEN: usize = 16;
@@ -28,6 +29,10 @@ pub(crate) const TAG_CONN: [u8; 4] = *b"CONN";
 pub(crate) const TAG_CLUS: [u8; 4] = *b"CLUS";
 pub(crate) const TAG_SIDE: [u8; 4] = *b"SIDE";
 pub(crate) const TAG_INDX: [u8; 4] = *b"INDX";
+pub(crate) const TAG_RATE: [u8; 4] = *b"RATE";
+
+/// The frame rates a RATE section may hold (frames per second).
+pub const FPS_RANGE: std::ops::RangeInclusive<f64> = 0.001..=1000.0;
 
 /// The fixed-size start of a file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -73,6 +78,9 @@ pub struct Header {
     pub joint: bool,
     /// Synthesis weight of every band: coefficients are `round(value * weight / step)`.
     pub weights: Vec<f32>,
+    /// Frames per second (the RATE section, format 2.3), within [`FPS_RANGE`]; `None` when the
+    /// input gave none (and in every earlier file).
+    pub fps: Option<f64>,
 }
 
 /// One row of the CLUS section.

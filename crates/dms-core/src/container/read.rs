@@ -140,6 +140,7 @@ pub fn parse_base(pre: &Preamble, base: &[u8], limits: &Limits) -> Result<BaseLa
     let mut clusters = None;
     let mut side = None;
     let mut chunks = None;
+    let mut fps = None;
     while c.remaining() > 0 {
         let tag = c.array::<4>()?;
         let len = c.u32()? as usize;
@@ -149,6 +150,13 @@ pub fn parse_base(pre: &Preamble, base: &[u8], limits: &Limits) -> Result<BaseLa
         match tag {
             TAG_HEAD => header = Some(head(&mut s, limits)?),
             TAG_CONN => connectivity = Some(s.take(len)?.to_vec()),
+            TAG_RATE => {
+                let f = s.f64()?;
+                if !FPS_RANGE.contains(&f) {
+                    return Err(FormatError::invalid(at, format!("frame rate {f} (expected {} to {} fps)", FPS_RANGE.start(), FPS_RANGE.end())).into());
+                }
+                fps = Some(f);
+            }
             TAG_CLUS => {
                 let h = header.as_ref().ok_or_else(|| order_err(at, "CLUS before HEAD"))?;
                 clusters = Some(clus(&mut s, h)?);
@@ -170,8 +178,10 @@ pub fn parse_base(pre: &Preamble, base: &[u8], limits: &Limits) -> Result<BaseLa
         s.finish()?;
     }
     let missing = |name: &str| FormatError::invalid(pre.base_len, format!("missing {name} section"));
+    let mut header = header.ok_or_else(|| missing("HEAD"))?;
+    header.fps = fps;
     Ok(BaseLayer {
-        header: header.ok_or_else(|| missing("HEAD"))?,
+        header,
         connectivity: connectivity.ok_or_else(|| missing("CONN"))?,
         clusters: clusters.ok_or_else(|| missing("CLUS"))?,
         side: side.ok_or_else(|| missing("SIDE"))?,
@@ -261,7 +271,7 @@ fn head(c: &mut Cursor, limits: &Limits) -> Result<Header, Error> {
         }
         weights.push(w);
     }
-    Ok(Header { vertices, frames, triangles, coder, quant_bits, levels, step, side_step, bbox_diagonal, transform, joint, weights })
+    Ok(Header { vertices, frames, triangles, coder, quant_bits, levels, step, side_step, bbox_diagonal, transform, joint, weights, fps: None })
 }
 
 fn clus(c: &mut Cursor, h: &Header) -> Result<Vec<ClusterRecord>, FormatError> {

@@ -47,6 +47,9 @@ pub fn write(base: &BaseLayer, chunks: &[&[u8]]) -> Vec<u8> {
     debug_assert_eq!(base.chunks.len(), chunks.len());
     let mut body = Vec::new();
     section(&mut body, TAG_HEAD, &head(&base.header));
+    if let Some(fps) = base.header.fps {
+        section(&mut body, TAG_RATE, &fps.to_le_bytes());
+    }
     section(&mut body, TAG_CONN, &base.connectivity);
     let mut clus = Vec::with_capacity(base.clusters.len() * CLUSTER_RECORD_LEN);
     for c in &base.clusters {

@@ -245,6 +245,8 @@ impl<'a> Context<'a> {
             transform: self.spec,
             joint: self.joint,
             weights: self.weights.clone(),
+            // A rate outside what the format holds is left out (the CLI refuses such --fps).
+            fps: self.src.frame_rate().filter(|f| crate::container::FPS_RANGE.contains(f)),
         }
     }
 }
