@@ -175,12 +175,13 @@ components:
         length: { type: integer, minimum: 0 }
     ListEntry:
       type: object
-      required: [id, vertices, frames, bytes, etag, manifest, stream]
+      required: [id, vertices, frames, bytes, base_len, etag, manifest, stream]
       properties:
         id: { type: string }
         vertices: { type: integer }
         frames: { type: integer }
         bytes: { type: integer }
+        base_len: { type: integer, description: The preamble and base layer are bytes 0..base_len (one range request). }
         fps: { type: [number, 'null'], minimum: 0.001, maximum: 1000, description: The file's recorded frame rate (format 2.3), or the optional sidecar ID.json's, which overrides it (a sidecar value outside 0.001 to 1000 is ignored). }
         duration_s: { type: [number, 'null'] }
         etag: { type: string }

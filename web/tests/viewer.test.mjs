@@ -151,6 +151,7 @@ test('a frame in a middle cluster: its cluster streams first, level by level, th
   // The base layer, then that cluster's chunks and only those, lowest level first.
   const base = st.fetched.findIndex(([a]) => a >= info.base_layer_bytes);
   assert.equal(st.fetched[base - 1][1], info.base_layer_bytes, 'the base layer first');
+  assert.deepEqual(st.fetched[0].slice(0, 2), [0, info.base_layer_bytes], 'the preamble and the base layer in one request (the list gives base_len)');
   const first = st.fetched.slice(base, st.seek.doneAt);
   const mine = info.chunks.filter((c) => c.cluster === k && c.length > 0);
   for (const r of first) assert.ok(chunksOf(info, r).every((c) => c.cluster === k), `bytes ${r} belong to cluster ${k}`);

@@ -179,9 +179,13 @@ async function fetchRange(url, a, b, me, plan = null) {
   return false;
 }
 
-// The preamble, then the base layer it points to: two small requests, and no chunk byte
-// arrives before the stream asks for it.
-async function fetchBase(url, me) {
+// The preamble and the base layer in one request where the list gave their length, else a
+// first block that holds typical base layers (what follows them is the file's first levels,
+// which every plan fetches first anyway), then whatever of the base layer is still missing.
+// One round trip to the first drawn frame.
+const FIRST_BLOCK = 16384;
+async function fetchBase(url, me, baseLen) {
+  if (await fetchRange(url, 0, baseLen > 0 ? baseLen : FIRST_BLOCK, me)) return;
   for (let i = 0; me === run && !dec.info(); i++) {
     if (i > 5) throw new Error('The file has no complete base layer (is it a .dms file?)');
     for (const [a, b] of missing(dec.wanted('all'))) if (await fetchRange(url, a, b, me)) return;
@@ -232,7 +236,7 @@ function progress() {
   if (state.levelsDone !== before) refit();
 }
 
-async function stream(url) {
+async function stream(url, baseLen) {
   const me = ++run;
   // The old stream's decoder goes now; that stream notices `run` and stops before using it.
   if (dec) dec.free();
@@ -249,7 +253,7 @@ async function stream(url) {
     const d = await loadDecoder();
     if (me !== run) return d.free();
     dec = d;
-    await fetchBase(url, me);
+    await fetchBase(url, me, baseLen);
     if (me !== run) return;
     begin();
     for (let next; me === run && (next = nextRanges()); ) {
@@ -511,7 +515,7 @@ function play() {
   pendingSeek = params.has('frame') ? Number(params.get('frame')) : null;
   $('play').textContent = 'Restart';
   showError('');
-  stream(new URL(e.stream, location.href).href);
+  stream(new URL(e.stream, location.href).href, e.base_len);
 }
 $('play').addEventListener('click', play);
 

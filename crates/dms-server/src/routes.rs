@@ -42,6 +42,9 @@ struct ListEntry<'a> {
     vertices: u32,
     frames: u32,
     bytes: u64,
+    /// The preamble and base layer are bytes `0..base_len`: a client fetches them in one request
+    /// and can show the whole animation coarsely after it.
+    base_len: u64,
     fps: Option<f64>,
     duration_s: Option<f64>,
     etag: &'a str,
@@ -71,6 +74,7 @@ pub async fn list(State(s): State<AppState>, headers: HeaderMap) -> Result<Respo
             vertices: sum.vertices,
             frames: sum.frames,
             bytes: sum.file_len,
+            base_len: sum.base_len,
             fps: *fps,
             duration_s: fps.map(|f| f64::from(sum.frames) / f),
             etag: &sum.etag,
