@@ -49,7 +49,7 @@ fn run(target: &str, harness: fn(&[u8]), rounds: usize, max_len: usize, seed: u6
 #[test]
 fn resealed_file() {
     // Every seed unmutated, then mutations of one to a few dozen fields.
-    for pick in 0..8u8 {
+    for pick in 0..fuzzing::seed_files().len() as u8 {
         fuzzing::resealed_file(&[pick]);
     }
     run("resealed_file", fuzzing::resealed_file, 1500, 97, 0x2545_f491_4f6c_dd1d);
@@ -86,5 +86,41 @@ fn obj() {
             text.push('\n');
         }
         fuzzing::obj(text.as_bytes());
+    }
+}
+
+/// Writes the seed corpora (`fuzzing::seed_inputs`) to `fuzz/seeds/TARGET/`, replacing what is
+/// there: run after a format change, `cargo test --release --test fuzz_harness -- --ignored
+/// write_seeds`, then rebuild the corpora (README, "Fuzzing").
+#[test]
+#[ignore]
+fn write_seeds() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/seeds");
+    for target in ["raw_file", "resealed_file", "progressive", "connectivity", "obj"] {
+        let _ = std::fs::remove_dir_all(root.join(target));
+        std::fs::create_dir_all(root.join(target)).unwrap();
+    }
+    for (target, name, bytes) in fuzzing::seed_inputs() {
+        std::fs::write(root.join(target).join(name), bytes).unwrap();
+    }
+}
+
+/// The committed seed files are still valid files of this format (else: `write_seeds`), and
+/// every seed the harnesses build decodes.
+#[test]
+fn seeds_decode() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/seeds/raw_file");
+    let mut files = 0;
+    for entry in std::fs::read_dir(&dir).unwrap().flatten() {
+        let bytes = std::fs::read(entry.path()).unwrap();
+        let seq = dms_core::decode(&bytes, &fuzzing::limits());
+        assert!(seq.is_ok(), "{}: {seq:?}; regenerate the seeds (write_seeds)", entry.path().display());
+        files += 1;
+    }
+    let seeds = fuzzing::seed_files();
+    assert_eq!(files, seeds.len(), "fuzz/seeds/raw_file is not the current seed set (write_seeds)");
+    for (name, file) in &seeds {
+        assert!(dms_core::decode(file, &fuzzing::limits()).is_ok(), "seed {name}");
+        assert!(file.len() <= 4096, "seed {name}: {} bytes, above libFuzzer's default -max_len", file.len());
     }
 }

@@ -14,7 +14,17 @@ use crate::speck::{self, PlaneStatus};
 use crate::transform::{group_bands, Spatial};
 use crate::{connectivity, pca, plain};
 use nalgebra::DMatrix;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
+
+/// `available_parallelism`, asked once: on Linux each call reads the cgroup files (tens of
+/// microseconds, most of a small file's decode: `apply_all` runs once per fed chunk).
+pub(crate) fn cores() -> usize {
+    static CORES: OnceLock<usize> = OnceLock::new();
+    *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |t| t.get()))
+}
+
+/// Chunk bytes from which [`Model::apply_all`] spreads its streams over threads.
+const PARALLEL_BYTES: usize = 16 << 10;
 
 /// Why a chunk could not be applied.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -242,7 +252,8 @@ impl Model {
     /// Jobs that are not next (a predecessor is missing or was rejected) are not tried.
     ///
     /// The (cluster, band group) streams are independent, so they run on up to
-    /// `available_parallelism` threads (one where that is unknown, as on wasm32): a file with
+    /// `available_parallelism` threads (one where that is unknown, as on wasm32, or when the
+    /// jobs hold less than [`PARALLEL_BYTES`]): a file with
     /// two streams per cluster (`encode::TWO_STREAMS`) decodes on two cores.
     pub fn apply_all(&mut self, jobs: &[Job<'_>]) -> Vec<(usize, Result<(), ChunkProblem>)> {
         let mut per_stream: Vec<(Stream<'_>, Vec<Job<'_>>)> = Vec::new();
@@ -280,7 +291,9 @@ impl Model {
             done
         };
         let mut out = Vec::new();
-        let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).min(per_stream.len());
+        // A thread costs tens of microseconds: below PARALLEL_BYTES the streams run here.
+        let bytes: usize = per_stream.iter().flat_map(|(_, chain)| chain.iter().map(|j| j.2.len())).sum();
+        let threads = if bytes < PARALLEL_BYTES { 1 } else { cores().min(per_stream.len()) };
         if threads <= 1 {
             out.extend(run(&mut per_stream));
         } else {
@@ -437,7 +450,7 @@ impl Model {
                 .collect();
             self.spatial.inverse(&band_data, n, w)
         };
-        let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).min(c / 32).max(1);
+        let threads = cores().min(c / 32).max(1);
         let mut x = if threads == 1 {
             block(0, c)
         } else {

@@ -15,7 +15,7 @@ use crate::progressive::{decode, decode_prefix, ProgressiveDecoder, Want};
 use crate::synth::twisting_cylinder;
 use std::sync::OnceLock;
 
-/// Limits for hostile input, far above the seeds (80 vertices, 24 frames) and far below the
+/// Limits for hostile input, far above the seeds (25 vertices, 20 frames) and far below the
 /// defaults: what a hostile size gets past them costs milliseconds, not the fuzzer's time.
 pub fn limits() -> Limits {
     Limits { max_positions: 1 << 16, max_vertices: 1 << 12, max_triangles: 1 << 13, max_frames: 1 << 10, max_bytes: 1 << 20 }
@@ -250,20 +250,89 @@ fn mutate(base: &mut BaseLayer, chunks: &mut [Vec<u8>], op: &[u8]) {
     }
 }
 
-/// Small files covering every coder, transform, PCA mode and chunk layout the encoder writes.
+/// The seed files, by name: small sequences (a 4 x 6 twisting cylinder of 12 frames, a 5 x 5
+/// waving grid of 20) encoded with every coder (speck, speck-adaptive, range), transform (lifting
+/// with 1 to 4 levels, SGWT, none) and chunk layout the encoder writes: one stream per cluster,
+/// band chunks, two streams, several clusters (fixed K, `max_cluster_len`), budget-cut files
+/// (bytes, KG, kept planes), per-axis and joint PCA. At q = 10 (a few hundred bytes to 3 KB, 8
+/// to 12 levels) so that a fuzz input costs a fraction of a millisecond. `resealed_file` and
+/// `progressive` pick among them by their first byte; `raw_file`'s seed corpus is these files
+/// as written by `tests/fuzz_harness.rs` (`write_seeds`, ignored) to `fuzz/seeds/raw_file/`.
+pub fn seed_files() -> Vec<(&'static str, Vec<u8>)> {
+    use crate::config::{Budget, Components, SgwtConfig, Trajectories};
+    let cylinder = twisting_cylinder(4, 6, 12);
+    let grid = crate::synth::waving_grid(5, 5, 20);
+    let base = EncoderConfig { quant_bits: 10, min_cluster_len: 4, ..Default::default() };
+    let sgwt = Transform::Sgwt(SgwtConfig { scales: 2, k: 20.0, order: 12, dual_order: 24 });
+    let (per_axis, joint) = (Some(Trajectories::PerAxis), Some(Trajectories::Joint));
+    let seeds: [(&str, &crate::sequence::Sequence, EncoderConfig); 16] = [
+        ("lifting-adaptive-joint", &cylinder, base.clone()),
+        ("lifting-speck-peraxis-k2", &cylinder, EncoderConfig { coder: Coder::Speck, trajectories: per_axis, clusters: Clusters::Fixed(2), ..base.clone() }),
+        ("lifting-range", &cylinder, EncoderConfig { coder: Coder::Range, ..base.clone() }),
+        ("lifting1-adaptive-bands", &cylinder, EncoderConfig { transform: Transform::Lifting { levels: 1 }, band_chunks: true, ..base.clone() }),
+        ("lifting-speck-bands-peraxis", &grid, EncoderConfig { coder: Coder::Speck, band_chunks: true, trajectories: per_axis, ..base.clone() }),
+        ("none-speck", &cylinder, EncoderConfig { transform: Transform::None, coder: Coder::Speck, ..base.clone() }),
+        ("none-range-peraxis", &grid, EncoderConfig { transform: Transform::None, coder: Coder::Range, trajectories: per_axis, ..base.clone() }),
+        ("none-adaptive-p1", &cylinder, EncoderConfig { transform: Transform::None, components: Components::Fixed(1), ..base.clone() }),
+        ("sgwt-adaptive-peraxis", &cylinder, EncoderConfig { transform: sgwt, ..base.clone() }),
+        ("sgwt-range-joint", &grid, EncoderConfig { transform: sgwt, coder: Coder::Range, trajectories: joint, ..base.clone() }),
+        ("sgwt-speck-bands", &cylinder, EncoderConfig { transform: sgwt, coder: Coder::Speck, band_chunks: true, ..base.clone() }),
+        ("clusters-max5", &grid, EncoderConfig { max_cluster_len: 5, min_cluster_len: 3, ..base.clone() }),
+        ("budget-bytes", &grid, EncoderConfig { budget: Some(Budget::Bytes(900)), ..base.clone() }),
+        ("budget-kg-speck-k2", &cylinder, EncoderConfig { coder: Coder::Speck, budget: Some(Budget::Kg(1.0)), clusters: Clusters::Fixed(2), ..base.clone() }),
+        ("planes4-speck", &grid, EncoderConfig { coder: Coder::Speck, planes: Some(4), ..base.clone() }),
+        ("two-streams", &grid, base.clone()),
+    ];
+    seeds
+        .into_iter()
+        .map(|(name, seq, cfg)| {
+            let file = if name == "two-streams" {
+                crate::encode::encode_two_streams_from(seq, &cfg, 0)
+            } else {
+                crate::encode::encode(seq, &cfg)
+            };
+            (name, file.unwrap_or_else(|e| panic!("fuzz seed {name}: {e}")))
+        })
+        .collect()
+}
+
+/// The seed corpus of every target, as `(target, name, bytes)`: `raw_file` the [`seed_files`]
+/// themselves; `resealed_file` and `progressive` each seed unmutated and whole (its pick byte,
+/// then a few ranges); `connectivity` the seeds' two meshes coded; `obj` small OBJ texts.
+/// `tests/fuzz_harness.rs` (`write_seeds`, ignored) writes them to `fuzz/seeds/TARGET/`.
+pub fn seed_inputs() -> Vec<(&'static str, String, Vec<u8>)> {
+    let mut out = Vec::new();
+    for (k, (name, file)) in seed_files().into_iter().enumerate() {
+        let k = k as u8;
+        out.push(("resealed_file", format!("{k:02}-{name}"), vec![k]));
+        out.push(("resealed_file", format!("{k:02}-{name}-reversed"), vec![k, 1, 255, 0]));
+        // In one range; then the second half, garbage, and the first half.
+        out.push(("progressive", format!("{k:02}-{name}"), vec![k, 0, 0, 0x7f]));
+        out.push(("progressive", format!("{k:02}-{name}-halves"), vec![k, 0, 0x80, 0x7f, 0, 0xc0, 0xc0, 0, 0, 0x40]));
+        out.push(("raw_file", format!("{k:02}-{name}.dms"), file));
+    }
+    let meshes = [twisting_cylinder(4, 6, 12), crate::synth::waving_grid(5, 5, 20)];
+    for (name, seq) in ["cylinder", "grid"].into_iter().zip(&meshes) {
+        let (n, faces) = (seq.vertex_count(), seq.faces());
+        let mut bytes = [n as u16, faces.len() as u16].map(u16::to_le_bytes).concat();
+        bytes.extend(crate::connectivity::encode(n, faces));
+        out.push(("connectivity", name.to_string(), bytes));
+        let mut obj = String::from("# dms fuzz seed\no mesh\n");
+        for p in &seq.positions()[..n] {
+            obj.push_str(&format!("v {} {} {}\n", p[0], p[1], p[2]));
+        }
+        for f in faces {
+            obj.push_str(&format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1));
+        }
+        out.push(("obj", format!("{name}.obj"), obj.into_bytes()));
+    }
+    let forms = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0.5\nvt 0 0\nvn 0 0 1\ng quad\nf 1/1/1 2/1/1 3/1/1 4/1/1\nf -4//1 -3//1 -1//1\nf 1/1 3/1 4/1\n";
+    out.push(("obj", "forms.obj".to_string(), forms.as_bytes().to_vec()));
+    out
+}
+
+/// [`seed_files`], built once.
 fn seeds() -> &'static [Vec<u8>] {
     static SEEDS: OnceLock<Vec<Vec<u8>>> = OnceLock::new();
-    SEEDS.get_or_init(|| {
-        let seq = twisting_cylinder(8, 10, 24);
-        let configs = [
-            EncoderConfig { clusters: Clusters::Fixed(2), min_cluster_len: 6, ..Default::default() },
-            EncoderConfig { band_chunks: true, ..Default::default() },
-            EncoderConfig { transform: Transform::None, coder: Coder::Range, ..Default::default() },
-            EncoderConfig { transform: Transform::None, coder: Coder::Speck, ..Default::default() },
-            EncoderConfig { transform: Transform::Sgwt(Default::default()), ..Default::default() },
-            // Clusters bounded in length (three of at most 8 frames).
-            EncoderConfig { max_cluster_len: 8, min_cluster_len: 4, ..Default::default() },
-        ];
-        configs.iter().filter_map(|cfg| crate::encode::encode(&seq, cfg).ok()).collect()
-    })
+    SEEDS.get_or_init(|| seed_files().into_iter().map(|(_, f)| f).collect())
 }

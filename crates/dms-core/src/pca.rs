@@ -267,7 +267,8 @@ pub fn synthesize(bases: &[DMatrix<f32>; 3], coefs: &[Coefs<'_, f32>; 3], means:
         return;
     }
     let live = live_groups(bases, coefs, m, joint);
-    let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).min(m);
+    // A thread costs tens of microseconds: a small cluster is synthesized here.
+    let threads = if m * n < PARALLEL_POSITIONS { 1 } else { crate::decode::cores().min(m) };
     let per = m.div_ceil(threads);
     let run = |f0: usize, out: &mut [[f32; 3]]| synthesize_frames(bases, coefs, &live, means, u, joint, f0..(f0 + per).min(m), out);
     if threads <= 1 {
@@ -285,6 +286,9 @@ pub fn synthesize(bases: &[DMatrix<f32>; 3], coefs: &[Coefs<'_, f32>; 3], means:
         });
     }
 }
+
+/// Positions (frames x vertices) from which [`synthesize`] splits its frames across threads.
+const PARALLEL_POSITIONS: usize = 1 << 14;
 
 /// One frame `f` (0 <= f < m) of [`synthesize`]'s output into `out` (N positions), bit for bit
 /// what `synthesize` writes there: every frame's arithmetic is the same whatever range of

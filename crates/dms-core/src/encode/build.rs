@@ -16,7 +16,7 @@ use std::sync::Arc;
 /// two cores. Below it the decode time saved is worth less than the second stream's index
 /// records; a file cut to a budget decodes fast anyway, and there the second stream's cut costs
 /// error (`docs/experiments.md`, the pipeline's coefficients entry, has the figures).
-const TWO_STREAMS: usize = 1 << 20;
+pub(super) const TWO_STREAMS: usize = 1 << 20;
 
 /// What every cluster of one candidate shares.
 pub(super) struct Design {
@@ -101,7 +101,7 @@ pub(super) fn cluster(ctx: &Context, an: Arc<Analysis>, design: &Design, factor:
     let bands = band_lens.len();
     let groups = if cfg.band_chunks {
         bands
-    } else if n * c >= TWO_STREAMS && cfg.coder.is_embedded() && cfg.budget.is_none() {
+    } else if n * c >= ctx.two_streams && cfg.coder.is_embedded() && cfg.budget.is_none() {
         bands.min(2)
     } else {
         1

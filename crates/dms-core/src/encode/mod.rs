@@ -63,6 +63,17 @@ pub fn encode(seq: &Sequence, cfg: &EncoderConfig) -> Result<Vec<u8>, Error> {
 /// assert_eq!(base.clusters.len(), 3); // 300 frames, at most 120 per cluster
 /// ```
 pub fn encode_source(src: &dyn FrameSource, cfg: &EncoderConfig) -> Result<Vec<u8>, Error> {
+    encode_with(src, cfg, build::TWO_STREAMS)
+}
+
+/// [`encode`] with clusters of at least `two_streams` coefficients coded as two streams (the
+/// encoder's threshold is `build::TWO_STREAMS`, a million): the fuzz seeds' small two-stream file.
+#[cfg(feature = "fuzzing")]
+pub(crate) fn encode_two_streams_from(seq: &Sequence, cfg: &EncoderConfig, two_streams: usize) -> Result<Vec<u8>, Error> {
+    encode_with(seq, cfg, two_streams)
+}
+
+fn encode_with(src: &dyn FrameSource, cfg: &EncoderConfig, two_streams: usize) -> Result<Vec<u8>, Error> {
     cfg.validate()?;
     let limits = Limits::default();
     let (n, f) = (src.vertex_count(), src.frame_count());
@@ -80,6 +91,7 @@ pub fn encode_source(src: &dyn FrameSource, cfg: &EncoderConfig) -> Result<Vec<u
     // A budget the design cannot use (the file at the finest step q allows is smaller, or its
     // error is above the target) gets a finer step: q + 2 until it can, or q = 24.
     let mut ctx = Context::new(src, cfg)?;
+    ctx.two_streams = two_streams;
     loop {
         let best = encode_at(&ctx)?;
         if !ctx.rate.leaves_room(&best) || ctx.quant_bits + 2 > MAX_QUANT_BITS || cfg.planes.is_some() {
@@ -149,6 +161,8 @@ struct Context<'a> {
     /// Whether the encode builds more than one candidate (analyses are then worth keeping).
     searches: bool,
     threads: usize,
+    /// Clusters of at least this many coefficients (N x c) are coded as two streams.
+    two_streams: usize,
     rate: RateControl,
 }
 
@@ -218,6 +232,7 @@ impl<'a> Context<'a> {
             analysed: Mutex::default(),
             searches: cfg.budget.is_some() || cfg.clusters == Clusters::Auto,
             threads: std::thread::available_parallelism().map_or(1, |t| t.get()),
+            two_streams: build::TWO_STREAMS,
             rate: RateControl::new(cfg.budget, n, src.frame_count()),
         })
     }
