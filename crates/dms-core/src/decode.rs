@@ -345,7 +345,7 @@ impl Model {
     pub fn reconstruct_cluster(&mut self, k: usize, out: &mut [[f32; 3]]) {
         let n = self.header.vertices as usize;
         let joint = self.header.joint;
-        let Some((cl, syn)) = self.synthesis(k) else { return };
+        let Some((cl, syn)) = self.synthesis(k, false) else { return };
         if out.len() < cl.rec.len as usize * n {
             return;
         }
@@ -358,7 +358,7 @@ impl Model {
     pub fn reconstruct_frame(&mut self, k: usize, f: usize, out: &mut [[f32; 3]]) {
         let n = self.header.vertices as usize;
         let joint = self.header.joint;
-        let Some((cl, syn)) = self.synthesis(k) else {
+        let Some((cl, syn)) = self.synthesis(k, true) else {
             out.fill([0.0; 3]);
             return;
         };
@@ -367,22 +367,31 @@ impl Model {
     }
 
     /// Cluster `k` and its synthesis inputs (made now if a chunk changed it since), if its
-    /// state is consistent.
-    fn synthesis(&mut self, k: usize) -> Option<(&ClusterState, Arc<Synthesis>)> {
+    /// state is consistent. Kept for the next call if `keep` (one frame at a time: a player);
+    /// a whole-cluster synthesis does not keep them, so a batch decode holds no second copy of
+    /// every cluster's signals.
+    fn synthesis(&mut self, k: usize, keep: bool) -> Option<(&ClusterState, Arc<Synthesis>)> {
         let n = self.header.vertices as usize;
-        if self.clusters.get(k)?.synthesis.is_none() {
-            let x = self.signals(k);
-            let cl = self.clusters.get_mut(k)?;
-            let c: usize = cl.rec.components.iter().map(|&p| p as usize).sum();
-            let m = cl.rec.len as usize;
-            if x.len() != n * c || cl.means.iter().any(|mu| mu.len() != m) {
-                return None;
+        let made = match &self.clusters.get(k)?.synthesis {
+            Some(s) => s.clone(),
+            None => {
+                let x = self.signals(k);
+                let cl = self.clusters.get(k)?;
+                let c: usize = cl.rec.components.iter().map(|&p| p as usize).sum();
+                let m = cl.rec.len as usize;
+                if x.len() != n * c || cl.means.iter().any(|mu| mu.len() != m) {
+                    return None;
+                }
+                let cl = self.clusters.get_mut(k)?;
+                let bases = cl.columns.matrices().each_ref().map(|b| b.map(|v| v as f32));
+                let made = Arc::new(Synthesis { bases, coefs: x.iter().map(|&v| v as f32).collect() });
+                if keep {
+                    cl.synthesis = Some(made.clone());
+                }
+                made
             }
-            let bases = cl.columns.matrices().each_ref().map(|b| b.map(|v| v as f32));
-            cl.synthesis = Some(Arc::new(Synthesis { bases, coefs: x.iter().map(|&v| v as f32).collect() }));
-        }
-        let cl = self.clusters.get(k)?;
-        Some((cl, cl.synthesis.clone()?))
+        };
+        Some((self.clusters.get(k)?, made))
     }
 
     /// The current estimate of cluster `k`'s PCA coefficient signals: N x c, vertex-major
