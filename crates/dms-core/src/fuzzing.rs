@@ -88,7 +88,9 @@ pub fn progressive(data: &[u8]) {
     let Ok(pre) = container::parse_preamble(file, &limits()) else { return };
     let len = file.len();
     let mut d = ProgressiveDecoder::new(limits());
-    for op in ops.chunks_exact(3) {
+    // At most 64 ranges: libFuzzer grows inputs to its length limit, and past a few dozen
+    // ranges each one costs a feed without reaching new code.
+    for op in ops.chunks_exact(3).take(64) {
         let start = u16::from_le_bytes([op[0], op[1]]) as usize * len / 65536;
         let end = (start + 1 + (op[2] & 0x7f) as usize * (len / 128 + 1)).min(len);
         let garbage = op[2] & 0x80 != 0 && start as u64 >= pre.base_len;

@@ -10,8 +10,41 @@ use std::ops::Range;
 /// Disjoint, non-adjacent byte segments by offset.
 #[derive(Default, Debug, Clone)]
 pub struct SparseBytes {
-    segs: BTreeMap<u64, Vec<u8>>,
+    segs: BTreeMap<u64, Seg>,
     held: u64,
+}
+
+/// One segment: the bytes `buf[from..]`. Forgetting a segment's head only moves `from` (a
+/// decoder consumes a long segment chunk by chunk from its start: copying the rest each time
+/// would cost the square of its length); the dead head is dropped once it outweighs the rest.
+#[derive(Debug, Clone)]
+struct Seg {
+    buf: Vec<u8>,
+    from: usize,
+}
+
+impl Seg {
+    fn bytes(&self) -> &[u8] {
+        self.buf.get(self.from..).unwrap_or_default()
+    }
+
+    fn len(&self) -> u64 {
+        self.bytes().len() as u64
+    }
+
+    /// Drops the first `k` bytes.
+    fn skip(&mut self, k: usize) {
+        self.from = (self.from + k).min(self.buf.len());
+        if self.from > self.buf.len() / 2 {
+            self.buf.drain(..self.from);
+            self.from = 0;
+        }
+    }
+
+    /// Keeps the first `k` bytes.
+    fn truncate(&mut self, k: usize) {
+        self.buf.truncate(self.from + k);
+    }
 }
 
 impl SparseBytes {
@@ -24,11 +57,11 @@ impl SparseBytes {
         // Merge every segment that overlaps or touches [start, end).
         loop {
             let end = start + data.len() as u64;
-            let hit = self.segs.range(..=end).next_back().map(|(&s, v)| (s, s + v.len() as u64));
+            let hit = self.segs.range(..=end).next_back().map(|(&s, v)| (s, s + v.len()));
             match hit {
                 Some((s, e)) if e >= start => {
                     let Some(old) = self.segs.remove(&s) else { break };
-                    self.held -= old.len() as u64;
+                    self.held -= old.len();
                     let new_start = s.min(start);
                     let new_end = e.max(end);
                     let mut merged = vec![0u8; (new_end - new_start) as usize];
@@ -38,7 +71,7 @@ impl SparseBytes {
                             d.copy_from_slice(src);
                         }
                     };
-                    put(&mut merged, s, &old);
+                    put(&mut merged, s, old.bytes());
                     put(&mut merged, start, &data); // newer bytes win
                     start = new_start;
                     data = merged;
@@ -47,7 +80,7 @@ impl SparseBytes {
             }
         }
         self.held += data.len() as u64;
-        self.segs.insert(start, data);
+        self.segs.insert(start, Seg { buf: data, from: 0 });
     }
 
     /// The bytes of `r` if they have all arrived.
@@ -55,36 +88,48 @@ impl SparseBytes {
         let (&s, v) = self.segs.range(..=r.start).next_back()?;
         let lo = usize::try_from(r.start - s).ok()?;
         let hi = usize::try_from(r.end - s).ok()?;
-        v.get(lo..hi)
+        v.bytes().get(lo..hi)
     }
 
     /// The longest received prefix of `r`.
     pub fn prefix(&self, r: Range<u64>) -> &[u8] {
         let Some((&s, v)) = self.segs.range(..=r.start).next_back() else { return &[] };
+        let v = v.bytes();
         let lo = (r.start - s) as usize;
         let hi = ((r.end - s) as usize).min(v.len());
         v.get(lo..hi).unwrap_or_default()
     }
 
-    /// Forgets the bytes of `r` (consumed or bad), splitting a segment if needed.
+    /// Forgets the bytes of `r` (consumed or bad), splitting a segment if needed. Visits only
+    /// the segments `r` touches.
     pub fn remove(&mut self, r: Range<u64>) {
-        let keys: Vec<u64> = self.segs.range(..r.end).map(|(&k, _)| k).collect();
+        if r.start >= r.end {
+            return;
+        }
+        let before = self.segs.range(..r.start).next_back().filter(|(&s, v)| s + v.len() > r.start).map(|(&s, _)| s);
+        let keys: Vec<u64> = before.into_iter().chain(self.segs.range(r.start..r.end).map(|(&k, _)| k)).collect();
         for s in keys {
-            let Some(v) = self.segs.remove(&s) else { continue };
-            let e = s + v.len() as u64;
-            if e <= r.start {
-                self.segs.insert(s, v);
-                continue;
-            }
-            self.held -= v.len() as u64;
+            let Some(mut v) = self.segs.remove(&s) else { continue };
+            let e = s + v.len();
+            self.held -= v.len();
+            let right = (e > r.end).then(|| {
+                if s < r.start {
+                    // A hole inside the segment: the right part becomes a segment of its own.
+                    let at = v.from + (r.end - s) as usize;
+                    Seg { buf: v.buf.get(at..).unwrap_or_default().to_vec(), from: 0 }
+                } else {
+                    let mut tail = std::mem::replace(&mut v, Seg { buf: Vec::new(), from: 0 });
+                    tail.skip((r.end - s) as usize);
+                    tail
+                }
+            });
             if s < r.start {
-                let left = v.get(..(r.start - s) as usize).unwrap_or_default().to_vec();
-                self.held += left.len() as u64;
-                self.segs.insert(s, left);
+                v.truncate((r.start - s) as usize);
+                self.held += v.len();
+                self.segs.insert(s, v);
             }
-            if e > r.end {
-                let right = v.get((r.end - s) as usize..).unwrap_or_default().to_vec();
-                self.held += right.len() as u64;
+            if let Some(right) = right {
+                self.held += right.len();
                 self.segs.insert(r.end, right);
             }
         }
@@ -104,9 +149,9 @@ impl SparseBytes {
         let mut out = Vec::new();
         for r in ranges {
             for (&s, v) in self.segs.range(..r.end) {
-                let (a, b) = (s.max(r.start), (s + v.len() as u64).min(r.end));
+                let (a, b) = (s.max(r.start), (s + v.len()).min(r.end));
                 if a < b {
-                    out.push((a, v.get((a - s) as usize..(b - s) as usize).unwrap_or_default().to_vec()));
+                    out.push((a, v.bytes().get((a - s) as usize..(b - s) as usize).unwrap_or_default().to_vec()));
                 }
             }
         }
@@ -115,7 +160,7 @@ impl SparseBytes {
 
     /// The held segments, as ranges.
     pub fn ranges(&self) -> Vec<Range<u64>> {
-        self.segs.iter().map(|(&s, v)| s..s + v.len() as u64).collect()
+        self.segs.iter().map(|(&s, v)| s..s + v.len()).collect()
     }
 }
 
@@ -140,5 +185,52 @@ mod tests {
         assert_eq!(s.covered(&[11..16]), vec![(11, b"b".to_vec()), (15, b"F".to_vec())]);
         s.remove(0..100);
         assert!(s.is_empty());
+    }
+
+    /// Random inserts and removes against a byte-per-offset model: the same bytes, the same
+    /// segments (maximal runs) and the same count, whatever the order.
+    #[test]
+    fn matches_a_byte_model() {
+        let mut seed = 0x2545_f491_4f6c_dd1d_u64;
+        let mut next = |m: u64| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed % m
+        };
+        for _ in 0..200 {
+            let (mut s, mut model) = (SparseBytes::default(), vec![None::<u8>; 300]);
+            for step in 0..40 {
+                let a = next(280);
+                let b = (a + 1 + next(60)).min(300);
+                if next(3) == 0 {
+                    s.remove(a..b);
+                    model[a as usize..b as usize].fill(None);
+                } else {
+                    let bytes: Vec<u8> = (a..b).map(|i| (i as u8).wrapping_mul(step + 1)).collect();
+                    s.insert(a, &bytes);
+                    for (m, &v) in model[a as usize..b as usize].iter_mut().zip(&bytes) {
+                        *m = Some(v);
+                    }
+                }
+                let mut runs = Vec::new();
+                let mut i = 0;
+                while i < model.len() {
+                    if model[i].is_some() {
+                        let j = (i..model.len()).find(|&j| model[j].is_none()).unwrap_or(model.len());
+                        runs.push(i as u64..j as u64);
+                        i = j;
+                    } else {
+                        i += 1;
+                    }
+                }
+                assert_eq!(s.ranges(), runs);
+                assert_eq!(s.len(), model.iter().flatten().count() as u64);
+                for r in &runs {
+                    let want: Vec<u8> = model[r.start as usize..r.end as usize].iter().flatten().copied().collect();
+                    assert_eq!(s.get(r.clone()), Some(&want[..]));
+                }
+            }
+        }
     }
 }
