@@ -9,14 +9,15 @@ use std::path::PathBuf;
 pub struct Args {
     /// The .dms file.
     pub input: PathBuf,
-    /// A directory for OBJ frames, a .pc2 or .mdd point cache, or a .glb glTF (frames as morph targets).
+    /// A folder for OBJ frames (a path without an extension), a .pc2 or .mdd point cache, or a
+    /// .glb glTF (frames as morph targets). Its folder must exist.
     #[arg(short, long)]
     pub output: PathBuf,
     /// Decode only the first B bytes of the file (as an interrupted download would).
     #[arg(long, conflicts_with = "planes")]
     pub bytes: Option<u64>,
-    /// Decode only the first N bit-plane levels.
-    #[arg(long)]
+    /// Decode only the first N bit-plane levels (N >= 1; more than the file has decodes all).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..))]
     pub planes: Option<u8>,
     /// Decode only frames A..B (from 0; B excluded) or one frame A, reading only the base
     /// layer and the chunks of the clusters that hold them.
@@ -29,6 +30,7 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     let progress = output::Progress::new(a.quiet);
     let limits = Limits::default();
+    output::SequenceOutput::of(&a.output)?;
     if let Some(frames) = a.frames.clone() {
         let (seq, fps) = decode_window(&a.input, frames.clone(), &limits).with_context(|| format!("decoding {}", a.input.display()))?;
         progress.step(format!("decoded {} vertices x frames {}..{}", seq.vertex_count(), frames.start, frames.end));
@@ -53,20 +55,17 @@ pub fn run(a: Args) -> Result<()> {
     Ok(())
 }
 
-/// OUT ending in .pc2 or .mdd is a point cache, .glb a binary glTF; anything else is a directory of
-/// OBJ frames.
+/// Writes `seq` as `out` names it ([`output::SequenceOutput`]).
 /// `fps`: the file's frame rate (MDD frame times and the glTF animation; 30 fps where none).
 pub fn write_sequence(out: &std::path::Path, seq: &dms_core::Sequence, fps: Option<f64>) -> Result<()> {
-    let ext = |x: &str| out.extension().is_some_and(|e| e.eq_ignore_ascii_case(x));
-    if ext("pc2") {
-        dms_core::io::write_pc2(out, seq).with_context(|| format!("writing {}", out.display()))
-    } else if ext("mdd") {
-        dms_core::io::write_mdd(out, seq, fps).with_context(|| format!("writing {}", out.display()))
-    } else if ext("glb") {
-        dms_core::io::gltf::write_glb(out, seq, fps).with_context(|| format!("writing {}", out.display()))
-    } else {
-        dms_core::io::write_obj_sequence(out, seq).with_context(|| format!("writing {}", out.display()))
+    use output::SequenceOutput as O;
+    match O::of(out)? {
+        O::Pc2 => dms_core::io::write_pc2(out, seq),
+        O::Mdd => dms_core::io::write_mdd(out, seq, fps),
+        O::Glb => dms_core::io::gltf::write_glb(out, seq, fps),
+        O::ObjFolder => dms_core::io::write_obj_sequence(out, seq),
     }
+    .with_context(|| format!("writing {}", out.display()))
 }
 
 /// The base layer and the first `levels` bit-plane levels of every cluster.

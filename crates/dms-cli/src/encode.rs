@@ -101,7 +101,7 @@ impl CodecArgs {
 pub struct Args {
     /// OBJ directory, glob ("dir/*.obj"), list file (.txt/.lst), .pc2 (with --faces), .gltf/.glb, builtin:cylinder.
     pub input: String,
-    /// Output .dms file.
+    /// Output .dms file (its folder must exist; an existing file is replaced, atomically).
     #[arg(short, long)]
     pub output: PathBuf,
     #[command(flatten)]
@@ -127,6 +127,7 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let progress = output::Progress::new(a.quiet);
+    output::check_file_output(&a.output)?;
     progress.step(format!("reading {}", a.input));
     input::check_fps(&a.source)?;
     let opened = input::open(&a.input, &a.source)?;

@@ -46,7 +46,8 @@ pub enum Order {
 pub struct Args {
     /// dms-server manifest or stream URL, or the URL of a .dms file on any HTTP server.
     pub url: String,
-    /// A directory for OBJ frames, or a .pc2 file. Without it nothing is written.
+    /// What to write, as `dms decode -o` (an OBJ folder, .pc2, .mdd, .glb); checked before the
+    /// first request. Without it nothing is written.
     #[arg(short, long)]
     pub output: Option<PathBuf>,
     /// Use at most this many bytes of the file (base layer included), in --order.
@@ -94,6 +95,9 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     let progress = Progress::new(a.quiet);
     let start = Instant::now();
+    if let Some(out) = &a.output {
+        output::SequenceOutput::of(out)?;
+    }
     let original = a.original.as_deref().map(|o| crate::input::read(o, &crate::input::InputArgs::faces(a.faces.as_ref()))).transpose()?;
     let retry = Retry { attempts: a.retries.max(1), base: Duration::from_millis(a.backoff_ms), max: Duration::from_secs(10) };
     let timeout = Duration::from_secs_f64(a.timeout.max(0.1));

@@ -1,8 +1,58 @@
 //! Writing results without leaving partial files behind.
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use std::io::Write;
 use std::path::Path;
+
+/// What `-o` of `dms decode` and `dms fetch` names, decided from the path before any work.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SequenceOutput {
+    /// A folder of OBJ frames (a path without an extension, or an existing folder).
+    ObjFolder,
+    Pc2,
+    Mdd,
+    Glb,
+}
+
+/// The extensions `-o` knows, as the error lists them.
+const KNOWN: &str = ".pc2, .mdd, .glb, or a folder (a path without an extension) for OBJ frames";
+
+impl SequenceOutput {
+    /// The kind of output `path` names, checked with [`check_parent`]; an extension dms does
+    /// not write is an error that lists the known ones (a folder named `out.obj` is not made).
+    pub fn of(path: &Path) -> Result<SequenceOutput> {
+        check_parent(path)?;
+        if path.is_dir() {
+            return Ok(SequenceOutput::ObjFolder);
+        }
+        let Some(ext) = path.extension() else { return Ok(SequenceOutput::ObjFolder) };
+        Ok(match ext.to_string_lossy().to_ascii_lowercase().as_str() {
+            "pc2" => SequenceOutput::Pc2,
+            "mdd" => SequenceOutput::Mdd,
+            "glb" => SequenceOutput::Glb,
+            other => bail!("-o {}: dms does not write .{other} files; it writes {KNOWN}", path.display()),
+        })
+    }
+}
+
+/// Checks, before any work, that an output path can be written: its folder exists and the
+/// path is not itself a folder (for a file output).
+pub fn check_file_output(path: &Path) -> Result<()> {
+    check_parent(path)?;
+    if path.is_dir() {
+        bail!("-o {}: is a folder; give a file name", path.display());
+    }
+    Ok(())
+}
+
+/// The folder an output goes in must exist (dms does not create parents).
+fn check_parent(path: &Path) -> Result<()> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if !dir.is_dir() {
+        bail!("-o {}: folder {} does not exist", path.display(), dir.display());
+    }
+    Ok(())
+}
 
 /// Writes `bytes` to `path` through a temporary file in the same directory, then renames.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {

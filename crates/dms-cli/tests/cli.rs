@@ -99,6 +99,10 @@ fn failures_exit_2_with_a_clear_message_and_no_output() {
     fails(&dms(&["encode", "builtin:grid", "-o", s(&out), "--clusters", "x"]), "--clusters");
     fails(&dms(&["encode", "builtin:grid", "-o", s(&out), "--quant-bits", "40"]), "quant_bits");
     fails(&dms(&["encode", "builtin:grid", "-o", s(&out), "--bytes", "50"]), "budget");
+    for kg in ["100", "150", "0", "nan"] {
+        fails(&dms(&["encode", "builtin:grid", "-o", s(&out), "--kg", kg]), "below 100");
+    }
+    fails(&dms(&["encode", "builtin:grid", "-o", s(&out), "--bpfv", "inf"]), "finite rate");
     assert!(!out.exists());
 
     // A corrupt file: the decoder says so and writes nothing.
@@ -114,6 +118,43 @@ fn failures_exit_2_with_a_clear_message_and_no_output() {
     std::fs::write(&bad, &bytes[..n / 2]).unwrap();
     fails(&dms(&["decode", s(&bad), "-o", s(&frames)]), "truncated");
     fails(&dms(&["info", s(&objs.join("1.obj"))]), "bad magic");
+    // decode refuses --planes 0 as encode does.
+    fails(&dms(&["decode", s(&out), "-o", s(&frames), "--planes", "0"]), "--planes");
+    assert!(!frames.exists());
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Output paths are checked before any frame is read or decoded: a missing folder is refused
+/// the same way by encode, decode and fetch, an unknown extension lists the known ones (no
+/// folder named `out.obj` appears), a folder given as encode's file is refused.
+#[test]
+fn outputs_are_checked_before_the_work() {
+    let d = tmp("outputs");
+    let missing = d.join("nodir").join("x.dms");
+    // A budget search of seconds would come first if the check came after the encode.
+    let started = std::time::Instant::now();
+    fails(&dms(&["encode", "builtin:wander:3030x2000", "-o", s(&missing), "--kg", "0.5"]), "does not exist");
+    assert!(started.elapsed() < std::time::Duration::from_secs(5), "refused only after the work");
+    assert!(!d.join("nodir").exists());
+    fails(&dms(&["encode", "builtin:grid", "-o", s(&d)]), "is a folder");
+
+    let file = d.join("grid.dms");
+    ok(&dms(&["encode", "builtin:grid", "-o", s(&file), "--quiet"]));
+    fails(&dms(&["decode", s(&file), "-o", s(&d.join("nodir").join("x.pc2"))]), "does not exist");
+    fails(&dms(&["decode", s(&file), "-o", s(&d.join("nodir").join("frames"))]), "does not exist");
+    for name in ["out.obj", "out.gltf", "out.usda", "out.txt"] {
+        let out = d.join(name);
+        fails(&dms(&["decode", s(&file), "-o", s(&out)]), ".pc2, .mdd, .glb, or a folder");
+        assert!(!out.exists(), "{name} was created");
+        // dms fetch refuses it before the first request (nothing listens on port 9).
+        fails(&dms(&["fetch", "http://127.0.0.1:9/x.dms", "-o", s(&out)]), "does not write");
+    }
+    // Extensions are case-insensitive and an existing folder takes OBJ frames whatever its name.
+    ok(&dms(&["decode", s(&file), "-o", s(&d.join("OUT.PC2")), "--quiet"]));
+    let dotted = d.join("frames.v2");
+    std::fs::create_dir_all(&dotted).unwrap();
+    ok(&dms(&["decode", s(&file), "-o", s(&dotted), "--quiet"]));
+    assert!(dotted.join("frame_00001.obj").is_file());
     let _ = std::fs::remove_dir_all(&d);
 }
 

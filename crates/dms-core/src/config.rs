@@ -237,10 +237,13 @@ impl EncoderConfig {
         match self.budget {
             Some(Budget::Bytes(0)) => return bad("byte budget 0 (expected > 0)".into()),
             Some(Budget::Bpfv(r)) if !(r.is_finite() && r > 0.0) => {
-                return bad(format!("bpfv {r} (expected > 0)"));
+                return bad(format!("bpfv {r} (expected a finite rate > 0)"));
             }
-            Some(Budget::Kg(e)) if !(e.is_finite() && e > 0.0) => {
-                return bad(format!("kg target {e} (expected > 0)"));
+            // KG is a percentage of the motion's energy: 100 % is what a decoder that knows
+            // nothing but the per-frame centroids reaches, so a target at or above it asks for
+            // nothing.
+            Some(Budget::Kg(e)) if !(e.is_finite() && e > 0.0 && e < 100.0) => {
+                return bad(format!("kg target {e} (expected a percentage above 0 and below 100)"));
             }
             Some(_) if !self.coder.is_embedded() => {
                 return bad("a byte, bpfv or kg budget needs the speck coder".into());
