@@ -17,8 +17,10 @@ use std::sync::OnceLock;
 
 /// Limits for hostile input, far above the seeds (25 vertices, 20 frames) and far below the
 /// defaults: what a hostile size gets past them costs milliseconds, not the fuzzer's time.
+/// 2^13 positions keep every synthesis on one thread (`pca::synthesize` splits from 2^14):
+/// with 2^16, thread starts and the synthesis of claimed sizes were 30 % of `raw_file`'s time.
 pub fn limits() -> Limits {
-    Limits { max_positions: 1 << 16, max_vertices: 1 << 12, max_triangles: 1 << 13, max_frames: 1 << 10, max_bytes: 1 << 20 }
+    Limits { max_positions: 1 << 13, max_vertices: 1 << 12, max_triangles: 1 << 13, max_frames: 1 << 10, max_bytes: 1 << 20 }
 }
 
 /// Raw bytes as a `.dms` file: whole, as a prefix, and through the progressive decoder fed in
@@ -46,8 +48,10 @@ pub fn raw_file(data: &[u8]) {
 /// A seed file picked by `data[0]`, its parsed base layer and chunks mutated by the rest of
 /// `data`, then written again with valid checksums (`container::write`), so that the header
 /// checks, the connectivity, side-info and CSPECK decoders and the transforms all see the
-/// garbage. Decoded whole, as a prefix, and fed to the progressive decoder in pieces, in
-/// reverse order when `data[1]` is odd.
+/// garbage. Then one of three, by `data[0] / 16 % 3`: decoded whole, decoded as a prefix, or
+/// fed to the progressive decoder in pieces (in reverse order when `data[1]` is odd). One
+/// decode an input, not all three: they share the parsing and model building that are most
+/// of an input's time, and three times the inputs explore more mutations.
 pub fn resealed_file(data: &[u8]) {
     let seeds = seeds();
     let Some((&pick, ops)) = data.split_first() else { return };
@@ -65,10 +69,14 @@ pub fn resealed_file(data: &[u8]) {
     }
     let refs: Vec<&[u8]> = chunks.iter().map(Vec::as_slice).collect();
     let file = container::write(&base, &refs);
-    let _ = decode(&file, &limits);
-    let cut = ops.get(2).map_or(file.len(), |&b| file.len() * (b as usize + 1) / 256);
-    let _ = decode_prefix(file.get(..cut).unwrap_or(&file), &limits);
-    feed_in_pieces(&file, 1 + ops.get(3).map_or(64, |&b| b as usize * 13), reverse);
+    match pick / 16 % 3 {
+        0 => drop(decode(&file, &limits)),
+        1 => {
+            let cut = ops.get(2).map_or(file.len(), |&b| file.len() * (b as usize + 1) / 256);
+            drop(decode_prefix(file.get(..cut).unwrap_or(&file), &limits));
+        }
+        _ => feed_in_pieces(&file, 1 + ops.get(3).map_or(64, |&b| b as usize * 13), reverse),
+    }
 }
 
 /// The progressive decoder fed a seed file (picked by `data[0]`) in byte ranges chosen by the
@@ -306,8 +314,10 @@ pub fn seed_inputs() -> Vec<(&'static str, String, Vec<u8>)> {
     let mut out = Vec::new();
     for (k, (name, file)) in seed_files().into_iter().enumerate() {
         let k = k as u8;
+        // Whole, as a prefix (the whole file: no cut byte) and in pieces, last first.
         out.push(("resealed_file", format!("{k:02}-{name}"), vec![k]));
-        out.push(("resealed_file", format!("{k:02}-{name}-reversed"), vec![k, 1, 255, 0]));
+        out.push(("resealed_file", format!("{k:02}-{name}-prefix"), vec![k + 16]));
+        out.push(("resealed_file", format!("{k:02}-{name}-reversed"), vec![k + 32, 1, 255, 0]));
         // In one range; then the second half, garbage, and the first half.
         out.push(("progressive", format!("{k:02}-{name}"), vec![k, 0, 0, 0x7f]));
         out.push(("progressive", format!("{k:02}-{name}-halves"), vec![k, 0, 0x80, 0x7f, 0, 0xc0, 0xc0, 0, 0, 0x40]));
