@@ -14,7 +14,8 @@
 //!   cap the keep-alive timeout.
 //! - **request-head checks**, before hyper sees the bytes: a request line over the URL limit is
 //!   414, a head over the header limit 431, a head that does not parse (or an HTTP/1.1 request
-//!   without exactly one `Host`, RFC 9112 section 3.2) 400. hyper would answer the size cases
+//!   without exactly one `Host`, RFC 9112 section 3.2, or with an ambiguous body length,
+//!   section 6) 400. hyper would answer the size cases
 //!   with 431 and the others with 200 or an empty 400; these answers carry the JSON error body
 //!   of every other error, and every rejection is counted in `/metrics`.
 //!
@@ -458,14 +459,27 @@ fn check_head(head: &[u8]) -> Result<u64, Rejection> {
         _ => return Err(Rejection::Malformed),
     }
     let mut hosts = 0;
-    let mut body = 0u64;
+    let mut length: Option<u64> = None;
+    // Whether there is a Transfer-Encoding, and whether its last coding is chunked.
+    let mut chunked: Option<bool> = None;
     for h in req.headers.iter() {
         if h.name.eq_ignore_ascii_case("host") {
             hosts += 1;
         } else if h.name.eq_ignore_ascii_case("transfer-encoding") {
-            body = u64::MAX;
-        } else if h.name.eq_ignore_ascii_case("content-length") && body != u64::MAX {
-            body = std::str::from_utf8(h.value).ok().and_then(|v| v.trim().parse().ok()).ok_or(Rejection::Malformed)?;
+            let last = h.value.rsplit(|&b| b == b',').next().unwrap_or_default();
+            chunked = Some(last.trim_ascii().eq_ignore_ascii_case(b"chunked"));
+        } else if h.name.eq_ignore_ascii_case("content-length") {
+            // RFC 9110 section 8.6: digits only. A list ("5, 5") may be refused, and hyper
+            // refuses it (with a bare 400): refused here. Repeated fields must agree.
+            let v = h.value.trim_ascii();
+            if v.is_empty() || !v.iter().all(u8::is_ascii_digit) {
+                return Err(Rejection::Malformed);
+            }
+            let v = std::str::from_utf8(v).ok().and_then(|v| v.parse().ok()).ok_or(Rejection::Malformed)?;
+            if length.is_some_and(|l| l != v) {
+                return Err(Rejection::Malformed);
+            }
+            length = Some(v);
         }
     }
     // RFC 9112 section 3.2: a server MUST answer 400 to an HTTP/1.1 request without a Host
@@ -473,7 +487,14 @@ fn check_head(head: &[u8]) -> Result<u64, Rejection> {
     if req.version == Some(1) && hosts != 1 {
         return Err(Rejection::Host);
     }
-    Ok(body)
+    // RFC 9112 section 6.3: a request body whose length cannot be known (a last coding other
+    // than chunked) is a 400; both framings at once are refused too (section 6.1 allows it),
+    // since a front end that reads the other one would see a different next request.
+    match (chunked, length) {
+        (Some(false), _) | (Some(true), Some(_)) => Err(Rejection::Malformed),
+        (Some(true), None) => Ok(u64::MAX),
+        (None, l) => Ok(l.unwrap_or(0)),
+    }
 }
 
 impl Rejection {

@@ -87,6 +87,37 @@ async fn oversized_and_malformed_heads_get_json_errors_and_are_counted() {
     }
 }
 
+/// Heads that parse but whose body framing is ambiguous (RFC 9112 section 6: two different
+/// Content-Length values, a Content-Length that is not a number, a Transfer-Encoding whose last
+/// coding is not chunked, both framings at once) are a JSON 400 from the connection layer, never
+/// hyper's bare one, and nothing after them is read as a next request (request smuggling).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ambiguous_body_framing_is_a_json_400() {
+    let s = start(ServeOptions::default()).await;
+    let smuggled = "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n";
+    for framing in [
+        "Content-Length: 5\r\nContent-Length: 6",
+        "Content-Length: 5, 6",
+        "Content-Length: 5, 5",
+        "Content-Length: +5",
+        "Content-Length: 0x5",
+        "Transfer-Encoding: gzip",
+        "Transfer-Encoding: chunked, gzip",
+        "Transfer-Encoding: chunked\r\nContent-Length: 5",
+    ] {
+        let raw = format!("POST /healthz HTTP/1.1\r\nHost: x\r\n{framing}\r\n\r\n0\r\n\r\n{smuggled}");
+        let r = exchange_async(s.addr, raw.into_bytes()).await;
+        assert_json_error(&r, 400);
+        assert_eq!(r.matches("HTTP/1.1 ").count(), 1, "{framing}: a second answer: {r}");
+    }
+    // Repeated equal fields are one length (RFC 9110 section 8.6), and chunked alone is fine.
+    for framing in ["Content-Length: 2\r\nContent-Length: 2", "Transfer-Encoding: chunked\r\n\r\n2\r\nhi\r\n0"] {
+        let raw = format!("POST /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n{framing}\r\n\r\nhi");
+        let r = exchange_async(s.addr, raw.into_bytes()).await;
+        assert!(!r.starts_with("HTTP/1.1 400 "), "{framing}: {r}");
+    }
+}
+
 /// A request whose head never completes is cut off and counted.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn header_timeouts_are_counted() {
