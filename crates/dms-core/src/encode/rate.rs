@@ -129,7 +129,11 @@ impl RateControl {
 /// Keeps the chunks that fit `budget` bytes in file order, and a prefix of the next one (CSPECK
 /// is embedded) if it holds more than the chunk's basis columns. Returns whether a chunk was cut.
 fn cut_to_bytes(built: &mut Built, budget: u64) -> Result<bool, Error> {
+    // The head's size with an empty index (each kept chunk adds a record); `write` expects one
+    // chunk per record, so the records are set aside meanwhile.
+    let records = std::mem::take(&mut built.base.chunks);
     let base_len = container::write(&built.base, &[]).len() as u64;
+    built.base.chunks = records;
     let record = container::CHUNK_RECORD_LEN as u64;
     if base_len > budget {
         return Err(ConfigError(format!("budget of {budget} bytes is below the base layer ({base_len} bytes)")).into());
