@@ -17,8 +17,14 @@ log=$root/target/fuzz/$target.log
 mkdir -p "$root/target/fuzz" "fuzz/corpus/$target"
 cd fuzz
 
+# progressive's input is byte ranges into correct files, so the decoder's comparisons are not
+# on its bytes: their tracing (libFuzzer's comparison hints) was 40 % of its time, and without
+# it the target ran 4 115 inputs/s against 1 809, reaching the same coverage (2026-12-22).
+flags=()
+[ "$target" = progressive ] && flags=(--no-trace-compares)
+
 start=$(date +%s)
-cargo +nightly fuzz run -O -s none "$target" "corpus/$target" "seeds/$target" -- \
+cargo +nightly fuzz run -O -s none "${flags[@]}" "$target" "corpus/$target" "seeds/$target" -- \
     -max_total_time="$seconds" -print_final_stats=1 2>&1 \
     | while IFS= read -r line; do printf '%6d %s\n' $(($(date +%s) - start)) "$line"; done > "$log" || true
 
@@ -43,6 +49,14 @@ sysroot=$(rustc +nightly --print sysroot)
 llvm_cov=$(find "$sysroot" -name llvm-cov -type f | head -1)
 bin=$(find target -path "*coverage*" -name "$target" -type f -perm -u+x | head -1)
 "$llvm_cov" report "$bin" -instr-profile="coverage/$target/coverage.profdata" \
-    -ignore-filename-regex='(\.cargo/registry|/rustc/|fuzz_targets/)' > "$root/target/fuzz/$target.coverage.txt"
-echo "dms-core coverage (regions, functions, lines):"
-grep -E "^TOTAL" "$root/target/fuzz/$target.coverage.txt"
+    -ignore-filename-regex='(\.cargo/registry|/rustc/|fuzz_targets/|/target/|^target/)' > "$root/target/fuzz/$target.coverage.txt"
+# Lines covered, of all of dms-core and of the files a decoder runs (container parsing, the
+# progressive decoder and its model, CSPECK and side-info decoding, entropy decoding,
+# connectivity, the inverse transforms, the byte-range store).
+awk -v dec='^(container/read|progressive|decode|speck/decode|speck/mod|side|entropy|plain|connectivity/[a-z]+|lifting|transform|sparse|sgwt/(inverse|cheby|kernel|mod))[.]rs$' '
+    NF > 10 && $8 ~ /^[0-9]+$/ {
+        if ($1 == "TOTAL") { all = $8; allmiss = $9 }
+        else if ($1 ~ dec) { d += $8; dmiss += $9 }
+    }
+    END { printf "lines covered: dms-core %.1f %% of %d, decoder files %.1f %% of %d\n",
+          100 * (all - allmiss) / all, all, 100 * (d - dmiss) / d, d }' "$root/target/fuzz/$target.coverage.txt"
