@@ -45,9 +45,14 @@ pub fn check_file_output(path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The folder `path` is in (`.` for a bare name).
+fn folder_of(path: &Path) -> &Path {
+    path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))
+}
+
 /// The folder an output goes in must exist (dms does not create parents).
 fn check_parent(path: &Path) -> Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = folder_of(path);
     if !dir.is_dir() {
         bail!("-o {}: folder {} does not exist", path.display(), dir.display());
     }
@@ -56,7 +61,7 @@ fn check_parent(path: &Path) -> Result<()> {
 
 /// Writes `bytes` to `path` through a temporary file in the same directory, then renames.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = folder_of(path);
     let name = path.file_name().context("output path has no file name")?;
     let tmp = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
     let write = || -> std::io::Result<()> {
