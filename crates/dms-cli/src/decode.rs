@@ -16,8 +16,9 @@ pub struct Args {
     /// Decode only the first B bytes of the file (as an interrupted download would).
     #[arg(long, conflicts_with = "planes")]
     pub bytes: Option<u64>,
-    /// Decode only the first N bit-plane levels (N >= 1; more than the file has decodes all).
-    #[arg(long, value_parser = clap::value_parser!(u8).range(1..))]
+    /// Decode only the first N bit-plane levels (0: the base layer alone; more than the file
+    /// has: all of them).
+    #[arg(long)]
     pub planes: Option<u8>,
     /// Decode only frames A..B (from 0; B excluded) or one frame A, reading only the base
     /// layer and the chunks of the clusters that hold them.

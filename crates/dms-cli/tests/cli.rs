@@ -118,9 +118,6 @@ fn failures_exit_2_with_a_clear_message_and_no_output() {
     std::fs::write(&bad, &bytes[..n / 2]).unwrap();
     fails(&dms(&["decode", s(&bad), "-o", s(&frames)]), "truncated");
     fails(&dms(&["info", s(&objs.join("1.obj"))]), "bad magic");
-    // decode refuses --planes 0 as encode does.
-    fails(&dms(&["decode", s(&out), "-o", s(&frames), "--planes", "0"]), "--planes");
-    assert!(!frames.exists());
     let _ = std::fs::remove_dir_all(&d);
 }
 
