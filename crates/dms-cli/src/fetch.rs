@@ -426,7 +426,7 @@ pub struct Step {
 /// `frames` keeps only the chunks of the clusters that hold those frames.
 pub fn plan(info: &FileInfo, order: Order, sel: Selection, frames: Option<Range<usize>>) -> Vec<Step> {
     let c = &info.chunks;
-    let wanted = |i: usize| frames.as_ref().is_none_or(|f| info.holds(c[i].cluster, f));
+    let wanted = |i: usize| frames.as_ref().is_none_or(|f| info.needs(c[i].cluster, f));
     let mut idx: Vec<usize> = (0..c.len()).filter(|&i| c[i].len > 0 && wanted(i)).collect();
     match order {
         Order::Plane => {}

@@ -174,7 +174,8 @@ fn fetch_report_into_a_closed_pipe_still_completes() {
 }
 
 /// Seeking: `dms fetch --frames` and `dms decode --frames` take the base layer and the chunks
-/// of the clusters holding the window, nothing else, and give the full decode's positions there.
+/// of the clusters holding the window and of their keys, nothing else, and give the full
+/// decode's positions there.
 #[test]
 fn a_frame_window_transfers_its_clusters_only() {
     // Seeking at scale (issue 16): a 100-frame window in the middle of 10 000 frames, clusters
@@ -191,8 +192,8 @@ fn a_frame_window_transfers_its_clusters_only() {
     let s = serve(&tmp, &[("long.dms", &bytes)]);
     let window = 4950..5050;
     let touched = |c: &dms_core::container::ChunkRecord| {
-        let k = &info.cluster_frames[c.cluster as usize];
-        k.start < window.end && window.start < k.end
+        let holds = |k: usize| info.cluster_frames[k].start < window.end && window.start < info.cluster_frames[k].end;
+        holds(c.cluster as usize) || (0..info.clusters).any(|k| holds(k) && info.keys[k] == Some(c.cluster))
     };
     let theirs: u64 = info.chunks.iter().filter(|c| touched(c)).map(|c| c.len as u64).sum();
     let out = tmp.join("window.pc2");

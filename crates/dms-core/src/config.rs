@@ -115,6 +115,10 @@ pub struct EncoderConfig {
     /// client can fetch the low-frequency bands first (`dms fetch --order band`). Costs a few
     /// bytes per chunk.
     pub band_chunks: bool,
+    /// Clusters may be predicted from an earlier key cluster (format 2.4): each cluster after
+    /// the first codes its coefficients as the residual of the best key's prediction where
+    /// that is estimated to save bits. Turning it off writes a 2.3 file.
+    pub prediction: bool,
 }
 
 impl Default for EncoderConfig {
@@ -132,6 +136,7 @@ impl Default for EncoderConfig {
             budget: None,
             weighting: None,
             band_chunks: false,
+            prediction: true,
         }
     }
 }

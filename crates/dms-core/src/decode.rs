@@ -6,14 +6,15 @@
 #![deny(clippy::unwrap_used, clippy::expect_used)]
 
 use crate::config::Limits;
-use crate::container::{self, BaseLayer, ChunkRecord, ClusterRecord, Header};
+use crate::container::{self, BaseLayer, ChunkRecord, ClusterRecord, Header, Prediction};
 use crate::error::{Error, FormatError};
 use crate::pca::Rotation;
 use crate::side;
 use crate::speck::{self, PlaneStatus};
 use crate::transform::{group_bands, Spatial};
-use crate::{connectivity, pca, plain};
+use crate::{connectivity, pca, plain, predict};
 use nalgebra::DMatrix;
+use std::borrow::Cow;
 use std::sync::{Arc, OnceLock};
 
 /// `available_parallelism`, asked once: on Linux each call reads the cgroup files (tens of
@@ -141,6 +142,33 @@ pub(crate) struct ClusterState {
     /// What synthesis needs, kept until a chunk changes the cluster: a player drawing one frame
     /// at a time then costs one frame's products, not an inverse transform per frame.
     synthesis: Option<Arc<Synthesis>>,
+    /// How the cluster is predicted from its key (format 2.4, `predict.rs`).
+    prediction: Option<Pred>,
+}
+
+/// A predicted cluster's key and weights.
+#[derive(Clone)]
+struct Pred {
+    key: KeySource,
+    /// W, c_key x c, row-major.
+    weights: Arc<Vec<f64>>,
+}
+
+#[derive(Clone)]
+enum KeySource {
+    /// The key is this cluster of the model.
+    Cluster(usize),
+    /// The key's coefficients, given (the encoder replays one cluster at a time).
+    Fixed(Arc<KeyCoefs>),
+}
+
+/// A key cluster's coefficient estimates per band (its c signals' channels of that band, one
+/// after another), `None` for bands it has no plane of.
+#[derive(Clone, Default)]
+pub(crate) struct KeyCoefs {
+    pub bands: Vec<Option<Vec<f64>>>,
+    /// The key's signals c_key.
+    pub signals: usize,
 }
 
 /// A cluster's bases and coefficient signals in f32, as synthesis takes them.
@@ -175,17 +203,20 @@ impl Model {
         let n = h.vertices as usize;
         let faces = connectivity::decode(&base.connectivity, n, h.triangles as usize)?;
         let spatial = Spatial::new(&h.transform, n, &faces).map_err(|e| FormatError::invalid(0, e.0))?;
-        Model::from_parts(h.clone(), faces, Arc::new(spatial), &base.clusters, &base.side)
+        Model::from_parts(h.clone(), faces, Arc::new(spatial), &base.clusters, &base.side, &base.predictions, None)
     }
 
     /// A model from its parts: the encoder replays one cluster at a time on the file's spatial
-    /// transform (records' `start` fields are not used).
+    /// transform (records' `start` fields are not used), a predicted one with its key's
+    /// coefficients given as `key` (the predictions' key fields are then not used).
     pub fn from_parts(
         header: Header,
         faces: Vec<[u32; 3]>,
         spatial: Arc<Spatial>,
         records: &[ClusterRecord],
         sides: &[Vec<u8>],
+        predictions: &[Option<Prediction>],
+        key: Option<Arc<KeyCoefs>>,
     ) -> Result<Model, Error> {
         let h = &header;
         let band_lens = spatial.band_lens();
@@ -230,7 +261,27 @@ impl Model {
                 first_level: h.levels - rec.planes,
                 dirty: true,
                 synthesis: None,
+                prediction: None,
             });
+        }
+        for (k, p) in predictions.iter().enumerate() {
+            let Some(p) = p else { continue };
+            let (source, ck) = match &key {
+                Some(fixed) => (KeySource::Fixed(fixed.clone()), fixed.signals),
+                None => {
+                    let key = p.key as usize;
+                    let valid = key < k && predictions.get(key).is_some_and(Option::is_none);
+                    let Some(rec) = records.get(key).filter(|_| valid && h.coder != 0) else {
+                        return Err(FormatError::invalid(0, format!("cluster {k}: key {key} is not an earlier key cluster")).into());
+                    };
+                    (KeySource::Cluster(key), rec.components.iter().map(|&c| c as usize).sum())
+                }
+            };
+            let Some(cl) = clusters.get_mut(k) else { continue };
+            let c: usize = cl.rec.components.iter().map(|&c| c as usize).sum();
+            let w = predict::decode_weights(&p.weights, ck, c)
+                .ok_or_else(|| FormatError::invalid(0, format!("cluster {k}: damaged prediction weights")))?;
+            cl.prediction = Some(Pred { key: source, weights: Arc::new(w) });
         }
         Ok(Model { header, faces, clusters, spatial, band_lens, weights })
     }
@@ -263,6 +314,8 @@ impl Model {
                 list.push(job);
             }
         }
+        let touched: Vec<usize> = (0..by_cluster.len()).filter(|&k| by_cluster.get(k).is_some_and(|l| !l.is_empty())).collect();
+        self.touch_dependents(&touched);
         for (cl, mine) in self.clusters.iter_mut().zip(by_cluster) {
             if mine.is_empty() {
                 continue;
@@ -324,7 +377,23 @@ impl Model {
         out
     }
 
+    /// Marks the clusters predicted from any of `keys` changed: their prediction reads the key.
+    fn touch_dependents(&mut self, keys: &[usize]) {
+        let mut is_key = vec![false; self.clusters.len()];
+        for &k in keys {
+            if let Some(x) = is_key.get_mut(k) {
+                *x = true;
+            }
+        }
+        for cl in &mut self.clusters {
+            if cl.prediction.as_ref().is_some_and(|p| matches!(p.key, KeySource::Cluster(j) if is_key.get(j) == Some(&true))) {
+                cl.touch();
+            }
+        }
+    }
+
     fn stream(&mut self, rec: &ChunkRecord) -> Option<Stream<'_>> {
+        self.touch_dependents(&[rec.cluster as usize]);
         let cl = self.clusters.get_mut(rec.cluster as usize)?;
         cl.touch();
         let g = rec.group as usize;
@@ -394,27 +463,31 @@ impl Model {
         Some((self.clusters.get(k)?, made))
     }
 
-    /// The current estimate of cluster `k`'s PCA coefficient signals: N x c, vertex-major
-    /// (`x[v * c + j]`, j over the components of group 0, then 1, then 2).
-    pub fn signals(&self, k: usize) -> Vec<f64> {
-        let n = self.header.vertices as usize;
-        let Some(cl) = self.clusters.get(k) else { return Vec::new() };
-        let c: usize = cl.rec.components.iter().map(|&p| p as usize).sum();
+    /// Cluster `k`'s coefficient estimates as a key's, for the encoder's replay of a cluster
+    /// predicted from it.
+    pub fn key_coefs(&self, k: usize) -> KeyCoefs {
+        let Some(cl) = self.clusters.get(k) else { return KeyCoefs::default() };
+        let bands = self.band_estimates(cl).into_iter().map(|o| o.map(|(e, _)| e.into_owned())).collect();
+        KeyCoefs { bands, signals: cl.rec.components.iter().map(|&c| c as usize).sum() }
+    }
+
+    /// Cluster `cl`'s coefficient estimates per band (its c signals' channels of that band, one
+    /// after another) with the threshold of the last plane its stream has begun (1 for the
+    /// range coder), `None` for a band whose stream has no plane yet.
+    fn band_estimates<'a>(&self, cl: &'a ClusterState) -> Vec<Option<(Cow<'a, [f64]>, f64)>> {
         let bands = self.spatial.bands();
-        let step = self.header.step;
-        let ests: Vec<Option<std::borrow::Cow<[f64]>>> = cl
-            .groups
-            .iter()
-            .map(|state| match state {
-                GroupState::Speck { dec, .. } if dec.planes_decoded() > 0 => Some(dec.estimates().into()),
-                GroupState::Plain { coefs: Some(q) } => Some(q.iter().map(|&k| k as f64).collect()),
-                _ => None,
-            })
-            .collect();
-        // Per band: its estimates (c channels one after another) and dequantization scale.
-        let mut sources: Vec<Option<(&[f64], f64)>> = vec![None; bands];
+        let c: usize = cl.rec.components.iter().map(|&p| p as usize).sum();
+        let mut out = vec![None; bands];
         for (g, bs) in group_bands(cl.rec.groups as usize, bands).iter().enumerate() {
-            let (Some(Some(est)), Some(ch)) = (ests.get(g), cl.channels.get(g)) else { continue };
+            let (est, t): (Cow<'a, [f64]>, f64) = match cl.groups.get(g) {
+                Some(GroupState::Speck { dec, .. }) if dec.planes_decoded() > 0 || dec.is_cut() => {
+                    let begun = dec.planes_decoded() + dec.is_cut() as u8;
+                    (dec.estimates().into(), f64::powi(2.0, dec.nbp() as i32 - begun as i32))
+                }
+                Some(GroupState::Plain { coefs: Some(q) }) => (q.iter().map(|&k| k as f64).collect::<Vec<_>>().into(), 1.0),
+                _ => continue,
+            };
+            let Some(ch) = cl.channels.get(g) else { continue };
             let total: usize = ch.iter().sum();
             let needed: usize = bs.iter().map(|&b| self.band_lens.get(b).copied().unwrap_or(0) * c).sum();
             if c == 0 || est.len() < total.max(needed) {
@@ -423,12 +496,48 @@ impl Model {
             let mut at = 0;
             for &b in bs {
                 let len = self.band_lens.get(b).copied().unwrap_or(0);
-                if let Some(slot) = sources.get_mut(b) {
-                    *slot = Some((&est[at..at + len * c], step / self.weights.get(b).copied().unwrap_or(1.0)));
+                if let Some(slot) = out.get_mut(b) {
+                    let part: Cow<'a, [f64]> = match &est {
+                        Cow::Borrowed(e) => Cow::Borrowed(&e[at..at + len * c]),
+                        Cow::Owned(e) => Cow::Owned(e[at..at + len * c].to_vec()),
+                    };
+                    *slot = Some((part, t));
                 }
                 at += len * c;
             }
         }
+        out
+    }
+
+    /// The current estimate of cluster `k`'s PCA coefficient signals: N x c, vertex-major
+    /// (`x[v * c + j]`, j over the components of group 0, then 1, then 2).
+    pub fn signals(&self, k: usize) -> Vec<f64> {
+        let n = self.header.vertices as usize;
+        let Some(cl) = self.clusters.get(k) else { return Vec::new() };
+        let c: usize = cl.rec.components.iter().map(|&p| p as usize).sum();
+        let bands = self.spatial.bands();
+        let step = self.header.step;
+        let own = self.band_estimates(cl);
+        let mut ests: Vec<Option<Cow<[f64]>>> = own.iter().map(|o| o.as_ref().map(|(e, _)| Cow::Borrowed(e.as_ref()))).collect();
+        if let Some(pred) = &cl.prediction {
+            let key: Vec<Option<Cow<[f64]>>> = match &pred.key {
+                KeySource::Cluster(j) => {
+                    self.clusters.get(*j).map(|kc| self.band_estimates(kc).into_iter().map(|o| o.map(|(e, _)| e)).collect()).unwrap_or_default()
+                }
+                KeySource::Fixed(f) => f.bands.iter().map(|b| b.as_deref().map(Cow::Borrowed)).collect(),
+            };
+            for (b, est) in ests.iter_mut().enumerate() {
+                let (Some(Some((_, t))), Some(Some(key)), Some(est)) = (own.get(b), key.get(b), est.as_mut()) else { continue };
+                predict::add_prediction(est.to_mut(), key, &pred.weights, c, *t);
+            }
+        }
+        // Per band: its estimates (c channels one after another) and dequantization scale.
+        let sources: Vec<Option<(&[f64], f64)>> = ests
+            .iter()
+            .enumerate()
+            .map(|(b, e)| e.as_deref().map(|e| (e, step / self.weights.get(b).copied().unwrap_or(1.0))))
+            .collect();
+        debug_assert_eq!(sources.len(), bands);
         let any = sources.iter().any(Option::is_some);
         // Channels j0..j1, vertex-major. Every transform acts on each channel alone, so blocks
         // of channels go to separate threads and give bit for bit the whole-width result.

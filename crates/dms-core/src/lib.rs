@@ -13,6 +13,7 @@ mod decode;
 mod encode;
 mod error;
 mod plain;
+mod predict;
 mod progressive;
 mod sequence;
 pub mod source;

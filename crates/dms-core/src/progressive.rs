@@ -45,6 +45,8 @@ pub struct FileInfo {
     pub transform: &'static str,
     /// Frames per second, where the file records it (format 2.3); `None` otherwise.
     pub fps: Option<f64>,
+    /// Per cluster, the key cluster it is predicted from (format 2.4), if any.
+    pub keys: Vec<Option<u16>>,
 }
 
 impl FileInfo {
@@ -62,6 +64,25 @@ impl FileInfo {
     /// ```
     pub fn holds(&self, cluster: u16, frames: &Range<usize>) -> bool {
         self.cluster_frames.get(cluster as usize).is_some_and(|c| c.start < frames.end && frames.start < c.end)
+    }
+
+    /// Whether a decoder needs cluster `cluster`'s chunks for frames `frames`: it holds some of
+    /// them, or is the key of a cluster that does (format 2.4).
+    ///
+    /// ```
+    /// use dms_core::{encode, synth, EncoderConfig, Limits, ProgressiveDecoder};
+    /// let seq = synth::Wander::new(300, 400, 1).sequence();
+    /// let file = encode(&seq, &EncoderConfig { max_cluster_len: 100, ..Default::default() }).unwrap();
+    /// let mut d = ProgressiveDecoder::new(Limits::default());
+    /// d.feed(0, &file).unwrap();
+    /// let info = d.info().unwrap();
+    /// // Cluster 3 (frames 300..400) is predicted from an earlier key cluster.
+    /// let key = info.keys[3].unwrap();
+    /// assert!(!info.holds(key, &(350..360)) && info.needs(key, &(350..360)));
+    /// ```
+    pub fn needs(&self, cluster: u16, frames: &Range<usize>) -> bool {
+        self.holds(cluster, frames)
+            || self.keys.iter().enumerate().any(|(c, &key)| key == Some(cluster) && self.holds(c as u16, frames))
     }
 }
 
@@ -84,8 +105,8 @@ pub enum Want {
     Kg(f64),
     /// The first `n` bit-plane levels of every cluster.
     Levels(u8),
-    /// Every chunk of the clusters that hold frames `start..end` (seeking: with the base
-    /// layer, everything [`ProgressiveDecoder::window`] needs for those frames).
+    /// Every chunk of the clusters that hold frames `start..end` and of their keys (seeking:
+    /// with the base layer, everything [`ProgressiveDecoder::window`] needs for those frames).
     Frames { start: usize, end: usize },
 }
 
@@ -243,7 +264,7 @@ impl ProgressiveDecoder {
                 Want::All => true,
                 Want::Bytes(b) => end <= b,
                 Want::Levels(l) => rec.level < l,
-                Want::Frames { start, end } => r.info.holds(rec.cluster, &(start..end)),
+                Want::Frames { start, end } => r.info.needs(rec.cluster, &(start..end)),
                 Want::Kg(t) => {
                     let t_ok = !reached;
                     reached |= (rec.kg_after as f64) <= t;
@@ -499,6 +520,7 @@ fn file_info(pre: &Preamble, base: &BaseLayer) -> FileInfo {
             container::TransformSpec::Lifting { .. } => "lifting",
         },
         fps: h.fps,
+        keys: (0..base.clusters.len()).map(|k| base.predictions.get(k).and_then(Option::as_ref).map(|p| p.key)).collect(),
     }
 }
 

@@ -118,7 +118,7 @@ fn fetch(file: &[u8], d: &mut dms_core::ProgressiveDecoder, want: dms_core::Want
 }
 
 #[test]
-fn a_window_fetches_only_its_clusters_and_decodes_as_the_whole_file() {
+fn a_window_fetches_only_its_clusters_and_their_keys_and_decodes_as_the_whole_file() {
     let src = Wander::new(40, 3000, 4);
     let cfg = EncoderConfig { max_cluster_len: 100, ..Default::default() };
     let file = encode_source(&src, &cfg).unwrap();
@@ -129,8 +129,16 @@ fn a_window_fetches_only_its_clusters_and_decodes_as_the_whole_file() {
     for window in [1450..1550, 0..1, 2999..3000, 1500..1600] {
         let mut d = dms_core::ProgressiveDecoder::new(Limits::default());
         let moved = fetch(&file, &mut d, dms_core::Want::Frames { start: window.start, end: window.end });
-        // Only the clusters holding the window: their chunk bytes plus the base layer.
-        let touched: Vec<_> = base.clusters.iter().enumerate().filter(|(_, c)| (c.start as usize) < window.end && window.start < (c.start + c.len) as usize).collect();
+        // Only the clusters holding the window and their keys: their chunk bytes plus the base
+        // layer.
+        let holds = |c: &container::ClusterRecord| (c.start as usize) < window.end && window.start < (c.start + c.len) as usize;
+        let key_of = |k: usize| base.predictions.get(k).and_then(Option::as_ref).map(|p| p.key as usize);
+        let touched: Vec<_> = base
+            .clusters
+            .iter()
+            .enumerate()
+            .filter(|&(k, c)| holds(c) || base.clusters.iter().enumerate().any(|(j, cj)| holds(cj) && key_of(j) == Some(k)))
+            .collect();
         let theirs: u64 = base.chunks.iter().filter(|r| touched.iter().any(|(k, _)| *k == r.cluster as usize)).map(|r| r.len as u64).sum();
         assert_eq!(moved, pre.base_len + theirs, "{window:?}");
         let frames: usize = touched.iter().map(|(_, c)| c.len as usize).sum();

@@ -388,10 +388,10 @@ mod tests {
     }
 
     /// Seeking as the viewer does it: the clusters' frame ranges, then a middle cluster's
-    /// chunks a level at a time (only that cluster's, only that level's), after which its frames
-    /// are the full decode's.
+    /// chunks a level at a time (only that cluster's and its key's, only that level's), after
+    /// which its frames are the full decode's.
     #[test]
-    fn wanted_frames_fetches_one_cluster_level_by_level() {
+    fn wanted_frames_fetches_one_cluster_and_its_key_level_by_level() {
         let seq = dms_core::synth::Wander::new(60, 300, 1).sequence();
         let file = dms_core::encode(&seq, &dms_core::EncoderConfig { max_cluster_len: 100, ..Default::default() }).unwrap();
         let mut full = ProgressiveDecoder::new(Limits::default());
@@ -426,11 +426,13 @@ mod tests {
             for level in 0..info.levels {
                 let got = wanted(dms_wanted_frames(d, f, f + 1.0, f64::from(level) + 1.0));
                 let expect: Vec<&dms_core::container::ChunkRecord> =
-                    info.chunks.iter().filter(|c| c.cluster as usize == k && c.level == level && c.len > 0).collect();
+                    info.chunks.iter().filter(|c| (c.cluster as usize == k || info.keys[k] == Some(c.cluster)) && c.level == level && c.len > 0).collect();
                 let bytes: usize = got.iter().map(|r| r.len()).sum();
                 assert_eq!(bytes, expect.iter().map(|c| c.len as usize).sum::<usize>(), "level {level}");
-                for r in &got {
-                    assert!(expect.iter().any(|c| c.offset as usize <= r.start && r.end <= (c.offset + u64::from(c.len)) as usize), "{r:?}");
+                // The ranges hold every expected chunk (adjacent ones may come as one range) and,
+                // by the byte count above, nothing else.
+                for c in &expect {
+                    assert!(got.iter().any(|r| r.start <= c.offset as usize && (c.offset + u64::from(c.len)) as usize <= r.end), "{c:?}");
                 }
                 got.into_iter().for_each(feed);
             }

@@ -19,7 +19,8 @@ pub use write::write;
 pub const MAGIC: [u8; 4] = [0x89, b'D', b'M', b'S'];
 pub const MAJOR: u16 = 2;
 /// 2.3: the optional RATE section (frames per second); 2.2 files are 2.3 files without it.
-pub const MINOR: u16 = 3;
+/// 2.4: predicted clusters (the CLUP section in place of CLUS); files without any are 2.3 files.
+pub const MINOR: u16 = 4;
 pub const PREAMBLE_LEN: usize = 32;
 pub const CHUNK_RECORD_LEN: usize = 28;
 pub const CLUSTER_RECORD_LEN: usize = 16;
@@ -27,6 +28,7 @@ pub const CLUSTER_RECORD_LEN: usize = 16;
 pub(crate) const TAG_HEAD: [u8; 4] = *b"HEAD";
 pub(crate) const TAG_CONN: [u8; 4] = *b"CONN";
 pub(crate) const TAG_CLUS: [u8; 4] = *b"CLUS";
+pub(crate) const TAG_CLUP: [u8; 4] = *b"CLUP";
 pub(crate) const TAG_SIDE: [u8; 4] = *b"SIDE";
 pub(crate) const TAG_INDX: [u8; 4] = *b"INDX";
 pub(crate) const TAG_RATE: [u8; 4] = *b"RATE";
@@ -117,12 +119,23 @@ pub struct ChunkRecord {
     pub kg_after: f32,
 }
 
+/// How a cluster is predicted from an earlier one (format 2.4, CLUP; `predict.rs`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Prediction {
+    /// The key: an earlier cluster that is not predicted itself.
+    pub key: u16,
+    /// The weights W (c_key x c), coded (`predict::encode_weights`).
+    pub weights: Vec<u8>,
+}
+
 /// Everything before the chunks.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BaseLayer {
     pub header: Header,
     pub connectivity: Vec<u8>,
     pub clusters: Vec<ClusterRecord>,
+    /// Per cluster, its prediction (format 2.4); empty, or all `None`, in a file without any.
+    pub predictions: Vec<Option<Prediction>>,
     /// One side-info blob per cluster.
     pub side: Vec<Vec<u8>>,
     pub chunks: Vec<ChunkRecord>,

@@ -51,16 +51,28 @@ pub fn write(base: &BaseLayer, chunks: &[&[u8]]) -> Vec<u8> {
         section(&mut body, TAG_RATE, &fps.to_le_bytes());
     }
     section(&mut body, TAG_CONN, &base.connectivity);
+    // A file with a predicted cluster has CLUP instead of CLUS (2.3 readers then refuse it).
+    let predicted = base.predictions.iter().any(Option::is_some);
     let mut clus = Vec::with_capacity(base.clusters.len() * CLUSTER_RECORD_LEN);
-    for c in &base.clusters {
+    for (k, c) in base.clusters.iter().enumerate() {
         clus.extend_from_slice(&c.start.to_le_bytes());
         clus.extend_from_slice(&c.len.to_le_bytes());
         for p in c.components {
             clus.extend_from_slice(&p.to_le_bytes());
         }
         clus.extend_from_slice(&[c.planes, c.groups]);
+        if predicted {
+            match base.predictions.get(k).and_then(Option::as_ref) {
+                Some(p) => {
+                    clus.extend_from_slice(&(p.key + 1).to_le_bytes());
+                    clus.extend_from_slice(&(p.weights.len() as u32).to_le_bytes());
+                    clus.extend_from_slice(&p.weights);
+                }
+                None => clus.extend_from_slice(&[0; 6]),
+            }
+        }
     }
-    section(&mut body, TAG_CLUS, &clus);
+    section(&mut body, if predicted { TAG_CLUP } else { TAG_CLUS }, &clus);
     let mut side = Vec::new();
     for s in &base.side {
         side.extend_from_slice(&(s.len() as u32).to_le_bytes());
@@ -86,7 +98,8 @@ pub fn write(base: &BaseLayer, chunks: &[&[u8]]) -> Vec<u8> {
     let mut out = Vec::with_capacity(file_len as usize);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&MAJOR.to_le_bytes());
-    out.extend_from_slice(&MINOR.to_le_bytes());
+    // Without a predicted cluster the file is exactly a 2.3 file, and says so.
+    out.extend_from_slice(&(if predicted { MINOR } else { 3 }).to_le_bytes());
     out.extend_from_slice(&base_len.to_le_bytes());
     out.extend_from_slice(&file_len.to_le_bytes());
     out.extend_from_slice(&crc32(&body).to_le_bytes());

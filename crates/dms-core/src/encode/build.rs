@@ -3,9 +3,11 @@
 //! coder), and the basis columns put into the units of band group 0 (format.md, section 3).
 
 use super::analysis::{signals, Analyses, Analysis, Motion};
+use super::reference::{Chosen, Keys};
 use super::Context;
 use crate::config::{Coder, Components};
 use crate::container::ClusterRecord;
+use crate::decode::KeyCoefs;
 use crate::transform::group_bands;
 use crate::{pca, plain, side, speck};
 use nalgebra::DMatrix;
@@ -59,18 +61,27 @@ impl Truth {
 }
 
 /// One cluster's stream: its record, side info and units (per band group, per plane; units of
-/// group 0 carry the basis columns), and its truth.
+/// group 0 carry the basis columns), its truth, and its prediction if it has one.
 pub(super) struct ClusterStream {
     pub record: ClusterRecord,
     pub side: Vec<u8>,
     pub units: Vec<Vec<Vec<u8>>>,
     pub truth: Truth,
+    pub prediction: Option<Chosen>,
 }
 
-/// Builds cluster `an` for a stream of `levels` levels (the largest plane count of all the
-/// candidate's clusters). `factor` scales its component threshold ([`choose_p`]). Returns the
-/// cluster's own plane count instead if it exceeds `levels`.
-pub(super) fn cluster(ctx: &Context, an: Arc<Analysis>, design: &Design, factor: f64, levels: u8) -> Result<ClusterStream, u8> {
+/// Builds cluster `an` (number `index`) for a stream of `levels` levels (the largest plane
+/// count of all the candidate's clusters), predicted from a key of `keys` where that pays.
+/// `factor` scales its component threshold ([`choose_p`]). Returns the cluster's own plane
+/// count instead if it exceeds `levels`.
+pub(super) fn cluster(
+    ctx: &Context,
+    an: Arc<Analysis>,
+    (index, keys): (usize, &Keys),
+    design: &Design,
+    factor: f64,
+    levels: u8,
+) -> Result<ClusterStream, u8> {
     let cfg = ctx.cfg;
     let n = ctx.src.vertex_count();
     let step = design.step;
@@ -106,25 +117,57 @@ pub(super) fn cluster(ctx: &Context, an: Arc<Analysis>, design: &Design, factor:
     } else {
         1
     };
-    let mut group_coefs = Vec::with_capacity(groups);
-    let mut group_channels = Vec::with_capacity(groups);
-    for bs in group_bands(groups, bands) {
-        let mut q = Vec::with_capacity(bs.len() * n * c);
-        let mut ch = Vec::new();
-        for &b in &bs {
-            let w = ctx.weights[b] as f64 / step;
-            for j in 0..c {
-                for pos in 0..band_lens[b] {
-                    q.push(quantize(band_data[b][pos * c + j] * w));
+    // Weighted coefficients per band, channel-major (a band's layout within a stream).
+    let y: Vec<Vec<f64>> = (0..bands)
+        .map(|b| {
+            let (w, len) = (ctx.weights[b] as f64 / step, band_lens[b]);
+            let mut v = vec![0.0; len * c];
+            for (pos, row) in band_data[b].chunks_exact(c.max(1)).enumerate().take(len) {
+                for (j, &x) in row.iter().enumerate() {
+                    v[j * len + pos] = x * w;
                 }
-                ch.push(band_lens[b]);
             }
-        }
-        group_coefs.push(q);
-        group_channels.push(ch);
-    }
+            v
+        })
+        .collect();
     drop(band_data);
-    let nbp = group_coefs.iter().map(|q| speck::plane_count(q)).max().unwrap_or(0);
+    let (prediction, publish) = keys.choose(index, &y, c);
+    let total: Vec<Vec<i32>> = y.iter().map(|v| v.iter().map(|&x| quantize(x)).collect()).collect();
+    // What is coded: the coefficients, or their residual after the key's prediction.
+    let residual: Option<Vec<Vec<i32>>> = match &prediction {
+        Some(p) => {
+            drop(publish);
+            let neg: Vec<f64> = p.weights.iter().map(|w| -w).collect();
+            Some(
+                y.into_iter()
+                    .enumerate()
+                    .map(|(b, mut v)| {
+                        if let Some(Some(kb)) = p.coefs.bands.get(b) {
+                            crate::predict::add_prediction(&mut v, kb, &neg, c, 1.0);
+                        }
+                        v.into_iter().map(quantize).collect()
+                    })
+                    .collect(),
+            )
+        }
+        None => {
+            drop(y);
+            publish.key(|| KeyCoefs { bands: total.iter().map(|q| Some(q.iter().map(|&v| v as f64).collect())).collect(), signals: c });
+            None
+        }
+    };
+    let by_group = |per_band: &[Vec<i32>]| -> Vec<Vec<i32>> {
+        group_bands(groups, bands).iter().map(|bs| bs.iter().flat_map(|&b| per_band[b].iter().copied()).collect()).collect()
+    };
+    let group_channels: Vec<Vec<usize>> =
+        group_bands(groups, bands).iter().map(|bs| bs.iter().flat_map(|&b| std::iter::repeat_n(band_lens[b], c)).collect()).collect();
+    let group_total = by_group(&total);
+    drop(total);
+    let group_coefs = residual.map(|r| by_group(&r));
+    let group_coefs = group_coefs.as_ref().unwrap_or(&group_total);
+    // A predicted cluster's stream starts where its whole coefficients would (its prediction
+    // arrives with its planes: `predict.rs`).
+    let nbp = group_coefs.iter().chain(&group_total).map(|q| speck::plane_count(q)).max().unwrap_or(0);
     // The range coder sends one chunk per cluster, at level 0 of a one-level stream.
     let stream_planes = if cfg.coder == Coder::Range { 1 } else { nbp };
     if stream_planes > levels {
@@ -143,8 +186,9 @@ pub(super) fn cluster(ctx: &Context, an: Arc<Analysis>, design: &Design, factor:
     // The columns are complete at the design's last level (the step side_step stands for).
     let last = (design.kept_levels - 1) as usize;
     let target = last.saturating_sub((levels.max(nbp) - nbp) as usize).min(nbp.max(1) as usize - 1);
-    let peak = peaks(&group_coefs, &group_channels, c);
-    drop(group_coefs);
+    // Columns arrive with their components' first significant coefficients, predicted or not.
+    let peak = peaks(&group_total, &group_channels, c);
+    drop(group_total);
     let units = with_columns(&qb, &p, planes, &peak, nbp, target);
     let record = ClusterRecord {
         start: an.motion.range.start as u32,
@@ -153,7 +197,7 @@ pub(super) fn cluster(ctx: &Context, an: Arc<Analysis>, design: &Design, factor:
         planes: nbp,
         groups: groups as u8,
     };
-    Ok(ClusterStream { record, side, units, truth })
+    Ok(ClusterStream { record, side, units, truth, prediction })
 }
 
 /// Largest magnitude of every signal over all groups and bands (channels cycle over signals).

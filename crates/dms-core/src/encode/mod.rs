@@ -16,11 +16,13 @@
 mod analysis;
 mod build;
 mod rate;
+mod reference;
 mod replay;
 
 use crate::cluster;
 use crate::config::{Clusters, Coder, EncoderConfig, Limits, Trajectories, Transform, MAX_QUANT_BITS};
-use crate::container::{BaseLayer, ChunkRecord, ClusterRecord, Header, TransformSpec};
+use crate::container::{BaseLayer, ChunkRecord, ClusterRecord, Header, Prediction, TransformSpec};
+use crate::decode::{KeyCoefs, Model};
 use crate::error::{ConfigError, Error, InputError, InputErrorKind};
 use crate::sequence::{Bounds, Sequence};
 use crate::source::{self, FrameSource};
@@ -341,13 +343,29 @@ impl Built {
         upto: usize,
         f: impl FnOnce(&mut replay::ClusterReplay<'_>) -> Result<R, Error>,
     ) -> Result<R, Error> {
+        let pred = self.base.predictions.get(k).and_then(Option::as_ref);
+        let key = pred.map(|p| self.key_coefs(ctx, p.key as usize)).transpose()?;
         self.with_truth(ctx, k, |truth| {
-            let mut r = replay::ClusterReplay::new(&self.base.header, &ctx.spatial, &self.base.clusters[k], &self.base.side[k], truth)?;
+            let cluster = (&self.base.clusters[k], self.base.side[k].as_slice());
+            let mut r = replay::ClusterReplay::new(&self.base.header, &ctx.spatial, cluster, pred.zip(key), truth)?;
             for i in self.chunks_of(k).into_iter().filter(|&i| i < upto) {
                 r.apply(&self.base.chunks[i], &self.chunks[i])?;
             }
             f(&mut r)
         })?
+    }
+
+    /// Key cluster `key`'s coefficients after all its chunks in the file, decoded again (a
+    /// predicted cluster's replay needs them; they are not kept, so memory stays flat in F).
+    fn key_coefs(&self, ctx: &Context, key: usize) -> Result<Arc<KeyCoefs>, Error> {
+        let (h, rec, side) = (&self.base.header, &self.base.clusters[key], &self.base.side[key]);
+        let mut model = Model::from_parts(h.clone(), Vec::new(), ctx.spatial.clone(), &[*rec], &[side.clone()], &[], None)?;
+        for i in self.chunks_of(key) {
+            let mut r = self.base.chunks[i];
+            r.cluster = 0;
+            model.apply(&r, &self.chunks[i]).map_err(crate::error::FormatError::from)?;
+        }
+        Ok(Arc::new(model.key_coefs(0)))
     }
 
     /// Measures cluster `k` again (after a merge changed what its chunks see).
@@ -373,6 +391,7 @@ struct ClusterOut {
     truth: Option<Truth>,
     /// Squared errors before and after each of its chunks, if measured.
     errors: Option<(f64, Vec<f64>)>,
+    prediction: Option<Prediction>,
 }
 
 /// Builds every cluster (on all cores) and puts the chunks in level-major order: level l of
@@ -394,21 +413,24 @@ fn build_all(
     let mut levels = if ctx.cfg.coder == Coder::Range { 1 } else { analysed.levels(ctx).clamp(0, 32) as u8 };
     let outs = loop {
         let header = ctx.header(design, levels);
+        let keys = reference::Keys::new(ctx.cfg.prediction && ctx.cfg.coder.is_embedded() && count > 1);
         let outs = par_map(ctx.threads, count, |i| -> Result<Result<ClusterOut, u8>, Error> {
             let an = analysed.get(ctx, i)?;
             let factor = factors.get(i).copied().unwrap_or(1.0);
-            let build::ClusterStream { record, side, units, truth } = match build::cluster(ctx, an, design, factor, levels) {
+            let build::ClusterStream { record, side, units, truth, prediction } = match build::cluster(ctx, an, (i, &keys), design, factor, levels) {
                 Ok(s) => s,
                 Err(planes) => return Ok(Err(planes)),
             };
+            let (prediction, key) = prediction.map_or((None, None), |c| (Some(Prediction { key: c.key, weights: c.blob }), Some(c.coefs)));
             let errors = if measure {
-                let mut r = replay::ClusterReplay::new(&header, &ctx.spatial, &record, &side, &truth)?;
+                let pred = prediction.as_ref().zip(key);
+                let mut r = replay::ClusterReplay::new(&header, &ctx.spatial, (&record, &side), pred, &truth)?;
                 let chunks = cluster_chunks(&record, &units, levels, 0);
                 Some(replay::errors(&mut r, chunks.iter().map(|(rec, g, i)| (rec, units[*g][*i].as_slice())))?)
             } else {
                 None
             };
-            Ok(Ok(ClusterOut { record, side, units, truth: keep_truth.then_some(truth), errors }))
+            Ok(Ok(ClusterOut { record, side, units, truth: keep_truth.then_some(truth), errors, prediction }))
         })?;
         let actual = outs.iter().map(|o| o.as_ref().map_or_else(|&p| p, |o| o.record.planes)).max().unwrap_or(0);
         if actual == levels && outs.iter().all(Result::is_ok) {
@@ -423,7 +445,9 @@ fn build_all(
     let mut err0 = Vec::with_capacity(count);
     let mut truth = Vec::with_capacity(count);
     let mut per_cluster = Vec::with_capacity(count);
+    let mut predictions = Vec::with_capacity(count);
     for (k, mut out) in outs.into_iter().enumerate() {
+        predictions.push(out.prediction.take());
         // The units move into the file's chunk list (no copy).
         let chunks: Vec<(ChunkRecord, Vec<u8>)> = cluster_chunks(&out.record, &out.units, levels, k)
             .into_iter()
@@ -453,7 +477,7 @@ fn build_all(
             }
         }
     }
-    let base = BaseLayer { header, connectivity: ctx.connectivity.clone(), clusters: records, side: sides, chunks: index_records };
+    let base = BaseLayer { header, connectivity: ctx.connectivity.clone(), clusters: records, predictions, side: sides, chunks: index_records };
     Ok(Built { base, chunks, planes, err0, err_after, truth, analysed })
 }
 

@@ -8,8 +8,8 @@
 //! would) over the denominator.
 
 use super::build::Truth;
-use crate::container::{ChunkRecord, ClusterRecord, Header};
-use crate::decode::{ClusterState, Model};
+use crate::container::{ChunkRecord, ClusterRecord, Header, Prediction};
+use crate::decode::{ClusterState, KeyCoefs, Model};
 use crate::error::{Error, FormatError};
 use nalgebra::DMatrix;
 use std::sync::Arc;
@@ -33,15 +33,18 @@ pub(super) struct Snapshot {
 }
 
 impl<'t> ClusterReplay<'t> {
-    /// `header` is the file's (its level count decides where the cluster's planes start).
+    /// `header` is the file's (its level count decides where the cluster's planes start); a
+    /// predicted cluster comes with its prediction and its key's final coefficients (the
+    /// decoder truncates them to the cluster's planes: `predict.rs`).
     pub fn new(
         header: &Header,
         spatial: &Arc<crate::transform::Spatial>,
-        record: &ClusterRecord,
-        side: &[u8],
+        (record, side): (&ClusterRecord, &[u8]),
+        prediction: Option<(&Prediction, Arc<KeyCoefs>)>,
         truth: &'t Truth,
     ) -> Result<ClusterReplay<'t>, Error> {
-        let model = Model::from_parts(header.clone(), Vec::new(), spatial.clone(), &[*record], &[side.to_vec()])?;
+        let (pred, key) = prediction.map_or((None, None), |(p, k)| (Some(p.clone()), Some(k)));
+        let model = Model::from_parts(header.clone(), Vec::new(), spatial.clone(), &[*record], &[side.to_vec()], &[pred], key)?;
         Ok(ClusterReplay { model, truth, cached: None, err: None })
     }
 
