@@ -91,7 +91,8 @@ pub fn run(a: Args) -> Result<()> {
     say!("  KG error      {kg:.5} % (recorded by the encoder for the whole file)");
     say!("  clusters      {}", base.clusters.len());
     for (k, c) in base.clusters.iter().enumerate() {
-        say!("    {k:>3}: frames {:>5}..{:<5} p = {:?}, {} planes", c.start, c.start + c.len, c.components, c.planes);
+        let key = base.predictions.get(k).and_then(Option::as_ref).map_or(String::new(), |p| format!(", predicted from {}", p.key));
+        say!("    {k:>3}: frames {:>5}..{:<5} p = {:?}, {} planes{key}", c.start, c.start + c.len, c.components, c.planes);
     }
     if a.chunks {
         say!("  chunks (offset, bytes, cluster, group, level, KG after)");

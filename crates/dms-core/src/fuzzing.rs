@@ -287,9 +287,9 @@ pub fn seed_files() -> Vec<(&'static str, Vec<u8>)> {
         ("sgwt-adaptive-peraxis", &cylinder, EncoderConfig { transform: sgwt, ..base.clone() }),
         ("sgwt-range-joint", &grid, EncoderConfig { transform: sgwt, coder: Coder::Range, trajectories: joint, ..base.clone() }),
         ("sgwt-speck-bands", &cylinder, EncoderConfig { transform: sgwt, coder: Coder::Speck, band_chunks: true, ..base.clone() }),
-        ("clusters-max5", &grid, EncoderConfig { max_cluster_len: 5, min_cluster_len: 3, ..base.clone() }),
+        ("clusters-max5", &grid, EncoderConfig { max_cluster_len: 5, min_cluster_len: 3, prediction: true, ..base.clone() }),
         ("budget-bytes", &grid, EncoderConfig { budget: Some(Budget::Bytes(900)), ..base.clone() }),
-        ("budget-kg-speck-k2", &cylinder, EncoderConfig { coder: Coder::Speck, budget: Some(Budget::Kg(1.0)), clusters: Clusters::Fixed(2), ..base.clone() }),
+        ("budget-kg-speck-k2", &cylinder, EncoderConfig { coder: Coder::Speck, budget: Some(Budget::Kg(1.0)), clusters: Clusters::Fixed(2), prediction: true, ..base.clone() }),
         ("planes4-speck", &grid, EncoderConfig { coder: Coder::Speck, planes: Some(4), ..base.clone() }),
         ("two-streams", &grid, base.clone()),
     ];

@@ -87,7 +87,7 @@ pub(crate) fn decode_weights(blob: &[u8], ck: usize, c: usize) -> Option<Vec<f64
 /// ck channels of `len`, each key coefficient truncated to threshold `t` ([`truncate`]).
 /// Lengths that do not fit together (a damaged file) add nothing.
 pub(crate) fn add_prediction(own: &mut [f64], key: &[f64], w: &[f64], c: usize, t: f64) {
-    if c == 0 || own.len() % c != 0 || w.len() % c != 0 {
+    if c == 0 || !own.len().is_multiple_of(c) || !w.len().is_multiple_of(c) {
         return;
     }
     let (len, ck) = (own.len() / c, w.len() / c);
@@ -136,7 +136,7 @@ mod tests {
     fn truncation_matches_the_speck_decoder_plane_by_plane() {
         // A stream of known integers; after each plane the decoder's estimates must equal the
         // full-precision values truncated to that plane's threshold.
-        let q: Vec<i32> = (0..64).map(|i| ((i * 37 % 61) as i32 - 30) * (i % 3) as i32).collect();
+        let q: Vec<i32> = (0..64).map(|i| ((i * 37 % 61) - 30) * (i % 3)).collect();
         let nbp = crate::speck::plane_count(&q);
         let planes = crate::speck::encode_coded(&q, &[64], nbp, crate::speck::Coder::Siblings);
         let mut dec = crate::speck::Decoder::with_coder(&[64], nbp, crate::speck::Coder::Siblings);

@@ -72,7 +72,7 @@ impl FileInfo {
     /// ```
     /// use dms_core::{encode, synth, EncoderConfig, Limits, ProgressiveDecoder};
     /// let seq = synth::Wander::new(300, 400, 1).sequence();
-    /// let file = encode(&seq, &EncoderConfig { max_cluster_len: 100, ..Default::default() }).unwrap();
+    /// let file = encode(&seq, &EncoderConfig { max_cluster_len: 100, prediction: true, ..Default::default() }).unwrap();
     /// let mut d = ProgressiveDecoder::new(Limits::default());
     /// d.feed(0, &file).unwrap();
     /// let info = d.info().unwrap();

@@ -22,6 +22,8 @@ fn fixtures() -> Vec<(&'static str, EncoderConfig)> {
         ("cylinder-staged.dms", EncoderConfig::default()),
         // Written by 2.2 before 2.3 added the frame rate: two clusters, a chunk per band.
         ("cylinder-2.2-bands.dms", EncoderConfig { clusters: dms_core::Clusters::Fixed(2), min_cluster_len: 4, band_chunks: true, ..Default::default() }),
+        // Written by 2.4: clusters predicted from a key cluster (CLUP).
+        ("cylinder-2.4-predicted.dms", EncoderConfig { clusters: dms_core::Clusters::Fixed(3), min_cluster_len: 4, prediction: true, ..Default::default() }),
     ]
 }
 
@@ -77,7 +79,7 @@ fn fixtures_cover_every_coder_and_transform() {
         dms_core::container::parse_head(&bytes, &Limits::default()).unwrap().1.header
     };
     let got: Vec<u8> = fixtures().iter().map(|(name, _)| header(name).coder).collect();
-    assert_eq!(got, [2, 2, 3, 2, 0, 3, 3]);
+    assert_eq!(got, [2, 2, 3, 2, 0, 3, 3, 3]);
     let staged: Vec<Option<bool>> = fixtures()
         .iter()
         .map(|(name, _)| match header(name).transform {
@@ -85,7 +87,19 @@ fn fixtures_cover_every_coder_and_transform() {
             _ => None,
         })
         .collect();
-    assert_eq!(staged, [Some(false), Some(false), Some(false), None, Some(false), Some(true), Some(true)]);
+    assert_eq!(staged, [Some(false), Some(false), Some(false), None, Some(false), Some(true), Some(true), Some(true)]);
+    // Only the 2.4 file has predicted clusters (and says 2.4); every other one is laid out as
+    // its version wrote it.
+    for (name, _) in fixtures() {
+        let bytes = std::fs::read(data(name)).unwrap();
+        let (pre, base) = dms_core::container::parse_head(&bytes, &Limits::default()).unwrap();
+        let keys: Vec<Option<u16>> = base.predictions.iter().map(|p| p.as_ref().map(|p| p.key)).collect();
+        if name.contains("2.4") {
+            assert_eq!((pre.minor, keys), (4, vec![None, Some(0), Some(0)]), "{name}");
+        } else {
+            assert!(pre.minor < 4 && keys.is_empty(), "{name}");
+        }
+    }
 }
 
 #[test]

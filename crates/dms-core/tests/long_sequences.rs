@@ -120,7 +120,7 @@ fn fetch(file: &[u8], d: &mut dms_core::ProgressiveDecoder, want: dms_core::Want
 #[test]
 fn a_window_fetches_only_its_clusters_and_their_keys_and_decodes_as_the_whole_file() {
     let src = Wander::new(40, 3000, 4);
-    let cfg = EncoderConfig { max_cluster_len: 100, ..Default::default() };
+    let cfg = EncoderConfig { max_cluster_len: 100, prediction: true, ..Default::default() };
     let file = encode_source(&src, &cfg).unwrap();
     let full = decode(&file, &Limits::default()).unwrap();
     let n = src.vertex_count();
@@ -182,4 +182,89 @@ fn one_frame_synthesized_alone_is_that_frame_of_the_whole_reconstruction() {
         assert!(d.frame(src.frame_count(), &mut frame).unwrap().is_err());
         assert!(d.frame(0, &mut frame[1..]).unwrap().is_err());
     }
+}
+
+/// Cross-cluster prediction (format 2.4): on a long sequence most clusters are predicted from a
+/// key, the file is smaller than with every cluster on its own at the same error, and the
+/// decoder's error after every chunk is the one the index records.
+#[test]
+fn predicted_clusters_cost_less_and_decode_as_recorded() {
+    let src = Wander::new(120, 1200, 6);
+    let seq = src.sequence();
+    let off = EncoderConfig { max_cluster_len: 100, ..Default::default() };
+    let on = EncoderConfig { prediction: true, ..off.clone() };
+    let (a, b) = (encode_source(&src, &on).unwrap(), encode_source(&src, &off).unwrap());
+    let (pre, base) = container::parse_head(&a, &Limits::default()).unwrap();
+    let predicted = base.predictions.iter().filter(|p| p.is_some()).count();
+    assert!(pre.minor == 4 && predicted >= base.clusters.len() / 2, "{predicted} of {} predicted", base.clusters.len());
+    let (pre_b, base_b) = container::parse_head(&b, &Limits::default()).unwrap();
+    assert!(pre_b.minor == 3 && base_b.predictions.is_empty());
+    let kg = |f: &[u8]| distortion(&seq, decode(f, &Limits::default()).unwrap().positions()).kg;
+    assert!(kg(&a) <= 1.05 * kg(&b), "KG {} against {}", kg(&a), kg(&b));
+    // Small N: the basis columns, which prediction does not touch, are most of the file.
+    assert!((a.len() as f64) < 0.95 * b.len() as f64, "{} bytes against {}", a.len(), b.len());
+    // Every chunk boundary: the decode of the prefix has the index's KG, which never rises.
+    let mut prev = f64::INFINITY;
+    for (i, r) in base.chunks.iter().enumerate().step_by(7).chain(base.chunks.iter().enumerate().last()) {
+        let end = (r.offset + r.len as u64) as usize;
+        let got = distortion(&seq, decode_prefix(&a[..end], &Limits::default()).unwrap().positions()).kg;
+        let rec = r.kg_after as f64;
+        assert!((got - rec).abs() <= 1e-3 * rec + 1e-6, "chunk {i}: decoder {got} against index {rec}");
+        assert!(rec <= prev);
+        prev = rec;
+    }
+    // Under a KG budget too.
+    let kg_on = encode_source(&src, &EncoderConfig { budget: Some(Budget::Kg(0.3)), ..on }).unwrap();
+    let kg_off = encode_source(&src, &EncoderConfig { budget: Some(Budget::Kg(0.3)), ..off }).unwrap();
+    assert!(kg(&kg_on) <= 0.3 && kg_on.len() < kg_off.len(), "{} against {} bytes", kg_on.len(), kg_off.len());
+}
+
+/// Chunks fed in any order, with a key's chunks arriving after its dependents', end at the
+/// sequential decode; before that, a dependent shows its own planes and the key as far as
+/// both have come.
+#[test]
+fn predicted_clusters_decode_the_same_whatever_the_order_of_chunks() {
+    let src = Wander::new(50, 400, 2);
+    let file = encode_source(&src, &EncoderConfig { max_cluster_len: 100, prediction: true, ..Default::default() }).unwrap();
+    let (pre, base) = container::parse_head(&file, &Limits::default()).unwrap();
+    assert!(base.predictions.iter().any(Option::is_some));
+    let full = decode(&file, &Limits::default()).unwrap();
+    let mut d = dms_core::ProgressiveDecoder::new(Limits::default());
+    d.feed(0, &file[..pre.base_len as usize]).unwrap();
+    // Reverse file order: the last cluster's chunks first, the key's last.
+    for r in base.chunks.iter().rev() {
+        let (s, e) = (r.offset as usize, (r.offset + r.len as u64) as usize);
+        d.feed(r.offset, &file[s..e]).unwrap();
+        assert!(d.frames().unwrap().iter().all(|p| p.iter().all(|v| v.is_finite())));
+    }
+    assert_eq!(d.frames().unwrap(), full.positions());
+}
+
+/// A cluster table whose prediction names a later cluster, itself, or a predicted cluster, and
+/// weights that do not decode, are format errors, not panics or wrong decodes.
+#[test]
+fn bad_predictions_are_format_errors() {
+    let src = Wander::new(40, 400, 2);
+    let file = encode_source(&src, &EncoderConfig { max_cluster_len: 100, prediction: true, ..Default::default() }).unwrap();
+    let (pre, base) = container::parse_head(&file, &Limits::default()).unwrap();
+    let chunks: Vec<&[u8]> = base.chunks.iter().map(|r| &file[r.offset as usize..(r.offset + r.len as u64) as usize]).collect();
+    let k = base.predictions.iter().rposition(Option::is_some).unwrap();
+    let dependent = base.predictions.iter().position(Option::is_some).unwrap();
+    let mut cases = Vec::new();
+    for key in [k as u16, k as u16 + 1, dependent as u16] {
+        let mut b = base.clone();
+        b.predictions[k].as_mut().unwrap().key = key;
+        if key as usize != dependent || dependent < k {
+            cases.push(b);
+        }
+    }
+    let mut b = base.clone();
+    b.predictions[k].as_mut().unwrap().weights.truncate(1);
+    cases.push(b);
+    for b in cases {
+        let bad = container::write(&b, &chunks);
+        let e = decode(&bad, &Limits::default()).unwrap_err();
+        assert!(matches!(e, dms_core::Error::Format(_)), "{e}");
+    }
+    let _ = pre;
 }

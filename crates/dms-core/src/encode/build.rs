@@ -27,6 +27,8 @@ pub(super) struct Design {
     pub side_step: f64,
     /// Levels the side info is designed for: the columns are complete at the last of them.
     pub kept_levels: i32,
+    /// Levels the file keeps, if not all.
+    pub planes: Option<u8>,
 }
 
 impl Design {
@@ -37,7 +39,7 @@ impl Design {
         let q = ctx.quant_bits as i32;
         let design = (q + 1).max(analysed.levels(ctx) - 2);
         let kept_levels = planes.map_or(design, |p| (p as i32).min(design));
-        Design { step, side_step: step * f64::powi(2.0, design - kept_levels), kept_levels }
+        Design { step, side_step: step * f64::powi(2.0, design - kept_levels), kept_levels, planes }
     }
 }
 
@@ -131,7 +133,9 @@ pub(super) fn cluster(
         })
         .collect();
     drop(band_data);
-    let (prediction, publish) = keys.choose(index, &y, c);
+    // The threshold of the file's last kept level (1 when every level is kept).
+    let last_kept = design.planes.map_or(1.0, |p| f64::powi(2.0, (levels as i32 - p as i32).max(0)));
+    let (prediction, publish) = keys.choose(index, &y, c, last_kept);
     let total: Vec<Vec<i32>> = y.iter().map(|v| v.iter().map(|&x| quantize(x)).collect()).collect();
     // What is coded: the coefficients, or their residual after the key's prediction.
     let residual: Option<Vec<Vec<i32>>> = match &prediction {
@@ -142,7 +146,7 @@ pub(super) fn cluster(
                 y.into_iter()
                     .enumerate()
                     .map(|(b, mut v)| {
-                        if let Some(Some(kb)) = p.coefs.bands.get(b) {
+                        if let Some(Some(kb)) = p.seen.bands.get(b) {
                             crate::predict::add_prediction(&mut v, kb, &neg, c, 1.0);
                         }
                         v.into_iter().map(quantize).collect()

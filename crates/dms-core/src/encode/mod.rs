@@ -359,7 +359,7 @@ impl Built {
     /// predicted cluster's replay needs them; they are not kept, so memory stays flat in F).
     fn key_coefs(&self, ctx: &Context, key: usize) -> Result<Arc<KeyCoefs>, Error> {
         let (h, rec, side) = (&self.base.header, &self.base.clusters[key], &self.base.side[key]);
-        let mut model = Model::from_parts(h.clone(), Vec::new(), ctx.spatial.clone(), &[*rec], &[side.clone()], &[], None)?;
+        let mut model = Model::from_parts(h.clone(), Vec::new(), ctx.spatial.clone(), &[*rec], std::slice::from_ref(side), &[], None)?;
         for i in self.chunks_of(key) {
             let mut r = self.base.chunks[i];
             r.cluster = 0;

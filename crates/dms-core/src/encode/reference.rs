@@ -17,12 +17,20 @@ const KEYS_KEPT: usize = 4;
 /// A prediction must save at least this fraction of the estimated coefficient bits.
 const MIN_SAVING: f64 = 0.1;
 
-/// A predicted cluster's choice: its key, the coded weights and the weights as decoded.
+/// A predicted cluster's choice: its key, the coded weights and the weights as decoded, the
+/// key's final coefficients and the key as the cluster's last kept plane sees it.
 pub(super) struct Chosen {
     pub key: u16,
     pub blob: Vec<u8>,
     pub weights: Vec<f64>,
     pub coefs: Arc<KeyCoefs>,
+    pub seen: Arc<KeyCoefs>,
+}
+
+/// `key` truncated to threshold `t` (`predict::truncate`).
+fn truncated(key: &KeyCoefs, t: f64) -> KeyCoefs {
+    let bands = key.bands.iter().map(|b| b.as_ref().map(|b| b.iter().map(|&e| predict::truncate(e, t)).collect())).collect();
+    KeyCoefs { bands, signals: key.signals }
 }
 
 /// The decisions of one candidate's clusters, as they are made.
@@ -49,9 +57,13 @@ impl Keys {
     }
 
     /// Cluster `i`'s choice for its weighted coefficients `y` (per band, c channels one after
-    /// another): the key whose prediction lowers the estimated bits most, if by enough. Waits
-    /// for clusters 0..i. The caller must then [`Keys::publish`] (or drop the [`Publish`]).
-    pub fn choose(&self, i: usize, y: &[Vec<f64>], c: usize) -> (Option<Chosen>, Publish<'_>) {
+    /// another), of which only the planes down to threshold `coarse` are kept (a budget's
+    /// design; 1 for all): the key whose prediction lowers the estimated bits most, if by
+    /// enough. The prediction is fitted to the key as the decoder has it at that last plane
+    /// (truncated to `coarse`), so the file's final reconstruction has no prediction error.
+    /// Waits for clusters 0..i. The caller must then call [`Publish::key`] or drop the
+    /// [`Publish`].
+    pub fn choose(&self, i: usize, y: &[Vec<f64>], c: usize, coarse: f64) -> (Option<Chosen>, Publish<'_>) {
         let guard = Publish { keys: self, i, done: false };
         if !self.enabled || c == 0 {
             return (None, guard);
@@ -63,13 +75,14 @@ impl Keys {
             }
             st.kept.clone()
         };
-        let own = bits(y, None);
+        let own = bits(y, None, coarse);
         let mut best: Option<(f64, Chosen)> = None;
         for (key, coefs) in kept.iter().rev() {
-            let Some((blob, weights)) = fit(y, c, coefs) else { continue };
-            let cost = bits(y, Some((coefs, &weights, c))) + 8.0 * blob.len() as f64;
+            let seen = Arc::new(truncated(coefs, coarse));
+            let Some((blob, weights)) = fit(y, c, &seen, coarse) else { continue };
+            let cost = bits(y, Some((&seen, &weights, c)), coarse) + 8.0 * blob.len() as f64;
             if cost < own * (1.0 - MIN_SAVING) && best.as_ref().is_none_or(|b| cost < b.0) {
-                best = Some((cost, Chosen { key: *key, blob, weights, coefs: coefs.clone() }));
+                best = Some((cost, Chosen { key: *key, blob, weights, coefs: coefs.clone(), seen }));
             }
         }
         (best.map(|b| b.1), guard)
@@ -120,9 +133,9 @@ impl Drop for Publish<'_> {
     }
 }
 
-/// Least-squares weights W (c_key x c) predicting `y` from the key's coefficients, coded; `None`
-/// if the key has no coefficients or the normal equations are singular.
-fn fit(y: &[Vec<f64>], c: usize, key: &KeyCoefs) -> Option<(Vec<u8>, Vec<f64>)> {
+/// Least-squares weights W (c_key x c) predicting `y` from the key's coefficients, coded at the
+/// precision a quantizer `coarse` times the step needs; `None` if the key has no coefficients.
+fn fit(y: &[Vec<f64>], c: usize, key: &KeyCoefs, coarse: f64) -> Option<(Vec<u8>, Vec<f64>)> {
     let ck = key.signals;
     if ck == 0 || ck.checked_mul(c)? > u16::MAX as usize {
         return None;
@@ -154,7 +167,7 @@ fn fit(y: &[Vec<f64>], c: usize, key: &KeyCoefs) -> Option<(Vec<u8>, Vec<f64>)> 
     if count == 0 {
         return None;
     }
-    let rms: Vec<f64> = (0..ck).map(|i| (g[(i, i)] / count as f64).sqrt()).collect();
+    let rms: Vec<f64> = (0..ck).map(|i| (g[(i, i)] / count as f64).sqrt() / coarse).collect();
     // A ridge far below the key's energies keeps the solve defined for dependent signals.
     let ridge = 1e-9 * (0..ck).map(|i| g[(i, i)]).sum::<f64>() / ck as f64;
     for i in 0..ck {
@@ -165,10 +178,11 @@ fn fit(y: &[Vec<f64>], c: usize, key: &KeyCoefs) -> Option<(Vec<u8>, Vec<f64>)> 
     Some(predict::encode_weights(&flat, &rms, c))
 }
 
-/// Estimated CSPECK bits of the rounded coefficients `y`, or of their residual after the
-/// prediction `(key, weights, c)`: 2 + log2 |q| per nonzero coefficient (a significance, a
-/// sign and its magnitude bits; zeros in runs cost next to nothing).
-fn bits(y: &[Vec<f64>], pred: Option<(&KeyCoefs, &[f64], usize)>) -> f64 {
+/// Estimated CSPECK bits of the coefficients `y`, or of their residual after the prediction
+/// `(key, weights, c)`, quantized `coarse` times coarser than the step: 2 + log2 |q| per
+/// nonzero coefficient (a significance, a sign and its magnitude bits; zeros in runs cost next
+/// to nothing).
+fn bits(y: &[Vec<f64>], pred: Option<(&KeyCoefs, &[f64], usize)>, coarse: f64) -> f64 {
     let mut total = 0.0;
     for (b, yb) in y.iter().enumerate() {
         let mut r = std::borrow::Cow::Borrowed(yb.as_slice());
@@ -178,7 +192,7 @@ fn bits(y: &[Vec<f64>], pred: Option<(&KeyCoefs, &[f64], usize)>) -> f64 {
                 predict::add_prediction(r.to_mut(), kb, &neg, c, 1.0);
             }
         }
-        total += r.iter().map(|v| v.round().abs()).filter(|&q| q >= 1.0).map(|q| 2.0 + q.log2()).sum::<f64>();
+        total += r.iter().map(|v| (v / coarse).abs().floor()).filter(|&q| q >= 1.0).map(|q| 2.0 + q.log2()).sum::<f64>();
     }
     total
 }
