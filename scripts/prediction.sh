@@ -15,14 +15,14 @@ echo "| L | budget | prediction | bytes | KG % | predicted | wall s | peak RSS K
 echo "|---|---|---|---|---|---|---|---|"
 for len in 256 64; do
     for budget in "" "--kg 0.3" "--kg 0.1"; do
-        for opt in "" --prediction; do
+        for opt in --no-prediction ""; do
             # shellcheck disable=SC2086
             t=$( { /usr/bin/time -f "%e %M" "$dms" encode "$input" --max-cluster-len $len $budget $opt -o "$out/m.dms" -q; } 2>&1 )
             info=$("$dms" info "$out/m.dms")
             bytes=$(stat -c %s "$out/m.dms")
             kg=$(echo "$info" | sed -n 's/^ *KG error *\([0-9.]*\).*/\1/p')
             predicted=$(echo "$info" | grep -c "predicted from" || true)
-            echo "| $len | ${budget:-none} | ${opt:+on} | $bytes | $kg | $predicted | ${t% *} | ${t#* } |"
+            echo "| $len | ${budget:-none} | $([ -n "$opt" ] && echo off || echo on) | $bytes | $kg | $predicted | ${t% *} | ${t#* } |"
         done
     done
 done

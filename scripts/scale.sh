@@ -4,6 +4,7 @@
 #   scripts/scale.sh            # time and peak RSS of the default encode (no budget)
 #   SCALE_RD=1 scripts/scale.sh # also the rate at KG 0.3 % and 0.1 % (--kg: a budget search)
 #   SCALE_LARGE=1 scripts/scale.sh  # also 1 000 000 vertices x 100 frames (minutes, GBs)
+#   SCALE_FLAGS=--prediction scripts/scale.sh  # with extra `dms encode` flags
 #
 # Inputs: cow's 204 frames repeated 2, 8 and 49 times through list files (408, 1632, 9996
 # frames; needs ../shared/data, unpacked to target/data), and the built-in non-repeating
@@ -56,8 +57,10 @@ run() {
 echo "| input | frames | wall s | ms/frame | peak RSS MB | bytes | bpfv | KG % | prefix bpfv at KG 0.3 / 0.1 % |"
 echo "|---|---|---|---|---|---|---|---|---|"
 for i in "${inputs[@]}"; do
-    run "$i" "$i" -q
+    # shellcheck disable=SC2086
+    run "$i" "$i" -q ${SCALE_FLAGS:-}
     if [ -n "${SCALE_RD:-}" ]; then
-        for k in 0.3 0.1; do run "$i --kg $k" "$i" --kg "$k" -q; done
+        # shellcheck disable=SC2086
+        for k in 0.3 0.1; do run "$i --kg $k" "$i" --kg "$k" -q ${SCALE_FLAGS:-}; done
     fi
 done

@@ -120,7 +120,7 @@ fn seeds_decode() {
     let seeds = fuzzing::seed_files();
     assert_eq!(files, seeds.len(), "fuzz/seeds/raw_file is not the current seed set (write_seeds)");
     // The new fields of 2.4 (predicted clusters) are in the seeds the targets mutate.
-    let predicted = seeds.iter().filter(|(_, f)| dms_core::container::parse_head(f, &fuzzing::limits()).unwrap().1.predictions.iter().any(Option::is_some)).count();
+    let predicted = seeds.iter().filter(|(_, f)| dms_core::container::parse_head(f, &fuzzing::limits()).unwrap().1.keys.iter().any(Option::is_some)).count();
     assert!(predicted >= 2, "{predicted} seeds with predicted clusters");
     for (name, file) in &seeds {
         assert!(dms_core::decode(file, &fuzzing::limits()).is_ok(), "seed {name}");

@@ -44,10 +44,10 @@ pub struct CodecArgs {
     /// One chunk per (cluster, band, level), so clients can fetch low bands first.
     #[arg(long)]
     pub band_chunks: bool,
-    /// Predict clusters from an earlier key cluster where that saves bits (format 2.4; long
-    /// sequences: files up to half the size).
+    /// Code every cluster on its own, none predicted from an earlier key cluster: a 2.3 file,
+    /// for readers older than 2.4.
     #[arg(long)]
-    pub prediction: bool,
+    pub no_prediction: bool,
     /// SGWT scales J.
     #[arg(long, default_value_t = 4)]
     pub sgwt_scales: u8,
@@ -97,7 +97,7 @@ impl CodecArgs {
             budget: None,
             weighting: self.weighting,
             band_chunks: self.band_chunks,
-            prediction: self.prediction,
+            prediction: !self.no_prediction,
         })
     }
 }

@@ -80,7 +80,8 @@ pub fn run(a: Args) -> Result<()> {
     say!("  size          {} bytes = {:.4} bpfv (whole file)", pre.file_len, metrics::bpfv(pre.file_len, n, f));
     say!("  base layer    {} bytes: connectivity {} ({:.2} bits/triangle), rotations and means {frame_side}",
         pre.base_len, base.connectivity.len(), 8.0 * base.connectivity.len() as f64 / h.triangles.max(1) as f64);
-    say!("  side info     {side} bytes = {:.1} % of the file (basis columns {columns} bytes, in the chunks)",
+    let what = if base.keys.iter().any(Option::is_some) { "basis columns and prediction weights" } else { "basis columns" };
+    say!("  side info     {side} bytes = {:.1} % of the file ({what} {columns} bytes, in the chunks)",
         100.0 * side as f64 / pre.file_len as f64);
     say!(
         "  coefficients  {} chunks, {chunk_bytes} bytes; coder {coder}, transform {transform}, {} trajectory PCA",
@@ -91,7 +92,7 @@ pub fn run(a: Args) -> Result<()> {
     say!("  KG error      {kg:.5} % (recorded by the encoder for the whole file)");
     say!("  clusters      {}", base.clusters.len());
     for (k, c) in base.clusters.iter().enumerate() {
-        let key = base.predictions.get(k).and_then(Option::as_ref).map_or(String::new(), |p| format!(", predicted from {}", p.key));
+        let key = base.keys.get(k).copied().flatten().map_or(String::new(), |key| format!(", predicted from {key}"));
         say!("    {k:>3}: frames {:>5}..{:<5} p = {:?}, {} planes{key}", c.start, c.start + c.len, c.components, c.planes);
     }
     if a.chunks {

@@ -6,7 +6,7 @@
 #![deny(clippy::unwrap_used, clippy::expect_used)]
 
 use crate::config::Limits;
-use crate::container::{self, BaseLayer, ChunkRecord, ClusterRecord, Header, Prediction};
+use crate::container::{self, BaseLayer, ChunkRecord, ClusterRecord, Header};
 use crate::error::{Error, FormatError};
 use crate::pca::Rotation;
 use crate::side;
@@ -67,6 +67,8 @@ struct Stream<'a> {
     state: &'a mut GroupState,
     /// Only band group 0's units carry columns; `None` for the other groups.
     columns: Option<&'a mut side::Columns>,
+    /// A predicted cluster's prediction, for band group 0 (its first unit carries the weights).
+    prediction: Option<&'a mut Pred>,
     channels: &'a [usize],
     first: u8,
 }
@@ -84,7 +86,8 @@ impl Stream<'_> {
                 for (u, unit) in container::split_units(data, rec.span).into_iter().enumerate() {
                     // A damaged first unit rejects the chunk untouched; a later one (a cut in
                     // a merged chunk) ends the stream after what was applied.
-                    let Some(plane) = take_columns(unit, self.columns.as_deref_mut()) else {
+                    let weights = if *next_level == 0 { self.prediction.as_deref_mut() } else { None };
+                    let Some(plane) = take_columns(unit, self.columns.as_deref_mut(), weights) else {
                         if u == 0 {
                             return Err(ChunkProblem::Corrupt);
                         }
@@ -107,7 +110,7 @@ impl Stream<'_> {
                     return Err(ChunkProblem::Ended);
                 }
                 let mut columns = self.columns.as_deref().cloned();
-                let plane = take_columns(data, columns.as_mut()).ok_or(ChunkProblem::Corrupt)?;
+                let plane = take_columns(data, columns.as_mut(), None).ok_or(ChunkProblem::Corrupt)?;
                 *coefs = Some(plain::decode(plane, self.channels).ok_or(ChunkProblem::Corrupt)?);
                 if let (Some(mine), Some(new)) = (self.columns.as_deref_mut(), columns) {
                     *mine = new;
@@ -150,8 +153,10 @@ pub(crate) struct ClusterState {
 #[derive(Clone)]
 struct Pred {
     key: KeySource,
-    /// W, c_key x c, row-major.
-    weights: Arc<Vec<f64>>,
+    /// The key's signals c_key and the cluster's c: W's shape.
+    shape: (usize, usize),
+    /// W, c_key x c, row-major, once the cluster's first unit of band group 0 brought it.
+    weights: Option<Arc<Vec<f64>>>,
 }
 
 #[derive(Clone)]
@@ -203,19 +208,19 @@ impl Model {
         let n = h.vertices as usize;
         let faces = connectivity::decode(&base.connectivity, n, h.triangles as usize)?;
         let spatial = Spatial::new(&h.transform, n, &faces).map_err(|e| FormatError::invalid(0, e.0))?;
-        Model::from_parts(h.clone(), faces, Arc::new(spatial), &base.clusters, &base.side, &base.predictions, None)
+        Model::from_parts(h.clone(), faces, Arc::new(spatial), &base.clusters, &base.side, &base.keys, None)
     }
 
     /// A model from its parts: the encoder replays one cluster at a time on the file's spatial
     /// transform (records' `start` fields are not used), a predicted one with its key's
-    /// coefficients given as `key` (the predictions' key fields are then not used).
+    /// coefficients given as `key` (the values of `keys` are then not used).
     pub fn from_parts(
         header: Header,
         faces: Vec<[u32; 3]>,
         spatial: Arc<Spatial>,
         records: &[ClusterRecord],
         sides: &[Vec<u8>],
-        predictions: &[Option<Prediction>],
+        keys: &[Option<u16>],
         key: Option<Arc<KeyCoefs>>,
     ) -> Result<Model, Error> {
         let h = &header;
@@ -264,13 +269,13 @@ impl Model {
                 prediction: None,
             });
         }
-        for (k, p) in predictions.iter().enumerate() {
+        for (k, p) in keys.iter().enumerate() {
             let Some(p) = p else { continue };
             let (source, ck) = match &key {
                 Some(fixed) => (KeySource::Fixed(fixed.clone()), fixed.signals),
                 None => {
-                    let key = p.key as usize;
-                    let valid = key < k && predictions.get(key).is_some_and(Option::is_none);
+                    let key = *p as usize;
+                    let valid = key < k && keys.get(key).is_some_and(Option::is_none);
                     let Some(rec) = records.get(key).filter(|_| valid && h.coder != 0) else {
                         return Err(FormatError::invalid(0, format!("cluster {k}: key {key} is not an earlier key cluster")).into());
                     };
@@ -279,9 +284,7 @@ impl Model {
             };
             let Some(cl) = clusters.get_mut(k) else { continue };
             let c: usize = cl.rec.components.iter().map(|&c| c as usize).sum();
-            let w = predict::decode_weights(&p.weights, ck, c)
-                .ok_or_else(|| FormatError::invalid(0, format!("cluster {k}: damaged prediction weights")))?;
-            cl.prediction = Some(Pred { key: source, weights: Arc::new(w) });
+            cl.prediction = Some(Pred { key: source, shape: (ck, c), weights: None });
         }
         Ok(Model { header, faces, clusters, spatial, band_lens, weights })
     }
@@ -321,13 +324,16 @@ impl Model {
                 continue;
             }
             cl.touch();
-            let mut columns = Some(&mut cl.columns);
+            let mut columns = Some((&mut cl.columns, cl.prediction.as_mut()));
             for (g, (state, channels)) in cl.groups.iter_mut().zip(&cl.channels).enumerate() {
                 let mut chain: Vec<_> = mine.iter().filter(|j| j.1.group as usize == g).copied().collect();
                 chain.sort_by_key(|j| j.1.level);
-                let columns = if g == 0 { columns.take() } else { None };
+                let (columns, prediction) = match if g == 0 { columns.take() } else { None } {
+                    Some((c, p)) => (Some(c), p),
+                    None => (None, None),
+                };
                 if !chain.is_empty() {
-                    per_stream.push((Stream { state, columns, channels, first: cl.first_level }, chain));
+                    per_stream.push((Stream { state, columns, prediction, channels, first: cl.first_level }, chain));
                 }
             }
         }
@@ -400,6 +406,7 @@ impl Model {
         Some(Stream {
             state: cl.groups.get_mut(g)?,
             columns: if g == 0 { Some(&mut cl.columns) } else { None },
+            prediction: if g == 0 { cl.prediction.as_mut() } else { None },
             channels: cl.channels.get(g)?,
             first: cl.first_level,
         })
@@ -519,7 +526,7 @@ impl Model {
         let step = self.header.step;
         let own = self.band_estimates(cl);
         let mut ests: Vec<Option<Cow<[f64]>>> = own.iter().map(|o| o.as_ref().map(|(e, _)| Cow::Borrowed(e.as_ref()))).collect();
-        if let Some(pred) = &cl.prediction {
+        if let Some((pred, weights)) = cl.prediction.as_ref().and_then(|p| Some((p, p.weights.as_ref()?))) {
             let key: Vec<Option<Cow<[f64]>>> = match &pred.key {
                 KeySource::Cluster(j) => {
                     self.clusters.get(*j).map(|kc| self.band_estimates(kc).into_iter().map(|o| o.map(|(e, _)| e)).collect()).unwrap_or_default()
@@ -528,7 +535,7 @@ impl Model {
             };
             for (b, est) in ests.iter_mut().enumerate() {
                 let (Some(Some((_, t))), Some(Some(key)), Some(est)) = (own.get(b), key.get(b), est.as_mut()) else { continue };
-                predict::add_prediction(est.to_mut(), key, &pred.weights, c, *t);
+                predict::add_prediction(est.to_mut(), key, weights, c, *t);
             }
         }
         // Per band: its estimates (c channels one after another) and dequantization scale.
@@ -610,19 +617,31 @@ impl Model {
 /// Reads a chunk unit's column blob (format.md, section 3) into `columns` and returns the
 /// plane bytes that follow, or `None` if the header or the columns are damaged or cut. Only the
 /// units of band group 0 carry columns (`columns` is `None` for the others, whose blob must be
-/// empty).
-fn take_columns<'a>(unit: &'a [u8], columns: Option<&mut side::Columns>) -> Option<&'a [u8]> {
+/// empty). The first unit of a predicted cluster's band group 0 (`prediction` given) ends its
+/// column region with the prediction weights and their u32 length (format.md, section 2.3a).
+fn take_columns<'a>(unit: &'a [u8], columns: Option<&mut side::Columns>, prediction: Option<&mut Pred>) -> Option<&'a [u8]> {
     let (head, rest) = unit.split_first_chunk::<10>()?;
     let now: [usize; 3] = std::array::from_fn(|a| u16::from_le_bytes([head[2 * a], head[2 * a + 1]]) as usize);
     let len = u32::from_le_bytes([head[6], head[7], head[8], head[9]]) as usize;
     if rest.len() < len {
         return None;
     }
-    let (blob, plane) = rest.split_at(len);
+    let (mut blob, plane) = rest.split_at(len);
+    let mut weights = None;
+    if let Some(p) = prediction.as_deref() {
+        let (front, wlen) = blob.split_last_chunk::<4>()?;
+        let at = front.len().checked_sub(u32::from_le_bytes(*wlen) as usize)?;
+        let (cols, w) = front.split_at(at);
+        weights = Some(predict::decode_weights(w, p.shape.0, p.shape.1)?);
+        blob = cols;
+    }
     match columns {
         Some(columns) => columns.decode_unit(blob, now).ok()?,
         None if !blob.is_empty() => return None,
         None => {}
+    }
+    if let (Some(p), Some(w)) = (prediction, weights) {
+        p.weights = Some(Arc::new(w));
     }
     Some(plane)
 }

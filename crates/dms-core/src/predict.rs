@@ -17,6 +17,7 @@
 //! plane (T = 1) the key's coefficients are exact and so is the prediction.
 
 use crate::entropy::{Decoder, Encoder, SInt, UInt};
+use nalgebra::{DMatrix, DMatrixViewMut};
 
 /// Exponents of a row's step are sent offset by this (steps 2^-40 to 2^23).
 const EXP_OFFSET: i32 = 40;
@@ -91,23 +92,15 @@ pub(crate) fn add_prediction(own: &mut [f64], key: &[f64], w: &[f64], c: usize, 
         return;
     }
     let (len, ck) = (own.len() / c, w.len() / c);
-    if key.len() != ck * len {
+    if key.len() != ck * len || len == 0 || ck == 0 {
         return;
     }
-    let mut k = vec![0.0; len];
-    for i in 0..ck {
-        for (k, &e) in k.iter_mut().zip(&key[i * len..(i + 1) * len]) {
-            *k = truncate(e, t);
-        }
-        for j in 0..c {
-            let wij = w[i * c + j];
-            if wij != 0.0 {
-                for (o, &kv) in own[j * len..(j + 1) * len].iter_mut().zip(&k) {
-                    *o += wij * kv;
-                }
-            }
-        }
-    }
+    // Channel-major slices are column-major matrices: own (len x c) += K (len x ck) W (ck x c),
+    // one matrix product (cow's clusters: ck, c ~ 220, where per-pair loops were memory-bound).
+    let k = DMatrix::from_iterator(len, ck, key.iter().map(|&e| truncate(e, t)));
+    let w = DMatrix::from_row_slice(ck, c, w);
+    let mut out = DMatrixViewMut::from_slice(own, len, c);
+    out.gemm(1.0, &k, &w, 1.0);
 }
 
 #[cfg(test)]

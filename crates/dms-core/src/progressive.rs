@@ -520,7 +520,7 @@ fn file_info(pre: &Preamble, base: &BaseLayer) -> FileInfo {
             container::TransformSpec::Lifting { .. } => "lifting",
         },
         fps: h.fps,
-        keys: (0..base.clusters.len()).map(|k| base.predictions.get(k).and_then(Option::as_ref).map(|p| p.key)).collect(),
+        keys: (0..base.clusters.len()).map(|k| base.keys.get(k).copied().flatten()).collect(),
     }
 }
 

@@ -93,7 +93,7 @@ fn fixtures_cover_every_coder_and_transform() {
     for (name, _) in fixtures() {
         let bytes = std::fs::read(data(name)).unwrap();
         let (pre, base) = dms_core::container::parse_head(&bytes, &Limits::default()).unwrap();
-        let keys: Vec<Option<u16>> = base.predictions.iter().map(|p| p.as_ref().map(|p| p.key)).collect();
+        let keys = base.keys;
         if name.contains("2.4") {
             assert_eq!((pre.minor, keys), (4, vec![None, Some(0), Some(0)]), "{name}");
         } else {

@@ -132,7 +132,7 @@ fn a_window_fetches_only_its_clusters_and_their_keys_and_decodes_as_the_whole_fi
         // Only the clusters holding the window and their keys: their chunk bytes plus the base
         // layer.
         let holds = |c: &container::ClusterRecord| (c.start as usize) < window.end && window.start < (c.start + c.len) as usize;
-        let key_of = |k: usize| base.predictions.get(k).and_then(Option::as_ref).map(|p| p.key as usize);
+        let key_of = |k: usize| base.keys.get(k).copied().flatten().map(usize::from);
         let touched: Vec<_> = base
             .clusters
             .iter()
@@ -191,21 +191,21 @@ fn one_frame_synthesized_alone_is_that_frame_of_the_whole_reconstruction() {
 fn predicted_clusters_cost_less_and_decode_as_recorded() {
     let src = Wander::new(120, 1200, 6);
     let seq = src.sequence();
-    let off = EncoderConfig { max_cluster_len: 100, ..Default::default() };
+    let off = EncoderConfig { max_cluster_len: 100, prediction: false, ..Default::default() };
     let on = EncoderConfig { prediction: true, ..off.clone() };
     let (a, b) = (encode_source(&src, &on).unwrap(), encode_source(&src, &off).unwrap());
     let (pre, base) = container::parse_head(&a, &Limits::default()).unwrap();
-    let predicted = base.predictions.iter().filter(|p| p.is_some()).count();
+    let predicted = base.keys.iter().filter(|p| p.is_some()).count();
     assert!(pre.minor == 4 && predicted >= base.clusters.len() / 2, "{predicted} of {} predicted", base.clusters.len());
     let (pre_b, base_b) = container::parse_head(&b, &Limits::default()).unwrap();
-    assert!(pre_b.minor == 3 && base_b.predictions.is_empty());
+    assert!(pre_b.minor == 3 && base_b.keys.is_empty());
     let kg = |f: &[u8]| distortion(&seq, decode(f, &Limits::default()).unwrap().positions()).kg;
     assert!(kg(&a) <= 1.05 * kg(&b), "KG {} against {}", kg(&a), kg(&b));
     // Small N: the basis columns, which prediction does not touch, are most of the file.
     assert!((a.len() as f64) < 0.95 * b.len() as f64, "{} bytes against {}", a.len(), b.len());
     // Every chunk boundary: the decode of the prefix has the index's KG, which never rises.
     let mut prev = f64::INFINITY;
-    for (i, r) in base.chunks.iter().enumerate().step_by(7).chain(base.chunks.iter().enumerate().last()) {
+    for (i, r) in base.chunks.iter().enumerate().step_by(7).chain(base.chunks.iter().enumerate().next_back()) {
         let end = (r.offset + r.len as u64) as usize;
         let got = distortion(&seq, decode_prefix(&a[..end], &Limits::default()).unwrap().positions()).kg;
         let rec = r.kg_after as f64;
@@ -227,7 +227,7 @@ fn predicted_clusters_decode_the_same_whatever_the_order_of_chunks() {
     let src = Wander::new(50, 400, 2);
     let file = encode_source(&src, &EncoderConfig { max_cluster_len: 100, prediction: true, ..Default::default() }).unwrap();
     let (pre, base) = container::parse_head(&file, &Limits::default()).unwrap();
-    assert!(base.predictions.iter().any(Option::is_some));
+    assert!(base.keys.iter().any(Option::is_some));
     let full = decode(&file, &Limits::default()).unwrap();
     let mut d = dms_core::ProgressiveDecoder::new(Limits::default());
     d.feed(0, &file[..pre.base_len as usize]).unwrap();
@@ -240,31 +240,32 @@ fn predicted_clusters_decode_the_same_whatever_the_order_of_chunks() {
     assert_eq!(d.frames().unwrap(), full.positions());
 }
 
-/// A cluster table whose prediction names a later cluster, itself, or a predicted cluster, and
-/// weights that do not decode, are format errors, not panics or wrong decodes.
+/// A cluster table whose key is a later cluster, the cluster itself or a predicted cluster, and
+/// prediction weights that do not decode, are format errors, not panics or wrong decodes.
 #[test]
 fn bad_predictions_are_format_errors() {
+    fn refs(c: &[Vec<u8>]) -> Vec<&[u8]> {
+        c.iter().map(Vec::as_slice).collect()
+    }
     let src = Wander::new(40, 400, 2);
     let file = encode_source(&src, &EncoderConfig { max_cluster_len: 100, prediction: true, ..Default::default() }).unwrap();
-    let (pre, base) = container::parse_head(&file, &Limits::default()).unwrap();
-    let chunks: Vec<&[u8]> = base.chunks.iter().map(|r| &file[r.offset as usize..(r.offset + r.len as u64) as usize]).collect();
-    let k = base.predictions.iter().rposition(Option::is_some).unwrap();
-    let dependent = base.predictions.iter().position(Option::is_some).unwrap();
-    let mut cases = Vec::new();
+    let (_, base) = container::parse_head(&file, &Limits::default()).unwrap();
+    let chunks: Vec<Vec<u8>> = base.chunks.iter().map(|r| file[r.offset as usize..(r.offset + r.len as u64) as usize].to_vec()).collect();
+    let k = base.keys.iter().rposition(Option::is_some).unwrap();
+    let dependent = base.keys.iter().position(Option::is_some).unwrap();
+    assert!(dependent < k, "two predicted clusters");
     for key in [k as u16, k as u16 + 1, dependent as u16] {
         let mut b = base.clone();
-        b.predictions[k].as_mut().unwrap().key = key;
-        if key as usize != dependent || dependent < k {
-            cases.push(b);
-        }
+        b.keys[k] = Some(key);
+        let e = decode(&container::write(&b, &refs(&chunks)), &Limits::default()).unwrap_err();
+        assert!(matches!(e, dms_core::Error::Format(_)), "key {key}: {e}");
     }
-    let mut b = base.clone();
-    b.predictions[k].as_mut().unwrap().weights.truncate(1);
-    cases.push(b);
-    for b in cases {
-        let bad = container::write(&b, &chunks);
-        let e = decode(&bad, &Limits::default()).unwrap_err();
-        assert!(matches!(e, dms_core::Error::Format(_)), "{e}");
-    }
-    let _ = pre;
+    // The weights' length (the last 4 bytes of the first unit's column region) made too long:
+    // the cluster's first chunk is rejected.
+    let first = base.chunks.iter().position(|r| r.cluster as usize == k).unwrap();
+    let mut bad = chunks.clone();
+    let len = u32::from_le_bytes(bad[first][6..10].try_into().unwrap()) as usize;
+    bad[first][10 + len - 4..10 + len].copy_from_slice(&u32::MAX.to_le_bytes());
+    let e = decode(&container::write(&base, &refs(&bad)), &Limits::default()).unwrap_err();
+    assert!(e.to_string().contains("chunk"), "{e}");
 }

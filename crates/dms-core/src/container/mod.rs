@@ -119,23 +119,15 @@ pub struct ChunkRecord {
     pub kg_after: f32,
 }
 
-/// How a cluster is predicted from an earlier one (format 2.4, CLUP; `predict.rs`).
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Prediction {
-    /// The key: an earlier cluster that is not predicted itself.
-    pub key: u16,
-    /// The weights W (c_key x c), coded (`predict::encode_weights`).
-    pub weights: Vec<u8>,
-}
-
 /// Everything before the chunks.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BaseLayer {
     pub header: Header,
     pub connectivity: Vec<u8>,
     pub clusters: Vec<ClusterRecord>,
-    /// Per cluster, its prediction (format 2.4); empty, or all `None`, in a file without any.
-    pub predictions: Vec<Option<Prediction>>,
+    /// Per cluster, the key cluster it is predicted from (format 2.4, `predict.rs`): an earlier
+    /// cluster that is not predicted itself. Empty, or all `None`, in a file without any.
+    pub keys: Vec<Option<u16>>,
     /// One side-info blob per cluster.
     pub side: Vec<Vec<u8>>,
     pub chunks: Vec<ChunkRecord>,

@@ -138,7 +138,7 @@ pub fn parse_base(pre: &Preamble, base: &[u8], limits: &Limits) -> Result<BaseLa
     let mut header = None;
     let mut connectivity = None;
     let mut clusters = None;
-    let mut predictions = Vec::new();
+    let mut keys = Vec::new();
     let mut side = None;
     let mut chunks = None;
     let mut fps = None;
@@ -163,9 +163,9 @@ pub fn parse_base(pre: &Preamble, base: &[u8], limits: &Limits) -> Result<BaseLa
                 if clusters.is_some() {
                     return Err(order_err(at, "a second cluster table").into());
                 }
-                let (c, p) = clus(&mut s, h, tag == TAG_CLUP)?;
+                let (c, k) = clus(&mut s, h, tag == TAG_CLUP)?;
                 clusters = Some(c);
-                predictions = p;
+                keys = k;
             }
             TAG_SIDE => {
                 let k = clusters.as_ref().map(Vec::len).ok_or_else(|| order_err(at, "SIDE before CLUS"))?;
@@ -190,7 +190,7 @@ pub fn parse_base(pre: &Preamble, base: &[u8], limits: &Limits) -> Result<BaseLa
         header,
         connectivity: connectivity.ok_or_else(|| missing("CONN"))?,
         clusters: clusters.ok_or_else(|| missing("CLUS"))?,
-        predictions,
+        keys,
         side: side.ok_or_else(|| missing("SIDE"))?,
         chunks: chunks.ok_or_else(|| missing("INDX"))?,
     })
@@ -282,28 +282,23 @@ fn head(c: &mut Cursor, limits: &Limits) -> Result<Header, Error> {
 }
 
 /// The cluster table: CLUS (16-byte records) or, with `predicted`, CLUP (each record followed
-/// by its prediction: u16 key + 1, 0 for none; u32 length and the weights' bytes).
-fn clus(c: &mut Cursor, h: &Header, predicted: bool) -> Result<(Vec<ClusterRecord>, Vec<Option<Prediction>>), FormatError> {
+/// by u16 key + 1, 0 for a cluster that is not predicted).
+fn clus(c: &mut Cursor, h: &Header, predicted: bool) -> Result<(Vec<ClusterRecord>, Vec<Option<u16>>), FormatError> {
     let at = c.offset();
-    let fixed = !predicted && c.remaining().is_multiple_of(CLUSTER_RECORD_LEN);
-    if c.remaining() == 0 || !(fixed || predicted) {
+    let len = CLUSTER_RECORD_LEN + if predicted { 2 } else { 0 };
+    if !c.remaining().is_multiple_of(len) || c.remaining() == 0 {
         return Err(FormatError::invalid(at, format!("cluster table of {} bytes", c.remaining())));
     }
-    // Every cluster takes at least a record (and 6 bytes of prediction in CLUP): an upper
-    // bound on the count before anything is allocated.
-    let most = c.remaining() / if predicted { CLUSTER_RECORD_LEN + 6 } else { CLUSTER_RECORD_LEN };
-    if most as u64 > h.frames as u64 && !predicted {
-        return Err(FormatError::invalid(at, format!("{most} clusters for {} frames", h.frames)));
+    let k = c.remaining() / len;
+    if k as u64 > h.frames as u64 {
+        return Err(FormatError::invalid(at, format!("{k} clusters for {} frames", h.frames)));
     }
     let bands = h.weights.len();
-    let mut out = Vec::with_capacity(most.min(h.frames as usize));
-    let mut preds = Vec::new();
+    let mut out = Vec::with_capacity(k);
+    let mut keys = Vec::new();
     let mut next = 0u64;
-    while c.remaining() > 0 {
+    for _ in 0..k {
         let at = c.offset();
-        if out.len() as u64 >= h.frames as u64 {
-            return Err(FormatError::invalid(at, format!("more clusters than the {} frames", h.frames)));
-        }
         let start = c.u32()?;
         let len = c.u32()?;
         let components = [c.u16()?, c.u16()?, c.u16()?];
@@ -322,20 +317,16 @@ fn clus(c: &mut Cursor, h: &Header, predicted: bool) -> Result<(Vec<ClusterRecor
         }
         if predicted {
             let k = out.len();
-            let key = c.u16()?;
-            let weights_len = c.u32()? as usize;
-            let weights = c.take(weights_len)?.to_vec();
-            preds.push(match key {
-                0 if weights.is_empty() => None,
-                0 => return Err(FormatError::invalid(at + 16, format!("cluster {k}: weights without a key"))),
+            keys.push(match c.u16()? {
+                0 => None,
                 key => {
                     let key = key - 1;
                     // A key is an earlier cluster that is not predicted itself (one hop at most).
-                    let ok = (key as usize) < k && matches!(preds.get(key as usize), Some(None)) && h.coder != 0;
+                    let ok = (key as usize) < k && matches!(keys.get(key as usize), Some(None)) && h.coder != 0;
                     if !ok {
                         return Err(FormatError::invalid(at + 16, format!("cluster {k} predicted from cluster {key}, which is not an earlier key cluster")));
                     }
-                    Some(Prediction { key, weights })
+                    Some(key)
                 }
             });
         }
@@ -345,7 +336,7 @@ fn clus(c: &mut Cursor, h: &Header, predicted: bool) -> Result<(Vec<ClusterRecor
     if next != h.frames as u64 {
         return Err(FormatError::invalid(at, format!("clusters cover {next} frames, header says {}", h.frames)));
     }
-    Ok((out, preds))
+    Ok((out, keys))
 }
 
 fn side_blobs(c: &mut Cursor, k: usize) -> Result<Vec<Vec<u8>>, FormatError> {

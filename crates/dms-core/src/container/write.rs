@@ -52,7 +52,7 @@ pub fn write(base: &BaseLayer, chunks: &[&[u8]]) -> Vec<u8> {
     }
     section(&mut body, TAG_CONN, &base.connectivity);
     // A file with a predicted cluster has CLUP instead of CLUS (2.3 readers then refuse it).
-    let predicted = base.predictions.iter().any(Option::is_some);
+    let predicted = base.keys.iter().any(Option::is_some);
     let mut clus = Vec::with_capacity(base.clusters.len() * CLUSTER_RECORD_LEN);
     for (k, c) in base.clusters.iter().enumerate() {
         clus.extend_from_slice(&c.start.to_le_bytes());
@@ -62,14 +62,8 @@ pub fn write(base: &BaseLayer, chunks: &[&[u8]]) -> Vec<u8> {
         }
         clus.extend_from_slice(&[c.planes, c.groups]);
         if predicted {
-            match base.predictions.get(k).and_then(Option::as_ref) {
-                Some(p) => {
-                    clus.extend_from_slice(&(p.key + 1).to_le_bytes());
-                    clus.extend_from_slice(&(p.weights.len() as u32).to_le_bytes());
-                    clus.extend_from_slice(&p.weights);
-                }
-                None => clus.extend_from_slice(&[0; 6]),
-            }
+            let key = base.keys.get(k).copied().flatten().map_or(0, |key| key + 1);
+            clus.extend_from_slice(&key.to_le_bytes());
         }
     }
     section(&mut body, if predicted { TAG_CLUP } else { TAG_CLUS }, &clus);

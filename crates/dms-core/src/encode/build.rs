@@ -193,7 +193,7 @@ pub(super) fn cluster(
     // Columns arrive with their components' first significant coefficients, predicted or not.
     let peak = peaks(&group_total, &group_channels, c);
     drop(group_total);
-    let units = with_columns(&qb, &p, planes, &peak, nbp, target);
+    let units = with_columns(&qb, &p, planes, &peak, (nbp, target), prediction.as_ref().map(|c| c.blob.as_slice()));
     let record = ClusterRecord {
         start: an.motion.range.start as u32,
         len: m as u32,
@@ -221,14 +221,15 @@ fn peaks(group_coefs: &[Vec<i32>], group_channels: &[Vec<usize>], c: usize) -> V
 /// Prefixes every plane with its column blob (format.md, section 3): column j of an axis is
 /// introduced by the first plane in which its component (or a later one of the same axis:
 /// columns arrive in index order) has a significant coefficient, coarse enough that one bit per
-/// plane refines it to its target precision at plane `target`.
+/// plane refines it to its target precision at plane `target`. A predicted cluster's `weights`
+/// end the column region of its first unit of band group 0 (then their u32 length).
 fn with_columns(
     qb: &[side::QuantBasis; 3],
     p: &[usize; 3],
     planes: Vec<Vec<Vec<u8>>>,
     peak: &[u32],
-    nbp: u8,
-    target: usize,
+    (nbp, target): (u8, usize),
+    weights: Option<&[u8]>,
 ) -> Vec<Vec<Vec<u8>>> {
     // intro[a][i]: columns of axis a needed once plane i is in.
     let first_plane = |s: usize| (peak[s] > 0).then(|| nbp.saturating_sub((32 - peak[s].leading_zeros()) as u8));
@@ -254,11 +255,15 @@ fn with_columns(
                 .enumerate()
                 .map(|(i, plane)| {
                     let now: [usize; 3] = std::array::from_fn(|a| intro[a].get(i).copied().unwrap_or(p[a]));
-                    let blob = if g == 0 {
+                    let mut blob = if g == 0 {
                         columns.unit(now, target.saturating_sub(i) as u32)
                     } else {
                         Vec::new()
                     };
+                    if let (0, 0, Some(w)) = (g, i, weights) {
+                        blob.extend_from_slice(w);
+                        blob.extend_from_slice(&(w.len() as u32).to_le_bytes());
+                    }
                     let mut unit = Vec::with_capacity(10 + blob.len() + plane.len());
                     for v in now {
                         unit.extend_from_slice(&(v as u16).to_le_bytes());

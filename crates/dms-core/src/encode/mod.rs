@@ -21,7 +21,7 @@ mod replay;
 
 use crate::cluster;
 use crate::config::{Clusters, Coder, EncoderConfig, Limits, Trajectories, Transform, MAX_QUANT_BITS};
-use crate::container::{BaseLayer, ChunkRecord, ClusterRecord, Header, Prediction, TransformSpec};
+use crate::container::{BaseLayer, ChunkRecord, ClusterRecord, Header, TransformSpec};
 use crate::decode::{KeyCoefs, Model};
 use crate::error::{ConfigError, Error, InputError, InputErrorKind};
 use crate::sequence::{Bounds, Sequence};
@@ -95,7 +95,14 @@ fn encode_with(src: &dyn FrameSource, cfg: &EncoderConfig, two_streams: usize) -
     let mut ctx = Context::new(src, cfg)?;
     ctx.two_streams = two_streams;
     loop {
-        let best = encode_at(&ctx)?;
+        let best = match encode_at(&ctx) {
+            // Predicted clusters' table is 2 bytes per cluster larger: a budget that only the
+            // 2.3 layout's base layer fits gets that layout.
+            Err(Error::Config(_)) if cfg.prediction && cfg.budget.is_some() => {
+                return encode_with(src, &EncoderConfig { prediction: false, ..cfg.clone() }, two_streams);
+            }
+            other => other?,
+        };
         if !ctx.rate.leaves_room(&best) || ctx.quant_bits + 2 > MAX_QUANT_BITS || cfg.planes.is_some() {
             return Ok(best.bytes);
         }
@@ -343,11 +350,10 @@ impl Built {
         upto: usize,
         f: impl FnOnce(&mut replay::ClusterReplay<'_>) -> Result<R, Error>,
     ) -> Result<R, Error> {
-        let pred = self.base.predictions.get(k).and_then(Option::as_ref);
-        let key = pred.map(|p| self.key_coefs(ctx, p.key as usize)).transpose()?;
+        let key = self.base.keys.get(k).copied().flatten().map(|key| self.key_coefs(ctx, key as usize)).transpose()?;
         self.with_truth(ctx, k, |truth| {
             let cluster = (&self.base.clusters[k], self.base.side[k].as_slice());
-            let mut r = replay::ClusterReplay::new(&self.base.header, &ctx.spatial, cluster, pred.zip(key), truth)?;
+            let mut r = replay::ClusterReplay::new(&self.base.header, &ctx.spatial, cluster, key, truth)?;
             for i in self.chunks_of(k).into_iter().filter(|&i| i < upto) {
                 r.apply(&self.base.chunks[i], &self.chunks[i])?;
             }
@@ -391,7 +397,8 @@ struct ClusterOut {
     truth: Option<Truth>,
     /// Squared errors before and after each of its chunks, if measured.
     errors: Option<(f64, Vec<f64>)>,
-    prediction: Option<Prediction>,
+    /// The key it is predicted from.
+    key: Option<u16>,
 }
 
 /// Builds every cluster (on all cores) and puts the chunks in level-major order: level l of
@@ -421,16 +428,15 @@ fn build_all(
                 Ok(s) => s,
                 Err(planes) => return Ok(Err(planes)),
             };
-            let (prediction, key) = prediction.map_or((None, None), |c| (Some(Prediction { key: c.key, weights: c.blob }), Some(c.coefs)));
+            let (key, coefs) = prediction.map_or((None, None), |c| (Some(c.key), Some(c.coefs)));
             let errors = if measure {
-                let pred = prediction.as_ref().zip(key);
-                let mut r = replay::ClusterReplay::new(&header, &ctx.spatial, (&record, &side), pred, &truth)?;
+                let mut r = replay::ClusterReplay::new(&header, &ctx.spatial, (&record, &side), coefs, &truth)?;
                 let chunks = cluster_chunks(&record, &units, levels, 0);
                 Some(replay::errors(&mut r, chunks.iter().map(|(rec, g, i)| (rec, units[*g][*i].as_slice())))?)
             } else {
                 None
             };
-            Ok(Ok(ClusterOut { record, side, units, truth: keep_truth.then_some(truth), errors, prediction }))
+            Ok(Ok(ClusterOut { record, side, units, truth: keep_truth.then_some(truth), errors, key }))
         })?;
         let actual = outs.iter().map(|o| o.as_ref().map_or_else(|&p| p, |o| o.record.planes)).max().unwrap_or(0);
         if actual == levels && outs.iter().all(Result::is_ok) {
@@ -445,9 +451,9 @@ fn build_all(
     let mut err0 = Vec::with_capacity(count);
     let mut truth = Vec::with_capacity(count);
     let mut per_cluster = Vec::with_capacity(count);
-    let mut predictions = Vec::with_capacity(count);
+    let mut keys = Vec::with_capacity(count);
     for (k, mut out) in outs.into_iter().enumerate() {
-        predictions.push(out.prediction.take());
+        keys.push(out.key);
         // The units move into the file's chunk list (no copy).
         let chunks: Vec<(ChunkRecord, Vec<u8>)> = cluster_chunks(&out.record, &out.units, levels, k)
             .into_iter()
@@ -477,7 +483,7 @@ fn build_all(
             }
         }
     }
-    let base = BaseLayer { header, connectivity: ctx.connectivity.clone(), clusters: records, predictions, side: sides, chunks: index_records };
+    let base = BaseLayer { header, connectivity: ctx.connectivity.clone(), clusters: records, keys, side: sides, chunks: index_records };
     Ok(Built { base, chunks, planes, err0, err_after, truth, analysed })
 }
 

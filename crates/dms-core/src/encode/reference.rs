@@ -7,7 +7,7 @@
 
 use crate::decode::KeyCoefs;
 use crate::predict;
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DMatrixView};
 use std::sync::{Arc, Condvar, Mutex};
 
 /// Keys kept to predict from: the latest ones, which for a looping motion include the first
@@ -16,6 +16,13 @@ const KEYS_KEPT: usize = 4;
 
 /// A prediction must save at least this fraction of the estimated coefficient bits.
 const MIN_SAVING: f64 = 0.1;
+
+/// A key with fewer signals than this fraction of a cluster's does not predict it: the cluster
+/// becomes a key itself. Without this rule cow looped 49 times (9 996 frames) was predicted
+/// entirely from its first cluster, 79 frames and 147 signals against the others' 220: its
+/// prefixes at KG 0.3 / 0.1 % cost 2.70 / 4.20 bpfv; with it (two keys) 0.96 / 1.43, against
+/// 1.41 / 2.88 without prediction (docs/experiments.md, 2026-12-22).
+const MIN_KEY_SIGNALS: f64 = 0.8;
 
 /// A predicted cluster's choice: its key, the coded weights and the weights as decoded, the
 /// key's final coefficients and the key as the cluster's last kept plane sees it.
@@ -78,6 +85,9 @@ impl Keys {
         let own = bits(y, None, coarse);
         let mut best: Option<(f64, Chosen)> = None;
         for (key, coefs) in kept.iter().rev() {
+            if (coefs.signals as f64) < MIN_KEY_SIGNALS * c as f64 {
+                continue;
+            }
             let seen = Arc::new(truncated(coefs, coarse));
             let Some((blob, weights)) = fit(y, c, &seen, coarse) else { continue };
             let cost = bits(y, Some((&seen, &weights, c)), coarse) + 8.0 * blob.len() as f64;
@@ -150,19 +160,11 @@ fn fit(y: &[Vec<f64>], c: usize, key: &KeyCoefs, coarse: f64) -> Option<(Vec<u8>
             return None;
         }
         count += len;
-        let kc = |i: usize| &kb[i * len..(i + 1) * len];
-        for i in 0..ck {
-            for j in 0..=i {
-                let d: f64 = kc(i).iter().zip(kc(j)).map(|(a, b)| a * b).sum();
-                g[(i, j)] += d;
-                if j != i {
-                    g[(j, i)] += d;
-                }
-            }
-            for j in 0..c {
-                b[(i, j)] += kc(i).iter().zip(&yb[j * len..(j + 1) * len]).map(|(a, b)| a * b).sum::<f64>();
-            }
-        }
+        // Channel-major slices are column-major matrices (len x ck and len x c).
+        let k = DMatrixView::from_slice(kb, len, ck);
+        let yv = DMatrixView::from_slice(yb, len, c);
+        g.gemm_tr(1.0, &k, &k, 1.0);
+        b.gemm_tr(1.0, &k, &yv, 1.0);
     }
     if count == 0 {
         return None;

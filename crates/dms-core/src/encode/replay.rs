@@ -8,7 +8,7 @@
 //! would) over the denominator.
 
 use super::build::Truth;
-use crate::container::{ChunkRecord, ClusterRecord, Header, Prediction};
+use crate::container::{ChunkRecord, ClusterRecord, Header};
 use crate::decode::{ClusterState, KeyCoefs, Model};
 use crate::error::{Error, FormatError};
 use nalgebra::DMatrix;
@@ -34,17 +34,17 @@ pub(super) struct Snapshot {
 
 impl<'t> ClusterReplay<'t> {
     /// `header` is the file's (its level count decides where the cluster's planes start); a
-    /// predicted cluster comes with its prediction and its key's final coefficients (the
-    /// decoder truncates them to the cluster's planes: `predict.rs`).
+    /// predicted cluster comes with its key's final coefficients (the decoder truncates them to
+    /// the cluster's planes: `predict.rs`; the weights come with its first chunk).
     pub fn new(
         header: &Header,
         spatial: &Arc<crate::transform::Spatial>,
         (record, side): (&ClusterRecord, &[u8]),
-        prediction: Option<(&Prediction, Arc<KeyCoefs>)>,
+        key: Option<Arc<KeyCoefs>>,
         truth: &'t Truth,
     ) -> Result<ClusterReplay<'t>, Error> {
-        let (pred, key) = prediction.map_or((None, None), |(p, k)| (Some(p.clone()), Some(k)));
-        let model = Model::from_parts(header.clone(), Vec::new(), spatial.clone(), &[*record], &[side.to_vec()], &[pred], key)?;
+        let keys = [key.as_ref().map(|_| 0)];
+        let model = Model::from_parts(header.clone(), Vec::new(), spatial.clone(), &[*record], &[side.to_vec()], &keys, key)?;
         Ok(ClusterReplay { model, truth, cached: None, err: None })
     }
 
