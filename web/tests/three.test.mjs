@@ -130,7 +130,8 @@ test('DMSLoader: the geometry equals the native decode after every refinement; t
   assert.ok(run.steps.length >= 10, `${run.steps.length} refinements`);
   t.diagnostic(`${run.steps.length - 2} refinements, bytes ${run.steps.map((s) => s.bytes).join(' ')}`);
   t.diagnostic(`frame ${F} rms error vs the full decode: ${errs.map((e) => e.toPrecision(2)).join(' ')}`);
-  // The seek: after the base layer, chunks of frame F's cluster only, until it has every level.
+  // The seek: after the base layer, chunks of frame F's cluster and its key (format 2.4) only,
+  // until it has every level.
   const done = run.steps.findIndex((s) => s.frameLevels > 0 && s.frameLevels === s.levelsTotal);
   assert.ok(done > 1, 'the cluster completes');
   const upTo = run.steps[done].bytes;
@@ -138,7 +139,8 @@ test('DMSLoader: the geometry equals the native decode after every refinement; t
   for (const [a, b] of run.fetched) {
     if (at >= run.baseLen && at < upTo) {
       const hit = v.chunks.filter((c) => c.offset < b && a < c.offset + c.length);
-      assert.ok(hit.length && hit.every((c) => c.cluster === cluster), `bytes ${a}..${b} are cluster ${cluster}'s`);
+      const key = v.clusters[cluster].key;
+      assert.ok(hit.length && hit.every((c) => c.cluster === cluster || c.cluster === key), `bytes ${a}..${b} are cluster ${cluster}'s or its key ${key}'s`);
     }
     at += b - a;
   }

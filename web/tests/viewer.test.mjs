@@ -32,7 +32,7 @@ function decodeNative(args, seq = 'cyl') {
 // The chunk table and clusters of a fixture, as the native tool reads them (not the page).
 function infoNative(seq) {
   const v = JSON.parse(execFileSync(bin('dms'), ['info', join(work, `seqs/${seq}.dms`), '--json', '--chunks'], { encoding: 'utf8' }));
-  return { ...v, clusters: v.clusters.map((c) => [c.start, c.start + c.frames]) };
+  return { ...v, clusters: v.clusters.map((c) => [c.start, c.start + c.frames]), keys: v.clusters.map((c) => c.key ?? null) };
 }
 
 // The chunks that [a, b) overlaps; asserts that they cover it (a response is whole chunks, or
@@ -148,16 +148,22 @@ test('a frame in a middle cluster: its cluster streams first, level by level, th
   const { st, frame } = await snapshot(page, f);
   assert.equal(st.error, null, `${errors}`);
   assert.equal(st.seek.cluster, k);
-  // The base layer, then that cluster's chunks and only those, lowest level first.
+  // The base layer, then that cluster's chunks and its key's (format 2.4) and only those, lowest
+  // level first.
   const base = st.fetched.findIndex(([a]) => a >= info.base_layer_bytes);
   assert.equal(st.fetched[base - 1][1], info.base_layer_bytes, 'the base layer first');
   assert.deepEqual(st.fetched[0].slice(0, 2), [0, info.base_layer_bytes], 'the preamble and the base layer in one request (the list gives base_len)');
   const first = st.fetched.slice(base, st.seek.doneAt);
-  const mine = info.chunks.filter((c) => c.cluster === k && c.length > 0);
-  for (const r of first) assert.ok(chunksOf(info, r).every((c) => c.cluster === k), `bytes ${r} belong to cluster ${k}`);
+  const needed = (c) => c.cluster === k || c.cluster === info.keys[k];
+  const mine = info.chunks.filter((c) => needed(c) && c.length > 0);
+  for (const r of first) assert.ok(chunksOf(info, r).every(needed), `bytes ${r} belong to cluster ${k} or its key ${info.keys[k]}`);
   assert.equal(first.reduce((n, [a, b]) => n + b - a, 0), mine.reduce((n, c) => n + c.length, 0), 'all of it');
-  assert.deepEqual(levelsOf(info, first), [...new Set(mine.map((c) => c.level))], 'a level at a time');
-  // Its frames are those of `dms decode --frames`, which reads only that cluster's chunks.
+  // A level at a time (the key's chunk of a level and the cluster's are two requests when they
+  // are not adjacent).
+  const levels = levelsOf(info, first);
+  assert.ok(ascending(levels), `a level at a time: ${levels}`);
+  assert.deepEqual([...new Set(levels)], [...new Set(mine.map((c) => c.level))], 'every level');
+  // Its frames are those of `dms decode --frames`, which reads only that cluster's and its key's chunks.
   compare(frame, decodeNative(['--frames', String(f)], 'wander'), `frame ${f} once its cluster is in`);
   // Then the rest, level by level in file order, each byte once.
   await page.waitForFunction(() => ['done', 'error'].includes(window.dmsViewer.state.status), null, { timeout: 60000 });
@@ -189,7 +195,7 @@ test('moving the slider mid-stream turns the stream to the new cluster without f
   // remaining levels in order; a piece in flight at the seek still counts for the old plan.
   const after = st.fetched.slice(0, st.seek.doneAt).filter(([, , seeks]) => seeks === 1);
   assert.ok(after.length > 0, 'the cluster still had levels to fetch');
-  for (const r of after) assert.ok(chunksOf(info, r).every((c) => c.cluster === k), `bytes ${r} belong to cluster ${k}`);
+  for (const r of after) assert.ok(chunksOf(info, r).every((c) => c.cluster === k || c.cluster === info.keys[k]), `bytes ${r} belong to cluster ${k} or its key`);
   assert.ok(ascending(levelsOf(info, after)), 'lowest level first');
   compare(frame, decodeNative(['--frames', String(f)], 'wander'), `frame ${f} once its cluster is in`);
   await page.waitForFunction(() => ['done', 'error'].includes(window.dmsViewer.state.status), null, { timeout: 60000 });

@@ -49,7 +49,11 @@ pub fn run(a: Args) -> Result<()> {
         let clusters: Vec<_> = base
             .clusters
             .iter()
-            .map(|c| serde_json::json!({"start": c.start, "frames": c.len, "components": c.components, "planes": c.planes, "groups": c.groups}))
+            .enumerate()
+            .map(|(k, c)| {
+                let key = base.keys.get(k).copied().flatten();
+                serde_json::json!({"start": c.start, "frames": c.len, "components": c.components, "planes": c.planes, "groups": c.groups, "key": key})
+            })
             .collect();
         let mut v = serde_json::json!({
             "version": format!("{}.{}", pre.major, pre.minor),
