@@ -4,7 +4,7 @@
 #   scripts/scale.sh            # time and peak RSS of the default encode (no budget)
 #   SCALE_RD=1 scripts/scale.sh # also the rate at KG 0.3 % and 0.1 % (--kg: a budget search)
 #   SCALE_LARGE=1 scripts/scale.sh  # also 1 000 000 vertices x 100 frames (minutes, GBs)
-#   SCALE_FLAGS=--prediction scripts/scale.sh  # with extra `dms encode` flags
+#   SCALE_FLAGS=--no-prediction scripts/scale.sh  # with extra `dms encode` flags
 #
 # Inputs: cow's 204 frames repeated 2, 8 and 49 times through list files (408, 1632, 9996
 # frames; needs ../shared/data, unpacked to target/data), and the built-in non-repeating

@@ -167,7 +167,7 @@ pub fn run(a: Args) -> Result<()> {
         _ => None,
     };
     progress.step("encoding");
-    let bytes = output::with_spinner(a.quiet, "encoding", || dms_core::encode_source(src, &cfg))
+    let bytes = output::with_spinner(a.quiet, "encoding", || dms_core::encode_source(&crate::memory::Trimmed(src), &cfg))
         .with_context(|| format!("encoding {}", a.input))?;
     output::write_atomic(&a.output, &bytes)?;
     let rate = metrics::bpfv(bytes.len() as u64, src.vertex_count(), src.frame_count());

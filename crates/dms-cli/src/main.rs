@@ -13,6 +13,7 @@ mod fetch;
 mod http;
 mod info;
 mod input;
+mod memory;
 mod plot;
 
 use clap::{Parser, Subcommand};
@@ -40,7 +41,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    return_large_blocks();
+    memory::return_large_blocks();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Encode(a) => encode::run(a),
@@ -58,18 +59,3 @@ fn main() -> ExitCode {
     }
 }
 
-/// Makes glibc give every block of 4 MiB or more its own mapping, returned to the system when
-/// freed. Its default threshold grows to 32 MiB after the first such free, after which the
-/// encoder's cluster-sized matrices (3030 vertices x 250 frames: 18 MB of trajectories, 14 MB
-/// of eigensolver workspace per worker) came from the heap and fragmented it: the default
-/// encode of `builtin:wander:3030x4000` peaked at 176 MB against 85 MB at 400 frames; with
-/// this, 108 against 73 MB, for 13 % more wall time (fresh pages are zeroed; a 1 MiB threshold
-/// cost 30 %). See docs/experiments.md, 2026-12-19.
-fn return_large_blocks() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: mallopt only sets a malloc parameter; called first thing in main, before any
-    // other thread exists.
-    unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 4 << 20);
-    }
-}

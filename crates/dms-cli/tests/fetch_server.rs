@@ -179,14 +179,16 @@ fn fetch_report_into_a_closed_pipe_still_completes() {
 #[test]
 fn a_frame_window_transfers_its_clusters_only() {
     // Seeking at scale (issue 16): a 100-frame window in the middle of 10 000 frames, clusters
-    // of at most 50 frames, costs the base layer plus at most twice the window's share.
+    // of at most 25 frames (README, Scale: the setting for seeking), costs the base layer plus
+    // at most twice the window's share, its key cluster included.
     let tmp = TempDir::new("window");
     let file = tmp.join("long.dms");
-    let r = dms(&["encode", "builtin:wander:300x10000", "--max-cluster-len", "50", "-o", file.to_str().unwrap(), "-q"]);
+    let r = dms(&["encode", "builtin:wander:300x10000", "--max-cluster-len", "25", "-o", file.to_str().unwrap(), "-q"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let bytes = std::fs::read(&file).unwrap();
     let info = info_of(&bytes);
-    assert_eq!(info.clusters, 200);
+    assert_eq!(info.clusters, 400);
+    assert!(info.keys.iter().any(Option::is_some), "predicted clusters");
     let full = local(&bytes, &(0..info.chunks.len()).collect::<Vec<_>>());
     let n = info.vertices;
     let s = serve(&tmp, &[("long.dms", &bytes)]);

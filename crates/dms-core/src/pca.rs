@@ -174,12 +174,17 @@ pub fn group_rows(m: usize, joint: bool) -> [usize; 3] {
 /// Principal trajectories of one centred group: eigenvectors of T' T'^T (rows x rows) as
 /// columns, and eigenvalues, largest first; r = min(rows, N) of them.
 pub fn principal(centred: &DMatrix<f64>) -> (DMatrix<f64>, Vec<f64>) {
-    let (m, n) = centred.shape();
+    principal_of_gram(gram(centred), centred.ncols())
+}
+
+/// [`principal`] from the group's Gram matrix T' T'^T ([`gram`]) and its vertex count `n`.
+pub fn principal_of_gram(g: DMatrix<f64>, n: usize) -> (DMatrix<f64>, Vec<f64>) {
+    let m = g.nrows();
     let r = m.min(n);
     if r == 0 {
         return (DMatrix::zeros(m, 0), Vec::new());
     }
-    let (values, vectors) = eigen(gram(centred));
+    let (values, vectors) = eigen(g);
     let order = sorted_desc(&values);
     let mut basis = DMatrix::zeros(m, r);
     let mut eigenvalues = Vec::with_capacity(r);
@@ -224,7 +229,7 @@ fn eigen(g: DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
 const GRAM_BLOCK: usize = 256;
 
 /// T' T'^T (rows x rows).
-fn gram(centred: &DMatrix<f64>) -> DMatrix<f64> {
+pub fn gram(centred: &DMatrix<f64>) -> DMatrix<f64> {
     gram_by_blocks(centred, GRAM_BLOCK)
 }
 

@@ -190,7 +190,11 @@ fn analyse_cluster(ctx: &Context, motion: Motion) -> (Analysis, f64, f64) {
     let mut bases: [DMatrix<f64>; 3] = Default::default();
     let mut rms: [Vec<f64>; 3] = Default::default();
     for g in 0..3 {
-        let (basis, eigenvalues) = pca::principal(&groups[g]);
+        let gram = pca::gram(&groups[g]);
+        let (basis, eigenvalues) = {
+            let _one = ctx.solving.lock().unwrap_or_else(|e| e.into_inner());
+            pca::principal_of_gram(gram, n)
+        };
         max_coef = max_coef.max(pca::max_abs_projection(&basis, &groups[g]));
         rms[g] = eigenvalues.iter().map(|l| (l / n as f64).sqrt()).collect();
         bases[g] = basis;

@@ -170,6 +170,11 @@ struct Context<'a> {
     /// Whether the encode builds more than one candidate (analyses are then worth keeping).
     searches: bool,
     threads: usize,
+    /// Held by a cluster's eigensolve (faer's workspace and the eigenvectors, about 4 (3m)^2 f64):
+    /// one at a time, so that the workers' peaks do not add up. Measured with heaptrack on
+    /// `builtin:wander:3030x10000`: peak heap 95 -> 83 MB, no change in wall time (the other
+    /// worker is elsewhere in its cluster; docs/experiments.md, 2026-12-22).
+    solving: Mutex<()>,
     /// Clusters of at least this many coefficients (N x c) are coded as two streams.
     two_streams: usize,
     rate: RateControl,
@@ -241,6 +246,7 @@ impl<'a> Context<'a> {
             analysed: Mutex::default(),
             searches: cfg.budget.is_some() || cfg.clusters == Clusters::Auto,
             threads: std::thread::available_parallelism().map_or(1, |t| t.get()),
+            solving: Mutex::default(),
             two_streams: build::TWO_STREAMS,
             rate: RateControl::new(cfg.budget, n, src.frame_count()),
         })
