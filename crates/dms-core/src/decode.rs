@@ -520,65 +520,11 @@ impl Model {
     /// (`x[v * c + j]`, j over the components of group 0, then 1, then 2).
     pub fn signals(&self, k: usize) -> Vec<f64> {
         let n = self.header.vertices as usize;
-        let Some(cl) = self.clusters.get(k) else { return Vec::new() };
-        let c: usize = cl.rec.components.iter().map(|&p| p as usize).sum();
-        let bands = self.spatial.bands();
-        let step = self.header.step;
-        let own = self.band_estimates(cl);
-        let mut ests: Vec<Option<Cow<[f64]>>> = own.iter().map(|o| o.as_ref().map(|(e, _)| Cow::Borrowed(e.as_ref()))).collect();
-        if let Some((pred, weights)) = cl.prediction.as_ref().and_then(|p| Some((p, p.weights.as_ref()?))) {
-            let key: Vec<Option<Cow<[f64]>>> = match &pred.key {
-                KeySource::Cluster(j) => {
-                    self.clusters.get(*j).map(|kc| self.band_estimates(kc).into_iter().map(|o| o.map(|(e, _)| e)).collect()).unwrap_or_default()
-                }
-                KeySource::Fixed(f) => f.bands.iter().map(|b| b.as_deref().map(Cow::Borrowed)).collect(),
-            };
-            for (b, est) in ests.iter_mut().enumerate() {
-                let (Some(Some((_, t))), Some(Some(key)), Some(est)) = (own.get(b), key.get(b), est.as_mut()) else { continue };
-                predict::add_prediction(est.to_mut(), key, weights, c, *t);
+        self.with_signal_blocks(k, false, |c, block| {
+            let threads = cores().min(c / 32).max(1);
+            if threads == 1 {
+                return block(0, c);
             }
-        }
-        // Per band: its estimates (c channels one after another) and dequantization scale.
-        let sources: Vec<Option<(&[f64], f64)>> = ests
-            .iter()
-            .enumerate()
-            .map(|(b, e)| e.as_deref().map(|e| (e, step / self.weights.get(b).copied().unwrap_or(1.0))))
-            .collect();
-        debug_assert_eq!(sources.len(), bands);
-        let any = sources.iter().any(Option::is_some);
-        // Channels j0..j1, vertex-major. Every transform acts on each channel alone, so blocks
-        // of channels go to separate threads and give bit for bit the whole-width result.
-        let block = |j0: usize, j1: usize| -> Vec<f64> {
-            let w = j1 - j0;
-            if !any {
-                return vec![0.0; n * w];
-            }
-            let band_data: Vec<Option<Vec<f64>>> = sources
-                .iter()
-                .zip(&self.band_lens)
-                .map(|(src, &len)| {
-                    src.map(|(est, scale)| {
-                        let mut x = vec![0.0f64; len * w];
-                        // Channel-major to vertex-major, a tile of vertices at a time (cache lines).
-                        for p0 in (0..len).step_by(64) {
-                            let p1 = (p0 + 64).min(len);
-                            for j in j0..j1 {
-                                let from = &est[j * len + p0..j * len + p1];
-                                for (pos, &e) in (p0..p1).zip(from) {
-                                    x[pos * w + j - j0] = e * scale;
-                                }
-                            }
-                        }
-                        x
-                    })
-                })
-                .collect();
-            self.spatial.inverse(&band_data, n, w)
-        };
-        let threads = cores().min(c / 32).max(1);
-        let mut x = if threads == 1 {
-            block(0, c)
-        } else {
             let per = c.div_ceil(threads);
             let parts: Vec<(usize, Vec<f64>)> = std::thread::scope(|s| {
                 let handles: Vec<_> = (per..c).step_by(per).map(|j0| s.spawn(move || (j0, block(j0, (j0 + per).min(c))))).collect();
@@ -594,25 +540,137 @@ impl Model {
                 }
             }
             x
-        };
-        // Components whose basis column has not arrived contribute nothing.
+        })
+    }
+
+    /// Cluster `k`'s signals as [`Model::signals`] gives them, `width` channels at a time in
+    /// this thread: `f(j0, block)` with `block` the N x w vertex-major signals j0..j0 + w. The
+    /// encoder's KG replay measures a cluster after every chunk this way, without the N x c
+    /// whole (on cow's clusters of 250 frames, 31 MB of a replay's peak).
+    pub fn for_signal_blocks(&self, k: usize, width: usize, mut f: impl FnMut(usize, &[f64])) {
+        self.with_signal_blocks(k, true, |c, block| {
+            for j0 in (0..c).step_by(width.max(1)) {
+                f(j0, &block(j0, (j0 + width.max(1)).min(c)));
+            }
+        })
+    }
+
+    /// Runs `with(c, block)` where `block(j0, j1)` gives cluster `k`'s signals j0..j1 (N x
+    /// (j1 - j0), vertex-major; zero for the components whose basis column has not arrived).
+    /// Every transform acts on each channel alone, so any split into blocks gives bit for bit
+    /// the whole-width result.
+    fn with_signal_blocks<R>(
+        &self,
+        k: usize,
+        block_prediction: bool,
+        with: impl FnOnce(usize, &(dyn Fn(usize, usize) -> Vec<f64> + Sync)) -> R,
+    ) -> R {
+        let n = self.header.vertices as usize;
+        let Some(cl) = self.clusters.get(k) else { return with(0, &|_, _| Vec::new()) };
+        let c: usize = cl.rec.components.iter().map(|&p| p as usize).sum();
+        let bands = self.spatial.bands();
+        let step = self.header.step;
+        let own = self.band_estimates(cl);
+        let mut ests: Vec<Option<Cow<[f64]>>> = own.iter().map(|o| o.as_ref().map(|(e, _)| Cow::Borrowed(e.as_ref()))).collect();
+        let mut per_block = BlockPrediction { keyed: Vec::new(), weights: &[], c };
+        if let Some((pred, w)) = cl.prediction.as_ref().and_then(|p| Some((p, p.weights.as_ref()?))) {
+            let key: Vec<Option<Cow<[f64]>>> = match &pred.key {
+                KeySource::Cluster(j) => {
+                    self.clusters.get(*j).map(|kc| self.band_estimates(kc).into_iter().map(|o| o.map(|(e, _)| e)).collect()).unwrap_or_default()
+                }
+                KeySource::Fixed(f) => f.bands.iter().map(|b| b.as_deref().map(Cow::Borrowed)).collect(),
+            };
+            let keyed: Vec<Option<(Cow<[f64]>, f64)>> = key.into_iter().enumerate().map(|(b, key)| Some((key?, own.get(b)?.as_ref()?.1))).collect();
+            if block_prediction {
+                per_block = BlockPrediction { keyed, weights: w, c };
+            } else {
+                for (b, est) in ests.iter_mut().enumerate() {
+                    let (Some(Some((key, t))), Some(est)) = (keyed.get(b), est.as_mut()) else { continue };
+                    predict::add_prediction(est.to_mut(), key, w, c, *t);
+                }
+            }
+        }
+        // Per band: its estimates (c channels one after another) and dequantization scale.
+        let sources: Vec<Option<(&[f64], f64)>> = ests
+            .iter()
+            .enumerate()
+            .map(|(b, e)| e.as_deref().map(|e| (e, step / self.weights.get(b).copied().unwrap_or(1.0))))
+            .collect();
+        debug_assert_eq!(sources.len(), bands);
+        let any = sources.iter().any(Option::is_some);
+        // The channels of components whose basis column has not arrived (they contribute
+        // nothing).
+        let mut absent = Vec::new();
         let mut col0 = 0;
-        let intro = cl.columns.introduced();
-        for (&pa, &have) in cl.rec.components.iter().zip(&intro) {
+        for (&pa, &have) in cl.rec.components.iter().zip(&cl.columns.introduced()) {
             let pa = pa as usize;
-            for v in 0..n {
-                for j in have.min(pa)..pa {
-                    if let Some(e) = x.get_mut(v * c + col0 + j) {
-                        *e = 0.0;
+            absent.push(col0 + have.min(pa)..col0 + pa);
+            col0 += pa;
+        }
+        let block = |j0: usize, j1: usize| -> Vec<f64> {
+            let w = j1 - j0;
+            if !any {
+                return vec![0.0; n * w];
+            }
+            let band_data: Vec<Option<Vec<f64>>> = sources
+                .iter()
+                .zip(&self.band_lens)
+                .enumerate()
+                .map(|(b, (src, &len))| {
+                    src.map(|(est, scale)| {
+                        let own = per_block.channels(b, est, len, j0..j1);
+                        let mut x = vec![0.0f64; len * w];
+                        // Channel-major to vertex-major, a tile of vertices at a time (cache lines).
+                        for p0 in (0..len).step_by(64) {
+                            let p1 = (p0 + 64).min(len);
+                            for j in 0..w {
+                                let from = &own[j * len + p0..j * len + p1];
+                                for (pos, &e) in (p0..p1).zip(from) {
+                                    x[pos * w + j] = e * scale;
+                                }
+                            }
+                        }
+                        x
+                    })
+                })
+                .collect();
+            let mut x = self.spatial.inverse(&band_data, n, w);
+            for r in &absent {
+                let (a, b) = (r.start.max(j0), r.end.min(j1));
+                if a < b {
+                    for row in x.chunks_exact_mut(w.max(1)) {
+                        row[a - j0..b - j0].fill(0.0);
                     }
                 }
             }
-            col0 += pa;
-        }
-        x
+            x
+        };
+        with(c, &block)
     }
 }
 
+
+/// A predicted cluster's prediction applied a block of channels at a time
+/// ([`Model::for_signal_blocks`]): per band, the key's estimates and the cluster's threshold
+/// there (none: the prediction is already in the estimates), and the weights (c_key x c).
+struct BlockPrediction<'k> {
+    keyed: Vec<Option<(Cow<'k, [f64]>, f64)>>,
+    weights: &'k [f64],
+    c: usize,
+}
+
+impl BlockPrediction<'_> {
+    /// Band `b`'s channels `js` of its estimates `est` (channel-major: contiguous), predicted.
+    fn channels<'e>(&self, b: usize, est: &'e [f64], len: usize, js: std::ops::Range<usize>) -> Cow<'e, [f64]> {
+        let own = est.get(js.start * len..js.end * len).unwrap_or_default();
+        let Some(Some((key, t))) = self.keyed.get(b) else { return Cow::Borrowed(own) };
+        let (c, ck) = (self.c, self.weights.len() / self.c.max(1));
+        let w: Vec<f64> = (0..ck).flat_map(|i| self.weights[i * c + js.start..i * c + js.end].iter().copied()).collect();
+        let mut own = own.to_vec();
+        predict::add_prediction(&mut own, key, &w, js.len(), *t);
+        Cow::Owned(own)
+    }
+}
 
 /// Reads a chunk unit's column blob (format.md, section 3) into `columns` and returns the
 /// plane bytes that follow, or `None` if the header or the columns are damaged or cut. Only the

@@ -182,6 +182,8 @@ impl ProgressiveDecoder {
         d.set_item("triangles", i.triangles)?;
         d.set_item("clusters", i.clusters)?;
         d.set_item("cluster_frames", i.cluster_frames.iter().map(|r| (r.start, r.end)).collect::<Vec<_>>())?;
+        // Per cluster, the key cluster it is predicted from (format 2.4), or None.
+        d.set_item("keys", i.keys.clone())?;
         d.set_item("levels", i.levels)?;
         d.set_item("base_len", i.base_len)?;
         d.set_item("file_len", i.file_len)?;

@@ -82,7 +82,7 @@ def test_progressive_decoder_follows_what_it_wants():
         d.frame(90)
 
 
-def test_a_frame_window_wants_its_cluster_only():
+def test_a_frame_window_wants_its_cluster_and_key_only():
     pos, faces = wave(frames=90)
     data = dms.encode(pos, faces, max_cluster_len=30)
     d = dms.ProgressiveDecoder()
@@ -90,7 +90,11 @@ def test_a_frame_window_wants_its_cluster_only():
     a, b = d.next_wanted()
     d.feed(a, data[a:b])
     window = d.wanted(frames=(40, 50))
-    assert 0 < sum(e - s for s, e in window) < (len(data) - b) / 2
+    # Cluster 1's chunks, and its key's if it is predicted (format 2.4): less than the rest.
+    key = d.info()["keys"][1]
+    assert key in (None, 0)
+    rest = len(data) - b
+    assert 0 < sum(e - s for s, e in window) < (rest if key is not None else rest / 2)
     for s, e in window:
         d.feed(s, data[s:e])
     whole, _ = dms.decode(data)

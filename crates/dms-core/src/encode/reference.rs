@@ -88,7 +88,9 @@ impl Keys {
             if (coefs.signals as f64) < MIN_KEY_SIGNALS * c as f64 {
                 continue;
             }
-            let seen = Arc::new(truncated(coefs, coarse));
+            // The key's coefficients are integers, which truncation at threshold 1 (every
+            // level kept) leaves as they are: no copy then (5 MB per worker on cow).
+            let seen = if coarse <= 1.0 { coefs.clone() } else { Arc::new(truncated(coefs, coarse)) };
             let Some((blob, weights)) = fit(y, c, &seen, coarse) else { continue };
             let cost = bits(y, Some((&seen, &weights, c)), coarse) + 8.0 * blob.len() as f64;
             if cost < own * (1.0 - MIN_SAVING) && best.as_ref().is_none_or(|b| cost < b.0) {

@@ -84,38 +84,46 @@ impl<'t> ClusterReplay<'t> {
     }
 
     fn compute(&mut self) -> f64 {
-        let x = self.model.signals(0);
         let truth = self.truth;
         let Some(bases) = self.model.bases(0) else { return 0.0 };
         if !matches!(&self.cached, Some((b, _)) if b == bases) {
+            // The old projection goes first (c x N each).
+            self.cached = None;
             let g = std::array::from_fn(|a| bases[a].transpose() * &truth.centred[a]);
             self.cached = Some((bases.clone(), g));
         }
         let Some((bases, g)) = &self.cached else { return 0.0 };
         let n = truth.centred[0].ncols();
-        let c: usize = bases.iter().map(|b| b.ncols()).sum();
+        let p: [usize; 3] = std::array::from_fn(|a| bases[a].ncols());
+        // Channel j is component j - col0[a] of group a.
+        let groups: Vec<(usize, usize)> = (0..3).flat_map(|a| (0..p[a]).map(move |i| (a, i))).collect();
+        let c = groups.len();
+        // Per channel, summed over the vertices in order: <(B^T t)_j, s'_j> and ||s'_j||^2.
+        let (mut cross, mut energy) = (vec![0.0; c], vec![0.0; c]);
+        self.model.for_signal_blocks(0, SIGNAL_BLOCK, |j0, x| {
+            let w = x.len() / n.max(1);
+            for (v, sv) in x.chunks_exact(w.max(1)).enumerate() {
+                for (jj, &s) in sv.iter().enumerate() {
+                    let (a, i) = groups[j0 + jj];
+                    cross[j0 + jj] += g[a].as_slice()[v * p[a] + i] * s;
+                    energy[j0 + jj] += s * s;
+                }
+            }
+        });
         let mut total = 0.0;
         let mut col0 = 0;
         for a in 0..3 {
-            let p = bases[a].ncols();
-            // Vertex by vertex: column v of g and vertex v's signals are both contiguous.
-            let (mut cross, mut energy) = (vec![0.0; p], vec![0.0; p]);
-            for v in 0..n {
-                let gv = &g[a].as_slice()[v * p..(v + 1) * p];
-                let sv = &x[v * c + col0..v * c + col0 + p];
-                for (((cj, e), &gj), &s) in cross.iter_mut().zip(energy.iter_mut()).zip(gv).zip(sv) {
-                    *cj += gj * s;
-                    *e += s * s;
-                }
-            }
-            let cross: f64 = cross.iter().sum();
-            let energy: f64 = energy.iter().enumerate().map(|(j, e)| bases[a].column(j).norm_squared() * e).sum();
+            let cross: f64 = cross[col0..col0 + p[a]].iter().sum();
+            let energy: f64 = energy[col0..col0 + p[a]].iter().enumerate().map(|(j, e)| bases[a].column(j).norm_squared() * e).sum();
             total += truth.norm2[a] - 2.0 * cross + energy;
-            col0 += p;
+            col0 += p[a];
         }
         total.max(0.0)
     }
 }
+
+/// Channels per block of the replay's signals (`Model::for_signal_blocks`).
+const SIGNAL_BLOCK: usize = 64;
 
 /// The KG error (percent) of a reconstruction whose clusters have the squared errors
 /// `errors`, summed in cluster order (as one replay of the whole file sums them).
