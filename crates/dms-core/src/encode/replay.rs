@@ -95,7 +95,7 @@ impl<'t> ClusterReplay<'t> {
         let Some((bases, g)) = &self.cached else { return 0.0 };
         let n = truth.centred[0].ncols();
         let p: [usize; 3] = std::array::from_fn(|a| bases[a].ncols());
-        // Channel j is component j - col0[a] of group a.
+        // Channel j is component i of group a: groups[j] = (a, i).
         let groups: Vec<(usize, usize)> = (0..3).flat_map(|a| (0..p[a]).map(move |i| (a, i))).collect();
         let c = groups.len();
         // Per channel, summed over the vertices in order: <(B^T t)_j, s'_j> and ||s'_j||^2.
