@@ -5,7 +5,7 @@
 //! spatial patterns, one per component) span nearly the same space. A predicted cluster codes
 //! its coefficients Y (weighted, in the integer domain of the step) as the residual
 //! `Y - K W`: K the key's coefficients as the decoder has them, W a c_key x c matrix sent in
-//! the base layer. Only a cluster that is not itself predicted can be a key, so a window of
+//! the cluster's first chunk (the base layer holds only which key). Only a cluster that is not itself predicted can be a key, so a window of
 //! frames needs at most one other cluster's chunks.
 //!
 //! Drift: the decoder's K depends on how much of the key it has. Here the rule is that a
