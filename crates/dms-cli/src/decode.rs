@@ -2,7 +2,7 @@
 
 use crate::output;
 use anyhow::{bail, Context, Result};
-use dms_core::{Limits, Want};
+use dms_core::{FrameSource, Limits, ProgressiveDecoder, Reconstruction, Want};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -40,48 +40,55 @@ pub fn run(a: Args) -> Result<()> {
         return Ok(());
     }
     let bytes = std::fs::read(&a.input).with_context(|| format!("reading {}", a.input.display()))?;
-    let fps = dms_core::container::parse_head(&bytes, &limits).ok().and_then(|(_, b)| b.header.fps);
-    let seq = if let Some(b) = a.bytes {
+    let mut d = if let Some(b) = a.bytes {
         let cut = bytes.len().min(usize::try_from(b).unwrap_or(usize::MAX));
-        dms_core::decode_prefix(&bytes[..cut], &limits)
+        ProgressiveDecoder::of_prefix(&bytes[..cut], &limits)
     } else if let Some(levels) = a.planes {
         decode_levels(&bytes, levels, &limits)
     } else {
-        dms_core::decode(&bytes, &limits)
+        ProgressiveDecoder::of_file(&bytes, &limits)
     }
     .with_context(|| format!("decoding {}", a.input.display()))?;
-    progress.step(format!("decoded {} vertices x {} frames", seq.vertex_count(), seq.frame_count()));
-    write_sequence(&a.output, &seq, fps)?;
+    drop(bytes);
+    // Frames are synthesized as the writer reads them: no F x N buffer for a long file.
+    let src = Reconstruction::new(&mut d).with_context(|| format!("decoding {}: no base layer", a.input.display()))?;
+    let fps = src.frame_rate();
+    progress.step(format!("decoded {} vertices x {} frames", src.vertex_count(), src.frame_count()));
+    write_sequence(&a.output, &src, fps)?;
     progress.step(format!("wrote {}", a.output.display()));
     Ok(())
 }
 
-/// Writes `seq` as `out` names it ([`output::SequenceOutput`]).
+/// Writes `seq` as `out` names it ([`output::SequenceOutput`]), reading its frames a block at
+/// a time (a glTF needs them all at once).
 /// `fps`: the file's frame rate (MDD frame times and the glTF animation; 30 fps where none).
-pub fn write_sequence(out: &std::path::Path, seq: &dms_core::Sequence, fps: Option<f64>) -> Result<()> {
+pub fn write_sequence(out: &std::path::Path, seq: &dyn FrameSource, fps: Option<f64>) -> Result<()> {
     use output::SequenceOutput as O;
     match O::of(out)? {
         O::Pc2 => dms_core::io::write_pc2(out, seq),
         O::Mdd => dms_core::io::write_mdd(out, seq, fps),
-        O::Glb => dms_core::io::gltf::write_glb(out, seq, fps),
+        O::Glb => {
+            let whole = dms_core::source::to_sequence(seq).with_context(|| format!("decoding for {}", out.display()))?;
+            dms_core::io::gltf::write_glb(out, &whole, fps)
+        }
         O::ObjFolder => dms_core::io::write_obj_sequence(out, seq),
     }
     .with_context(|| format!("writing {}", out.display()))
 }
 
 /// The base layer and the first `levels` bit-plane levels of every cluster.
-fn decode_levels(bytes: &[u8], levels: u8, limits: &Limits) -> dms_core::Result<dms_core::Sequence> {
+fn decode_levels(bytes: &[u8], levels: u8, limits: &Limits) -> dms_core::Result<ProgressiveDecoder> {
     let pre = dms_core::container::parse_preamble(bytes, limits)?;
-    let mut d = dms_core::ProgressiveDecoder::new(*limits);
+    let mut d = ProgressiveDecoder::new(*limits);
     d.feed(0, bytes.get(..pre.base_len as usize).unwrap_or(bytes))?;
     for r in d.wanted(Want::Levels(levels)) {
         if let Some(chunk) = bytes.get(r.start as usize..r.end as usize) {
             d.feed(r.start, chunk)?;
         }
     }
-    match d.sequence() {
-        Some(s) => s,
-        None => dms_core::decode(bytes, limits), // reports what is missing
+    match d.info() {
+        Some(_) => Ok(d),
+        None => ProgressiveDecoder::of_file(bytes, limits), // reports what is missing
     }
 }
 

@@ -419,27 +419,35 @@ impl Model {
 
     /// Reconstructs cluster `k` into `out` (its `len * N` positions, frame-major).
     pub fn reconstruct_cluster(&mut self, k: usize, out: &mut [[f32; 3]]) {
-        let n = self.header.vertices as usize;
-        let joint = self.header.joint;
-        let Some((cl, syn)) = self.synthesis(k, false) else { return };
-        if out.len() < cl.rec.len as usize * n {
-            return;
-        }
-        let coefs = coef_views(&syn.coefs, cl.rec.components, n);
-        pca::synthesize(&syn.bases, &coefs, &cl.means, &cl.rotation, joint, out);
+        let len = self.clusters.get(k).map_or(0, |c| c.rec.len as usize);
+        self.reconstruct_frames(k, 0..len, false, out);
     }
 
-    /// Reconstructs frame `f` of cluster `k` (0 <= f < its length) into `out` (N positions),
-    /// bit for bit the same as that frame of [`Model::reconstruct_cluster`].
-    pub fn reconstruct_frame(&mut self, k: usize, f: usize, out: &mut [[f32; 3]]) {
+    /// Reconstructs frames `frames` of cluster `k` (within 0..its length) into `out`
+    /// (`frames.len() * N` positions), bit for bit those frames of
+    /// [`Model::reconstruct_cluster`]; zeros if the cluster's state is inconsistent. `keep`:
+    /// keep the cluster's synthesis inputs for the next call (one frame or block at a time).
+    pub fn reconstruct_frames(&mut self, k: usize, frames: std::ops::Range<usize>, keep: bool, out: &mut [[f32; 3]]) {
         let n = self.header.vertices as usize;
         let joint = self.header.joint;
-        let Some((cl, syn)) = self.synthesis(k, true) else {
+        let Some((cl, syn)) = self.synthesis(k, keep) else {
             out.fill([0.0; 3]);
             return;
         };
+        if frames.end > cl.rec.len as usize || out.len() < frames.len() * n {
+            return;
+        }
         let coefs = coef_views(&syn.coefs, cl.rec.components, n);
-        pca::synthesize_frame(&syn.bases, &coefs, &cl.means, &cl.rotation, joint, f, out);
+        pca::synthesize_range(&syn.bases, &coefs, &cl.means, &cl.rotation, joint, frames, out);
+    }
+
+    /// Drops the synthesis inputs kept for every cluster outside `keep` (cluster indices).
+    pub fn release_synthesis(&mut self, keep: std::ops::Range<usize>) {
+        for (k, cl) in self.clusters.iter_mut().enumerate() {
+            if !keep.contains(&k) {
+                cl.synthesis = None;
+            }
+        }
     }
 
     /// Cluster `k` and its synthesis inputs (made now if a chunk changed it since), if its
@@ -664,8 +672,8 @@ impl BlockPrediction<'_> {
     fn channels<'e>(&self, b: usize, est: &'e [f64], len: usize, js: std::ops::Range<usize>) -> Cow<'e, [f64]> {
         let own = est.get(js.start * len..js.end * len).unwrap_or_default();
         let Some(Some((key, t))) = self.keyed.get(b) else { return Cow::Borrowed(own) };
-        let (c, ck) = (self.c, self.weights.len() / self.c.max(1));
-        let w: Vec<f64> = (0..ck).flat_map(|i| self.weights[i * c + js.start..i * c + js.end].iter().copied()).collect();
+        let c = self.c;
+        let w = predict::weight_columns(self.weights, c, js.clone(), 1.0);
         let mut own = own.to_vec();
         predict::add_prediction(&mut own, key, &w, js.len(), *t);
         Cow::Owned(own)

@@ -15,6 +15,7 @@ mod error;
 mod plain;
 mod predict;
 mod progressive;
+mod reconstruction;
 mod sequence;
 pub mod source;
 mod side;
@@ -47,4 +48,5 @@ pub use error::{
     ConfigError, Error, FormatError, FormatErrorKind, InputError, InputErrorKind, Location, Result,
 };
 pub use sequence::{Cleanup, Frame, Sequence, MAX_VERTICES};
+pub use reconstruction::Reconstruction;
 pub use source::FrameSource;

@@ -70,38 +70,59 @@ pub fn rotation_of_sum(mut mean_shape: Vec<[f64; 3]>, m: usize) -> Rotation {
     u
 }
 
-/// Writes frames `frames` (frame-major), the cluster's frames `first..`, rotated by `u`, into
-/// the trajectory matrices (eq. 9; columns = vertices) PCA works on, laid out by group
-/// ([`group_rows`]): joint, one 3m x N matrix, axis a in rows a m .. (a + 1) m; per axis, three
-/// m x N. A cluster can so be written a block of frames at a time.
-pub fn trajectories_into(out: &mut [DMatrix<f64>; 3], frames: &[[f32; 3]], first: usize, u: &Rotation, joint: bool) {
+/// Writes frames `frames` (frame-major), the cluster's frames `first..`, into the trajectory
+/// matrices (eq. 9; columns = vertices) PCA works on, laid out by group ([`group_rows`]):
+/// joint, one 3m x N matrix, axis a in rows a m .. (a + 1) m; per axis, three m x N. A cluster
+/// can so be written a block of frames at a time, before its rotation is known (the rotation
+/// needs every frame's sum): [`rotate_trajectories`] then turns them into the cluster's frame.
+pub fn trajectories_into(out: &mut [DMatrix<f32>; 3], frames: &[[f32; 3]], first: usize, joint: bool) {
     let n = out[0].ncols();
     let m = if joint { out[0].nrows() / 3 } else { out[0].nrows() };
     for (k, frame) in frames.chunks_exact(n.max(1)).enumerate() {
         let f = first + k;
         for (i, p) in frame.iter().enumerate() {
-            let v = [p[0] as f64, p[1] as f64, p[2] as f64];
             for a in 0..3 {
-                let x = u[a][0] * v[0] + u[a][1] * v[1] + u[a][2] * v[2];
                 if joint {
-                    out[0][(a * m + f, i)] = x;
+                    out[0][(a * m + f, i)] = p[a];
                 } else {
-                    out[a][(f, i)] = x;
+                    out[a][(f, i)] = p[a];
                 }
             }
         }
     }
 }
 
-/// Empty trajectory matrices for [`trajectories_into`]: m frames of n vertices.
-pub fn grouped_zeros(m: usize, n: usize, joint: bool) -> [DMatrix<f64>; 3] {
+/// Rotates trajectories written by [`trajectories_into`] by `u` in place: V' = U_k V (eq. 10)
+/// at every frame of every vertex, in f64, each result rounded to f32 once.
+pub fn rotate_trajectories(out: &mut [DMatrix<f32>; 3], u: &Rotation, joint: bool) {
+    let n = out[0].ncols();
+    let m = if joint { out[0].nrows() / 3 } else { out[0].nrows() };
+    let at = |a: usize, f: usize, i: usize| if joint { (0, (a * m + f, i)) } else { (a, (f, i)) };
+    for i in 0..n {
+        for f in 0..m {
+            let v: [f64; 3] = std::array::from_fn(|a| {
+                let (g, ix) = at(a, f, i);
+                out[g][ix] as f64
+            });
+            for (a, row) in u.iter().enumerate() {
+                let (g, ix) = at(a, f, i);
+                out[g][ix] = (row[0] * v[0] + row[1] * v[1] + row[2] * v[2]) as f32;
+            }
+        }
+    }
+}
+
+/// Empty trajectory matrices for [`trajectories_into`]: m frames of n vertices, f32 (the
+/// input's precision; the products that read them convert a block of vertices at a time to
+/// f64, [`gram`], [`project`]), half the memory of f64: the cluster's largest matrix.
+pub fn grouped_zeros(m: usize, n: usize, joint: bool) -> [DMatrix<f32>; 3] {
     let rows = group_rows(m, joint);
     std::array::from_fn(|g| DMatrix::zeros(rows[g], n))
 }
 
 /// The mean trajectory of each axis from trajectories laid out as [`trajectories_into`] lays
 /// them out.
-pub fn grouped_means(traj: &[DMatrix<f64>; 3], joint: bool) -> [Vec<f64>; 3] {
+pub fn grouped_means<T: Sample>(traj: &[DMatrix<T>; 3], joint: bool) -> [Vec<f64>; 3] {
     if !joint {
         return traj.each_ref().map(mean_trajectory);
     }
@@ -113,8 +134,8 @@ pub fn grouped_means(traj: &[DMatrix<f64>; 3], joint: bool) -> [Vec<f64>; 3] {
 
 /// Subtracts each axis's mean trajectory (`means[a][f]` off axis a at frame f) from
 /// trajectories laid out as [`trajectories_into`] lays them out, in place.
-pub fn centre_in_place(traj: &mut [DMatrix<f64>; 3], means: &[Vec<f64>; 3], joint: bool) {
-    let sub = |col: &mut [f64], mean: &[f64]| col.iter_mut().zip(mean).for_each(|(x, mu)| *x -= mu);
+pub fn centre_in_place(traj: &mut [DMatrix<f32>; 3], means: &[Vec<f64>; 3], joint: bool) {
+    let sub = |col: &mut [f32], mean: &[f64]| col.iter_mut().zip(mean).for_each(|(x, mu)| *x = (*x as f64 - mu) as f32);
     for (g, t) in traj.iter_mut().enumerate() {
         let rows = t.nrows();
         if rows == 0 {
@@ -134,16 +155,34 @@ pub fn centre_in_place(traj: &mut [DMatrix<f64>; 3], means: &[Vec<f64>; 3], join
 }
 
 /// The mean trajectory t_a: the mean over vertices (columns) of every frame (row).
-pub fn mean_trajectory(t: &DMatrix<f64>) -> Vec<f64> {
+pub fn mean_trajectory<T: Sample>(t: &DMatrix<T>) -> Vec<f64> {
     let (m, n) = t.shape();
-    (0..m).map(|f| t.row(f).sum() / n.max(1) as f64).collect()
+    let mut sum = vec![0.0f64; m];
+    for col in t.column_iter() {
+        sum.iter_mut().zip(col.iter()).for_each(|(s, &x)| *s += x.into());
+    }
+    sum.into_iter().map(|s| s / n.max(1) as f64).collect()
+}
+
+/// A trajectory entry: the encoder keeps f32 (the input's precision), tests and callers with
+/// exact data f64; every product converts to f64.
+pub trait Sample: nalgebra::Scalar + Copy + Into<f64> {}
+impl Sample for f32 {}
+impl Sample for f64 {}
+
+/// Vertices per block of the products over trajectories ([`gram`], [`project`],
+/// [`max_abs_projection`]): a block is 3m x 256 f64 (1.5 MB at m = 250), no full-size f64 copy.
+const BLOCK: usize = 256;
+
+/// Columns `v0 .. v0 + w` of `t` in f64.
+fn block_f64<T: Sample>(t: &DMatrix<T>, v0: usize, w: usize) -> DMatrix<f64> {
+    t.columns(v0, w).map(|x| x.into())
 }
 
 /// max |B^T T'|, computed a block of vertices at a time: no r x N matrix (at 3030 vertices x
 /// 250 frames, joint, 18 MB per worker). B^T is formed once: nalgebra's `tr_mul` works by dot
 /// products and took 1.5x the encode's CPU time.
-pub fn max_abs_projection(basis: &DMatrix<f64>, centred: &DMatrix<f64>) -> f64 {
-    const BLOCK: usize = 256;
+pub fn max_abs_projection<T: Sample>(basis: &DMatrix<f64>, centred: &DMatrix<T>) -> f64 {
     let n = centred.ncols();
     let bt = basis.transpose();
     let mut block = DMatrix::zeros(bt.nrows(), BLOCK.min(n));
@@ -151,7 +190,7 @@ pub fn max_abs_projection(basis: &DMatrix<f64>, centred: &DMatrix<f64>) -> f64 {
     for v0 in (0..n).step_by(BLOCK) {
         let w = BLOCK.min(n - v0);
         let mut out = block.columns_mut(0, w);
-        out.gemm(1.0, &bt, &centred.columns(v0, w), 0.0);
+        out.gemm(1.0, &bt, &block_f64(centred, v0, w), 0.0);
         max = max.max(out.amax());
     }
     max
@@ -173,7 +212,7 @@ pub fn group_rows(m: usize, joint: bool) -> [usize; 3] {
 
 /// Principal trajectories of one centred group: eigenvectors of T' T'^T (rows x rows) as
 /// columns, and eigenvalues, largest first; r = min(rows, N) of them.
-pub fn principal(centred: &DMatrix<f64>) -> (DMatrix<f64>, Vec<f64>) {
+pub fn principal<T: Sample>(centred: &DMatrix<T>) -> (DMatrix<f64>, Vec<f64>) {
     principal_of_gram(gram(centred), centred.ncols())
 }
 
@@ -223,30 +262,33 @@ fn eigen(g: DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
     }
 }
 
-/// Vertices per block of [`gram`]: T'^T in full would double the cluster's largest matrix
-/// (3030 vertices x 250 frames, joint: 18 MB more per worker; 1 000 000 x 100: 2.4 GB), a
-/// block of it is 3m x 256.
-const GRAM_BLOCK: usize = 256;
-
 /// T' T'^T (rows x rows).
-pub fn gram(centred: &DMatrix<f64>) -> DMatrix<f64> {
-    gram_by_blocks(centred, GRAM_BLOCK)
+pub fn gram<T: Sample>(centred: &DMatrix<T>) -> DMatrix<f64> {
+    gram_by_blocks(centred, BLOCK)
 }
 
-/// T' T'^T as the sum over blocks of `block` vertices.
-fn gram_by_blocks(centred: &DMatrix<f64>, block: usize) -> DMatrix<f64> {
+/// T' T'^T as the sum over blocks of `block` vertices (T'^T in full would double the
+/// cluster's largest matrix: 1 000 000 vertices x 100 frames, 2.4 GB).
+fn gram_by_blocks<T: Sample>(centred: &DMatrix<T>, block: usize) -> DMatrix<f64> {
     let (rows, n) = centred.shape();
     let mut g = DMatrix::zeros(rows, rows);
     for v0 in (0..n).step_by(block.max(1)) {
-        let b = centred.columns(v0, block.max(1).min(n - v0));
+        let b = block_f64(centred, v0, block.max(1).min(n - v0));
         g.gemm(1.0, &b, &b.transpose(), 1.0);
     }
     g
 }
 
-/// s = B^T T' for the first `p` columns of `basis` (p x N).
-pub fn project(basis: &DMatrix<f64>, centred: &DMatrix<f64>) -> DMatrix<f64> {
-    basis.transpose() * centred
+/// s = B^T T' (p x N for a basis of p columns), a block of vertices at a time.
+pub fn project<T: Sample>(basis: &DMatrix<f64>, centred: &DMatrix<T>) -> DMatrix<f64> {
+    let bt = basis.transpose();
+    let n = centred.ncols();
+    let mut s = DMatrix::zeros(basis.ncols(), n);
+    for v0 in (0..n).step_by(BLOCK) {
+        let w = BLOCK.min(n - v0);
+        s.columns_mut(v0, w).gemm(1.0, &bt, &block_f64(centred, v0, w), 0.0);
+    }
+    s
 }
 
 /// Coefficients of one group as the decoder holds them: p x N, any strides.
@@ -266,21 +308,40 @@ const VERTEX_BLOCK: usize = 256;
 /// available cores (one thread where there are none, as on wasm32). A group whose basis does
 /// not match its coefficients (not received yet) contributes zero.
 pub fn synthesize(bases: &[DMatrix<f32>; 3], coefs: &[Coefs<'_, f32>; 3], means: &[Vec<f64>; 3], u: &Rotation, joint: bool, out: &mut [[f32; 3]]) {
+    synthesize_range(bases, coefs, means, u, joint, 0..means[0].len(), out);
+}
+
+/// Frames `frames` (within 0..m) of [`synthesize`]'s output into `out` (`frames.len() * N`
+/// positions), bit for bit what `synthesize` writes there: every frame's arithmetic is the same
+/// whatever range of frames it is computed with.
+pub fn synthesize_range(
+    bases: &[DMatrix<f32>; 3],
+    coefs: &[Coefs<'_, f32>; 3],
+    means: &[Vec<f64>; 3],
+    u: &Rotation,
+    joint: bool,
+    frames: std::ops::Range<usize>,
+    out: &mut [[f32; 3]],
+) {
     let m = means[0].len();
     let n = coefs[0].ncols();
-    if m == 0 || n == 0 || out.len() < m * n || means.iter().any(|mu| mu.len() != m) {
+    let b = frames.len();
+    if b == 0 || frames.end > m || n == 0 || out.len() < b * n || means.iter().any(|mu| mu.len() != m) {
         return;
     }
     let live = live_groups(bases, coefs, m, joint);
-    // A thread costs tens of microseconds: a small cluster is synthesized here.
-    let threads = if m * n < PARALLEL_POSITIONS { 1 } else { crate::decode::cores().min(m) };
-    let per = m.div_ceil(threads);
-    let run = |f0: usize, out: &mut [[f32; 3]]| synthesize_frames(bases, coefs, &live, means, u, joint, f0..(f0 + per).min(m), out);
+    // A thread costs tens of microseconds: a small range is synthesized here.
+    let threads = if b * n < PARALLEL_POSITIONS { 1 } else { crate::decode::cores().min(b) };
+    let per = b.div_ceil(threads);
+    let run = |f0: usize, out: &mut [[f32; 3]]| {
+        let f0 = frames.start + f0;
+        synthesize_frames(bases, coefs, &live, means, u, joint, f0..(f0 + per).min(frames.end), out)
+    };
     if threads <= 1 {
-        run(0, &mut out[..m * n]);
+        run(0, &mut out[..b * n]);
     } else {
         std::thread::scope(|s| {
-            let mut chunks = out[..m * n].chunks_mut(per * n).enumerate();
+            let mut chunks = out[..b * n].chunks_mut(per * n).enumerate();
             let first = chunks.next();
             for (t, chunk) in chunks {
                 s.spawn(move || run(t * per, chunk));
@@ -294,20 +355,6 @@ pub fn synthesize(bases: &[DMatrix<f32>; 3], coefs: &[Coefs<'_, f32>; 3], means:
 
 /// Positions (frames x vertices) from which [`synthesize`] splits its frames across threads.
 const PARALLEL_POSITIONS: usize = 1 << 14;
-
-/// One frame `f` (0 <= f < m) of [`synthesize`]'s output into `out` (N positions), bit for bit
-/// what `synthesize` writes there: every frame's arithmetic is the same whatever range of
-/// frames it is computed with. A player shows one frame at a time: this costs N x p products
-/// where the whole cluster costs m times that.
-pub fn synthesize_frame(bases: &[DMatrix<f32>; 3], coefs: &[Coefs<'_, f32>; 3], means: &[Vec<f64>; 3], u: &Rotation, joint: bool, f: usize, out: &mut [[f32; 3]]) {
-    let m = means[0].len();
-    let n = coefs[0].ncols();
-    if f >= m || n == 0 || out.len() < n || means.iter().any(|mu| mu.len() != m) {
-        return;
-    }
-    let live = live_groups(bases, coefs, m, joint);
-    synthesize_frames(bases, coefs, &live, means, u, joint, f..f + 1, &mut out[..n]);
-}
 
 /// The smallest dimension nalgebra's gemm hands to matrixmultiply (its `SMALL_DIM` is 5).
 const GEMM_MIN: usize = 6;
@@ -633,14 +680,21 @@ mod tests {
         for joint in [false, true] {
             let mut t = grouped_zeros(12, n, joint);
             // In two blocks of frames.
-            trajectories_into(&mut t, &seq.positions()[..5 * n], 0, &u, joint);
-            trajectories_into(&mut t, &seq.positions()[5 * n..], 5, &u, joint);
-            assert_eq!(t, groups(per_axis.clone(), joint));
+            trajectories_into(&mut t, &seq.positions()[..5 * n], 0, joint);
+            trajectories_into(&mut t, &seq.positions()[5 * n..], 5, joint);
+            rotate_trajectories(&mut t, &u, joint);
+            // Each entry is the f64 rotation rounded once to f32.
+            let f32s = |g: [DMatrix<f64>; 3]| g.map(|m| m.map(|x| x as f32));
+            assert_eq!(t, f32s(groups(per_axis.clone(), joint)));
             let means = grouped_means(&t, joint);
-            assert_eq!(means, per_axis.each_ref().map(mean_trajectory));
+            for (a, want) in per_axis.each_ref().map(mean_trajectory).iter().enumerate() {
+                for (x, y) in means[a].iter().zip(want) {
+                    assert!((x - y).abs() <= 1e-6 * y.abs().max(1.0), "axis {a}: {x} vs {y}");
+                }
+            }
             centre_in_place(&mut t, &means, joint);
-            let want = groups(std::array::from_fn(|a| subtract_mean(&per_axis[a], &means[a])), joint);
-            assert_eq!(t, want);
+            let want = groups(std::array::from_fn(|a| subtract_mean(&per_axis[a].map(|x| x as f32 as f64), &means[a])), joint);
+            assert_eq!(t, f32s(want));
         }
         let mut sum = vec![[0.0; 3]; n];
         add_frames(&mut sum, &seq.positions()[..4 * n]);

@@ -96,11 +96,25 @@ pub(crate) fn add_prediction(own: &mut [f64], key: &[f64], w: &[f64], c: usize, 
         return;
     }
     // Channel-major slices are column-major matrices: own (len x c) += K (len x ck) W (ck x c),
-    // one matrix product (cow's clusters: ck, c ~ 220, where per-pair loops were memory-bound).
-    let k = DMatrix::from_iterator(len, ck, key.iter().map(|&e| truncate(e, t)));
-    let w = DMatrix::from_row_slice(ck, c, w);
+    // a matrix product per block of key channels (cow's clusters: ck, c ~ 220, where per-pair
+    // loops were memory-bound), so that only one block of K is truncated at a time.
     let mut out = DMatrixViewMut::from_slice(own, len, c);
-    out.gemm(1.0, &k, &w, 1.0);
+    for i0 in (0..ck).step_by(KEY_BLOCK) {
+        let kb = KEY_BLOCK.min(ck - i0);
+        let k = DMatrix::from_iterator(len, kb, key[i0 * len..(i0 + kb) * len].iter().map(|&e| truncate(e, t)));
+        let w = DMatrix::from_row_slice(kb, c, &w[i0 * c..(i0 + kb) * c]);
+        out.gemm(1.0, &k, &w, 1.0);
+    }
+}
+
+/// Key channels truncated and multiplied at once by [`add_prediction`].
+const KEY_BLOCK: usize = 64;
+
+/// Columns `js` of the weights `w` (ck x c, row-major), scaled by `scale`: the weights of a
+/// block of a cluster's channels, for [`add_prediction`] on those channels alone.
+pub(crate) fn weight_columns(w: &[f64], c: usize, js: std::ops::Range<usize>, scale: f64) -> Vec<f64> {
+    let ck = w.len() / c.max(1);
+    (0..ck).flat_map(|i| w[i * c + js.start..i * c + js.end].iter().map(move |&x| x * scale)).collect()
 }
 
 #[cfg(test)]

@@ -342,9 +342,11 @@ impl ProgressiveDecoder {
     }
 
     /// The current reconstruction of frames `frames` only (frame-major, `frames.len() * N`
-    /// positions): only the clusters that hold them are synthesized, so seeking in a long file
-    /// costs the window, not the file. Clusters without coefficients yet show their mean
-    /// trajectory.
+    /// positions), bit for bit those frames of [`ProgressiveDecoder::frames`]: only those frames
+    /// are synthesized, so seeking in a long file costs the window, not the file. The synthesis
+    /// inputs of the window's clusters are kept for the next call and those of every other
+    /// cluster dropped, so reading a long file window by window holds one or two clusters'.
+    /// Clusters without coefficients yet show their mean trajectory.
     ///
     /// # Errors
     /// `None` before the base layer; [`Error::Format`] for frames outside the sequence.
@@ -371,25 +373,20 @@ impl ProgressiveDecoder {
             return Some(Err(FormatError::invalid(0, msg).into()));
         }
         let mut out = vec![[0.0f32; 3]; frames.len() * n];
-        let mut scratch = Vec::new();
-        for (k, c) in r.info.cluster_frames.iter().enumerate() {
+        // Clusters are in frame order and cover the sequence (checked when the base is read).
+        let first = r.info.cluster_frames.partition_point(|c| c.end <= frames.start);
+        let mut last = first;
+        for (k, c) in r.info.cluster_frames.iter().enumerate().skip(first) {
             let (lo, hi) = (c.start.max(frames.start), c.end.min(frames.end));
             if lo >= hi {
-                continue;
+                break;
             }
-            // The cluster as `frames()` left it, if still current; else synthesized for this.
-            let current = !r.positions.is_empty() && r.model.clusters.get(k).is_some_and(|cl| !cl.dirty);
-            let from: &[[f32; 3]] = if current {
-                r.positions.get(lo * n..hi * n).unwrap_or_default()
-            } else {
-                scratch.resize(c.len() * n, [0.0; 3]);
-                r.model.reconstruct_cluster(k, &mut scratch);
-                scratch.get((lo - c.start) * n..(hi - c.start) * n).unwrap_or_default()
-            };
-            if let Some(to) = out.get_mut((lo - frames.start) * n..(hi - frames.start) * n).filter(|t| t.len() == from.len()) {
-                to.copy_from_slice(from);
+            last = k + 1;
+            if let Some(to) = out.get_mut((lo - frames.start) * n..(hi - frames.start) * n) {
+                r.model.reconstruct_frames(k, lo - c.start..hi - c.start, true, to);
             }
         }
+        r.model.release_synthesis(first..last);
         Some(Ok(out))
     }
 
@@ -424,7 +421,7 @@ impl ProgressiveDecoder {
         let Some(start) = r.info.cluster_frames.get(k).filter(|c| c.contains(&t)).map(|c| c.start) else {
             return Some(Err(FormatError::invalid(0, format!("no cluster holds frame {t}")).into()));
         };
-        r.model.reconstruct_frame(k, t - start, out);
+        r.model.reconstruct_frames(k, t - start..t - start + 1, true, out);
         Some(Ok(()))
     }
 
@@ -549,32 +546,7 @@ fn clone_error(e: &Error) -> Error {
 /// # Errors
 /// Any format error, a chunk failing its checksum, or a file with chunks missing.
 pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Sequence, Error> {
-    let mut d = ProgressiveDecoder::new(*limits);
-    let events = d.feed(0, bytes)?;
-    if let Some(Event::ChunkRejected { id, reason }) = events.iter().find(|e| matches!(e, Event::ChunkRejected { .. })) {
-        return Err(FormatError::new(
-            d.info().and_then(|i| i.chunks.get(id.index)).map_or(0, |c| c.offset),
-            FormatErrorKind::Checksum { what: format!("chunk {} ({reason:?})", id.index) },
-        )
-        .into());
-    }
-    if d.info().is_none() {
-        let need = container::parse_preamble(bytes, limits).map_or(PREAMBLE_LEN as u64, |p| p.base_len);
-        return Err(FormatError::new(bytes.len() as u64, FormatErrorKind::Truncated { needed: need.saturating_sub(bytes.len() as u64) }).into());
-    }
-    let extra = d.info().map_or(0, |i| (bytes.len() as u64).saturating_sub(i.file_len));
-    if extra > 0 {
-        return Err(FormatError::new(bytes.len() as u64 - extra, FormatErrorKind::TrailingBytes(extra)).into());
-    }
-    if !d.is_complete() {
-        let file_len = d.info().map_or(0, |i| i.file_len);
-        return Err(FormatError::new(
-            bytes.len() as u64,
-            FormatErrorKind::Truncated { needed: file_len.saturating_sub(bytes.len() as u64) },
-        )
-        .into());
-    }
-    d.sequence().unwrap_or_else(|| Err(FormatError::invalid(0, "no base layer").into()))
+    ProgressiveDecoder::of_file(bytes, limits)?.sequence().unwrap_or_else(|| Err(FormatError::invalid(0, "no base layer").into()))
 }
 
 /// Decodes whatever a prefix of a file holds (at least the base layer), the last chunk cut
@@ -583,11 +555,73 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Sequence, Error> {
 /// # Errors
 /// As [`decode`], except that missing chunks are not an error.
 pub fn decode_prefix(bytes: &[u8], limits: &Limits) -> Result<Sequence, Error> {
-    let mut d = ProgressiveDecoder::new(*limits);
-    d.feed(0, bytes)?;
-    if d.info().is_none() {
-        return Err(FormatError::new(bytes.len() as u64, FormatErrorKind::Truncated { needed: 1 }).into());
+    ProgressiveDecoder::of_prefix(bytes, limits)?.sequence().unwrap_or_else(|| Err(FormatError::invalid(0, "no base layer").into()))
+}
+
+impl ProgressiveDecoder {
+    /// A decoder fed a whole `.dms` file, every chunk applied: [`decode`] without its F x N
+    /// output, for reading frames a window at a time ([`crate::Reconstruction`]).
+    ///
+    /// # Errors
+    /// As [`decode`].
+    ///
+    /// ```
+    /// use dms_core::{encode, synth, EncoderConfig, Limits, ProgressiveDecoder};
+    /// let seq = synth::twisting_cylinder(10, 8, 24);
+    /// let file = encode(&seq, &EncoderConfig::default()).unwrap();
+    /// let mut d = ProgressiveDecoder::of_file(&file, &Limits::default()).unwrap();
+    /// assert!(d.is_complete());
+    /// assert!(ProgressiveDecoder::of_file(&file[..file.len() - 1], &Limits::default()).is_err());
+    /// ```
+    pub fn of_file(bytes: &[u8], limits: &Limits) -> Result<ProgressiveDecoder, Error> {
+        let mut d = ProgressiveDecoder::new(*limits);
+        let events = d.feed(0, bytes)?;
+        if let Some(Event::ChunkRejected { id, reason }) = events.iter().find(|e| matches!(e, Event::ChunkRejected { .. })) {
+            return Err(FormatError::new(
+                d.info().and_then(|i| i.chunks.get(id.index)).map_or(0, |c| c.offset),
+                FormatErrorKind::Checksum { what: format!("chunk {} ({reason:?})", id.index) },
+            )
+            .into());
+        }
+        if d.info().is_none() {
+            let need = container::parse_preamble(bytes, limits).map_or(PREAMBLE_LEN as u64, |p| p.base_len);
+            return Err(FormatError::new(bytes.len() as u64, FormatErrorKind::Truncated { needed: need.saturating_sub(bytes.len() as u64) }).into());
+        }
+        let extra = d.info().map_or(0, |i| (bytes.len() as u64).saturating_sub(i.file_len));
+        if extra > 0 {
+            return Err(FormatError::new(bytes.len() as u64 - extra, FormatErrorKind::TrailingBytes(extra)).into());
+        }
+        if !d.is_complete() {
+            let file_len = d.info().map_or(0, |i| i.file_len);
+            return Err(FormatError::new(
+                bytes.len() as u64,
+                FormatErrorKind::Truncated { needed: file_len.saturating_sub(bytes.len() as u64) },
+            )
+            .into());
+        }
+        Ok(d)
     }
-    d.apply_partial();
-    d.sequence().unwrap_or_else(|| Err(FormatError::invalid(0, "no base layer").into()))
+
+    /// A decoder fed a prefix of a file (at least the base layer), its last chunk applied as
+    /// far as it goes: [`decode_prefix`] without its F x N output.
+    ///
+    /// # Errors
+    /// As [`decode_prefix`].
+    ///
+    /// ```
+    /// use dms_core::{encode, synth, EncoderConfig, Limits, ProgressiveDecoder};
+    /// let seq = synth::twisting_cylinder(10, 8, 24);
+    /// let file = encode(&seq, &EncoderConfig::default()).unwrap();
+    /// let d = ProgressiveDecoder::of_prefix(&file[..file.len() / 2], &Limits::default()).unwrap();
+    /// assert!(!d.is_complete());
+    /// ```
+    pub fn of_prefix(bytes: &[u8], limits: &Limits) -> Result<ProgressiveDecoder, Error> {
+        let mut d = ProgressiveDecoder::new(*limits);
+        d.feed(0, bytes)?;
+        if d.info().is_none() {
+            return Err(FormatError::new(bytes.len() as u64, FormatErrorKind::Truncated { needed: 1 }).into());
+        }
+        d.apply_partial();
+        Ok(d)
+    }
 }

@@ -19,8 +19,8 @@ pub(super) struct Motion {
     pub range: Range<usize>,
     pub rotation: pca::Rotation,
     /// Rotated trajectories minus their exact mean trajectories, by group
-    /// (`pca::trajectories_into`; joint: one 3m x N matrix).
-    pub centred: [DMatrix<f64>; 3],
+    /// (`pca::trajectories_into`; joint: one 3m x N matrix), f32.
+    pub centred: [DMatrix<f32>; 3],
     /// Exact mean trajectories, per axis.
     pub means: [Vec<f64>; 3],
 }
@@ -126,7 +126,8 @@ pub(super) fn analyse(ctx: &Context, k: usize) -> Result<Arc<Analyses>, Error> {
     }
     let ranges = ctx.ranges(k);
     let n = ctx.src.vertex_count();
-    let bytes: usize = ranges.iter().map(|r| 8 * (3 * r.len() * n + 9 * r.len() * r.len())).sum();
+    // The f32 trajectories and the f64 (3m)^2 basis of each cluster.
+    let bytes: usize = ranges.iter().map(|r| 4 * 3 * r.len() * n + 8 * 9 * r.len() * r.len()).sum();
     let keep = ranges.len() == 1 || (ctx.searches && bytes <= KEEP_BYTES);
     let results = par_map(ctx.threads, ranges.len(), |i| -> Result<_, Error> {
         let (a, max_coef, max_weighted) = analyse_cluster(ctx, motion(ctx, ranges[i].clone())?);
@@ -144,39 +145,27 @@ pub(super) fn analyse(ctx: &Context, k: usize) -> Result<Arc<Analyses>, Error> {
     Ok(a)
 }
 
-/// Frames read from the source at once while a cluster's motion is made (a cluster that fits
-/// is read once; a longer one twice, for its mean shape and then its trajectories).
-const READ_BYTES: usize = 64 << 20;
+/// Frames read from the source at once while a cluster's motion is made (at least one): small
+/// beside the cluster's trajectories, which are written as the frames arrive.
+const READ_BYTES: usize = 1 << 20;
 
 /// Reads a cluster's frames and puts them in its own frame (eq. 10) as trajectories (eq. 9),
-/// centred on their mean trajectories. Only the trajectories and one block of frames are in
-/// memory at a time.
+/// centred on their mean trajectories. The frames are read once, a block at a time, into the
+/// trajectories; the rotation, which needs their sum, is applied in place after the last.
 fn motion(ctx: &Context, range: Range<usize>) -> Result<Motion, Error> {
     let n = ctx.src.vertex_count();
     let m = range.len();
     let block = (READ_BYTES / (12 * n.max(1))).max(1);
-    let blocks = || (range.start..range.end).step_by(block).map(move |s| s..(s + block).min(range.end));
     let mut sum = vec![[0.0f64; 3]; n];
-    let mut whole = None;
-    for r in blocks() {
-        let frames = ctx.src.read(r)?;
+    let mut centred = pca::grouped_zeros(m, n, ctx.joint);
+    for s in range.clone().step_by(block) {
+        let frames = ctx.src.read(s..(s + block).min(range.end))?;
         pca::add_frames(&mut sum, &frames);
-        if m <= block {
-            whole = Some(frames);
-        }
+        pca::trajectories_into(&mut centred, &frames, s - range.start, ctx.joint);
     }
     // The decoder gets U_k as f32: rotate with exactly that.
     let rotation = pca::rotation_of_sum(sum, m).map(|row| row.map(|x| x as f32 as f64));
-    let mut centred = pca::grouped_zeros(m, n, ctx.joint);
-    match whole {
-        Some(frames) => pca::trajectories_into(&mut centred, &frames, 0, &rotation, ctx.joint),
-        None => {
-            for r in blocks() {
-                let frames = ctx.src.read(r.clone())?;
-                pca::trajectories_into(&mut centred, &frames, r.start - range.start, &rotation, ctx.joint);
-            }
-        }
-    }
+    pca::rotate_trajectories(&mut centred, &rotation, ctx.joint);
     let means = pca::grouped_means(&centred, ctx.joint);
     pca::centre_in_place(&mut centred, &means, ctx.joint);
     Ok(Motion { range, rotation, centred, means })
@@ -217,7 +206,7 @@ fn analyse_cluster(ctx: &Context, motion: Motion) -> (Analysis, f64, f64) {
 
 /// The PCA coefficients of `centred` on `bases` (per group), N x c vertex-major with c the
 /// total column count (`x[v * c + j]`, group 0's components first), and c.
-pub(super) fn signals(bases: [&DMatrix<f64>; 3], centred: &[DMatrix<f64>; 3], n: usize) -> (Vec<f64>, usize) {
+pub(super) fn signals(bases: [&DMatrix<f64>; 3], centred: &[DMatrix<f32>; 3], n: usize) -> (Vec<f64>, usize) {
     let c: usize = bases.iter().map(|b| b.ncols()).sum();
     let mut x = vec![0.0f64; n * c];
     let mut col0 = 0;

@@ -44,9 +44,10 @@ impl Design {
 }
 
 /// A cluster's rotated trajectories minus the decoder's mean trajectories, per group (see
-/// `pca::group_rows`), and their squared norms: what its reconstruction is compared with.
+/// `pca::group_rows`; f32, as the encoder keeps them), and their squared norms: what its
+/// reconstruction is compared with.
 pub(super) struct Truth {
-    pub centred: [DMatrix<f64>; 3],
+    pub centred: [DMatrix<f32>; 3],
     pub norm2: [f64; 3],
 }
 
@@ -54,11 +55,12 @@ impl Truth {
     /// The truth of a cluster's motion against the means the decoder gets at `step` (its
     /// side info, returned too): the exactly centred trajectories moved by the difference of
     /// the two means, in place.
-    pub fn new(ctx: &Context, mut centred: [DMatrix<f64>; 3], motion: &Motion, step: f64) -> (Truth, Vec<u8>) {
+    pub fn new(ctx: &Context, mut centred: [DMatrix<f32>; 3], motion: &Motion, step: f64) -> (Truth, Vec<u8>) {
         let (blob, _, dq_means) = side::encode_frame(&motion.rotation, &motion.means, step);
         let shift: [Vec<f64>; 3] = std::array::from_fn(|a| motion.means[a].iter().zip(&dq_means[a]).map(|(mu, dq)| dq - mu).collect());
         pca::centre_in_place(&mut centred, &shift, ctx.joint);
-        (Truth { norm2: std::array::from_fn(|a| centred[a].norm_squared()), centred }, blob)
+        let norm2 = std::array::from_fn(|a| centred[a].iter().map(|&x| x as f64 * x as f64).sum());
+        (Truth { norm2, centred }, blob)
     }
 }
 

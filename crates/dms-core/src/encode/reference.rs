@@ -187,16 +187,24 @@ fn fit(y: &[Vec<f64>], c: usize, key: &KeyCoefs, coarse: f64) -> Option<(Vec<u8>
 /// nonzero coefficient (a significance, a sign and its magnitude bits; zeros in runs cost next
 /// to nothing).
 fn bits(y: &[Vec<f64>], pred: Option<(&KeyCoefs, &[f64], usize)>, coarse: f64) -> f64 {
+    let cost = |r: &[f64]| r.iter().map(|v| (v / coarse).abs().floor()).filter(|&q| q >= 1.0).map(|q| 2.0 + q.log2()).sum::<f64>();
     let mut total = 0.0;
     for (b, yb) in y.iter().enumerate() {
-        let mut r = std::borrow::Cow::Borrowed(yb.as_slice());
-        if let Some((key, w, c)) = pred {
-            if let Some(Some(kb)) = key.bands.get(b) {
-                let neg: Vec<f64> = w.iter().map(|v| -v).collect();
-                predict::add_prediction(r.to_mut(), kb, &neg, c, 1.0);
-            }
+        let Some((Some(kb), w, c)) = pred.map(|(key, w, c)| (key.bands.get(b).and_then(Option::as_ref), w, c)) else {
+            total += cost(yb);
+            continue;
+        };
+        // The residual a block of channels at a time (not a copy of the band).
+        let len = yb.len() / c.max(1);
+        for j0 in (0..c).step_by(RESIDUAL_BLOCK) {
+            let js = j0..(j0 + RESIDUAL_BLOCK).min(c);
+            let mut r = yb[js.start * len..js.end * len].to_vec();
+            predict::add_prediction(&mut r, kb, &predict::weight_columns(w, c, js.clone(), -1.0), js.len(), 1.0);
+            total += cost(&r);
         }
-        total += r.iter().map(|v| (v / coarse).abs().floor()).filter(|&q| q >= 1.0).map(|q| 2.0 + q.log2()).sum::<f64>();
     }
     total
 }
+
+/// Channels of a residual estimated at once by [`bits`].
+const RESIDUAL_BLOCK: usize = 64;

@@ -89,7 +89,7 @@ impl<'t> ClusterReplay<'t> {
         if !matches!(&self.cached, Some((b, _)) if b == bases) {
             // The old projection goes first (c x N each).
             self.cached = None;
-            let g = std::array::from_fn(|a| bases[a].transpose() * &truth.centred[a]);
+            let g = std::array::from_fn(|a| crate::pca::project(&bases[a], &truth.centred[a]));
             self.cached = Some((bases.clone(), g));
         }
         let Some((bases, g)) = &self.cached else { return 0.0 };

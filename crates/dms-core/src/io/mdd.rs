@@ -14,6 +14,7 @@ use std::path::Path;
 use super::atomic;
 use super::pc2::Pc2Frames;
 use crate::error::{InputError, InputErrorKind};
+use crate::source::FrameSource;
 use crate::sequence::{Sequence, MAX_VERTICES};
 
 /// Opens the cache `path` for reading frames on demand, with the faces of the OBJ file
@@ -123,7 +124,7 @@ fn rate_of(times: &[f64]) -> Option<f64> {
 /// assert_eq!(std::fs::metadata(&path).unwrap().len(), 8 + 3 * 4 + 3 * 48 * 12);
 /// # std::fs::remove_file(&path).unwrap();
 /// ```
-pub fn write_mdd(path: &Path, seq: &Sequence, fps: Option<f64>) -> io::Result<()> {
+pub fn write_mdd(path: &Path, seq: &dyn FrameSource, fps: Option<f64>) -> io::Result<()> {
     let invalid = |m: String| io::Error::new(io::ErrorKind::InvalidInput, m);
     let fps = fps.unwrap_or(super::gltf::DEFAULT_FPS);
     if !(fps.is_finite() && fps > 0.0) {
@@ -138,12 +139,14 @@ pub fn write_mdd(path: &Path, seq: &Sequence, fps: Option<f64>) -> io::Result<()
         for k in 0..seq.frame_count() {
             w.write_all(&((k as f64 / fps) as f32).to_be_bytes())?;
         }
-        for p in seq.positions() {
-            for c in p {
-                w.write_all(&c.to_be_bytes())?;
+        super::for_each_block(seq, |_, frames| {
+            for p in frames {
+                for c in p {
+                    w.write_all(&c.to_be_bytes())?;
+                }
             }
-        }
-        Ok(())
+            Ok(())
+        })
     })
 }
 

@@ -52,6 +52,26 @@ pub use obj::{read_obj_sequence, write_obj_sequence};
 pub use mdd::{read_mdd, write_mdd};
 pub use pc2::{read_pc2, write_pc2};
 
+/// Bytes of positions a writer reads from its source at once ([`for_each_block`]).
+const WRITE_BYTES: usize = 16 << 20;
+
+/// Calls `f` with every block of `src`'s frames in order (the first frame's index, the
+/// frames), at least one frame per block: a writer's memory is one block, not the sequence.
+fn for_each_block(src: &dyn FrameSource, f: impl FnMut(usize, &[[f32; 3]]) -> std::io::Result<()>) -> std::io::Result<()> {
+    for_each_block_of(src, WRITE_BYTES, f)
+}
+
+/// [`for_each_block`] with blocks of about `bytes`.
+fn for_each_block_of(src: &dyn FrameSource, bytes: usize, mut f: impl FnMut(usize, &[[f32; 3]]) -> std::io::Result<()>) -> std::io::Result<()> {
+    let (n, count) = (src.vertex_count(), src.frame_count());
+    let per = (bytes / (12 * n.max(1))).max(1);
+    for first in (0..count).step_by(per) {
+        let frames = src.read(first..(first + per).min(count)).map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()))?;
+        f(first, &frames)?;
+    }
+    Ok(())
+}
+
 /// Reads a mesh sequence from a directory, glob pattern, `.pc2` file, `.txt`/`.lst` list of OBJ
 /// files, or single `.obj` file (resolution rules in the module docs).
 ///
@@ -545,5 +565,37 @@ mod tests {
         let other = t.path().join("mesh.ply");
         std::fs::write(&other, "ply\n").unwrap();
         assert!(matches!(read_input(other.to_str().unwrap(), None).unwrap_err().kind, InputErrorKind::Parse(_)));
+    }
+
+    /// A decoded file streamed to the writers block by block (blocks across cluster boundaries,
+    /// and of one frame) gives the same frames and the same files as the whole decode.
+    #[test]
+    fn writers_stream_a_decoders_frames() {
+        use crate::{encode, synth, EncoderConfig, Limits, ProgressiveDecoder, Reconstruction};
+        let seq = synth::Wander::new(60, 130, 3).sequence();
+        let file = encode(&seq, &EncoderConfig { max_cluster_len: 50, ..Default::default() }).unwrap();
+        let whole = crate::decode(&file, &Limits::default()).unwrap();
+        let mut d = ProgressiveDecoder::of_file(&file, &Limits::default()).unwrap();
+        let src = Reconstruction::new(&mut d).unwrap();
+        let n = src.vertex_count();
+        for frames in [1, 7, 50, 130] {
+            let mut got = Vec::new();
+            for_each_block_of(&src, frames * 12 * n, |first, block| {
+                assert_eq!(first * n, got.len());
+                got.extend_from_slice(block);
+                Ok(())
+            })
+            .unwrap();
+            assert_eq!(got, whole.positions(), "blocks of {frames} frames");
+        }
+        let t = TempDir::new("stream-writers");
+        let (a, b) = (t.path().join("whole.pc2"), t.path().join("streamed.pc2"));
+        write_pc2(&a, &whole).unwrap();
+        write_pc2(&b, &src).unwrap();
+        assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        let (a, b) = (t.path().join("whole"), t.path().join("streamed"));
+        write_obj_sequence(&a, &whole).unwrap();
+        write_obj_sequence(&b, &src).unwrap();
+        assert_eq!(std::fs::read(a.join("frame_00077.obj")).unwrap(), std::fs::read(b.join("frame_00077.obj")).unwrap());
     }
 }

@@ -47,6 +47,7 @@ use std::path::{Path, PathBuf};
 
 use super::atomic::{self, with_path};
 use crate::error::{InputError, InputErrorKind};
+use crate::source::FrameSource;
 use crate::sequence::{Sequence, MAX_VERTICES};
 
 /// The file that marks a directory as written by [`write_obj_sequence`].
@@ -434,13 +435,17 @@ impl<'a> Cursor<'a> {
 ///
 /// # Errors
 /// I/O errors, with the path in the message.
-pub fn write_obj_sequence(dir: &Path, seq: &Sequence) -> io::Result<()> {
+pub fn write_obj_sequence(dir: &Path, seq: &dyn FrameSource) -> io::Result<()> {
     check_replaceable(dir)?;
+    let n = seq.vertex_count();
     atomic::replace_dir(dir, |tmp| {
-        for f in 0..seq.frame_count() {
-            let path = tmp.join(frame_file_name(f));
-            write_frame(&path, seq.frame(f), seq.faces()).map_err(|e| with_path(e, &path))?;
-        }
+        super::for_each_block(seq, |first, frames| {
+            for (k, frame) in frames.chunks_exact(n.max(1)).enumerate() {
+                let path = tmp.join(frame_file_name(first + k));
+                write_frame(&path, frame, seq.faces()).map_err(|e| with_path(e, &path))?;
+            }
+            Ok(())
+        })?;
         let marker = tmp.join(OUTPUT_MARKER);
         std::fs::write(&marker, "written by dms write_obj_sequence; the directory is replaced whole on rewrite\n")
             .map_err(|e| with_path(e, &marker))

@@ -18,6 +18,7 @@ use std::path::Path;
 use super::atomic;
 use super::obj::read_obj_mesh;
 use crate::error::{InputError, InputErrorKind};
+use crate::source::FrameSource;
 use crate::sequence::{Sequence, MAX_VERTICES};
 
 /// The first 12 bytes of every PC2 file.
@@ -230,12 +231,14 @@ fn parse(msg: String) -> InputError {
     InputError::new(InputErrorKind::Parse(msg))
 }
 
-/// Writes `seq` as a PC2 file (startFrame 0, sampleRate 1), atomically: a complete file appears
-/// under `path` or nothing changes. Parent directories are created.
+/// Writes `seq` (a [`Sequence`](crate::Sequence) or any source, read a block of frames at a
+/// time) as a PC2 file (startFrame 0, sampleRate 1), atomically: a complete file appears under
+/// `path` or nothing changes. Parent directories are created.
 ///
 /// # Errors
-/// I/O errors with the path in the message; `InvalidInput` if F does not fit PC2's i32 count.
-pub fn write_pc2(path: &Path, seq: &Sequence) -> io::Result<()> {
+/// I/O errors with the path in the message; `InvalidInput` if F does not fit PC2's i32 count;
+/// the source's read errors.
+pub fn write_pc2(path: &Path, seq: &dyn FrameSource) -> io::Result<()> {
     let count = |v: usize, what: &str| {
         i32::try_from(v)
             .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, format!("{what} {v} does not fit a PC2 header")))
@@ -249,12 +252,14 @@ pub fn write_pc2(path: &Path, seq: &Sequence) -> io::Result<()> {
         w.write_all(&0f32.to_le_bytes())?;
         w.write_all(&1f32.to_le_bytes())?;
         w.write_all(&samples.to_le_bytes())?;
-        for p in seq.positions() {
-            for c in p {
-                w.write_all(&c.to_le_bytes())?;
+        super::for_each_block(seq, |_, frames| {
+            for p in frames {
+                for c in p {
+                    w.write_all(&c.to_le_bytes())?;
+                }
             }
-        }
-        Ok(())
+            Ok(())
+        })
     })
 }
 
