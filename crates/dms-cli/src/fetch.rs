@@ -230,11 +230,12 @@ pub fn run(a: Args) -> Result<()> {
         },
     ));
     if let Some(out) = &a.output {
-        let seq = match a.frames.clone() {
-            Some(f) => crate::input::window_sequence(&mut s.dec, f)?,
-            None => s.sequence()?,
-        };
-        write_sequence(out, &seq, s.dec.info().and_then(|i| i.fps))?;
+        let fps = s.dec.info().and_then(|i| i.fps);
+        match a.frames.clone() {
+            Some(f) => write_sequence(out, &crate::input::window_sequence(&mut s.dec, f)?, fps)?,
+            // Frames synthesized as they are written (no F x N buffer), as `dms decode` does.
+            None => write_sequence(out, &dms_core::Reconstruction::new(&mut s.dec).context("no base layer")?, fps)?,
+        }
         progress.step(format!("wrote {}", out.display()));
         if let Some(p) = &partial {
             drop(s.log.take());
@@ -365,9 +366,6 @@ impl Session {
         Ok(())
     }
 
-    fn sequence(&mut self) -> Result<Sequence> {
-        self.dec.sequence().ok_or_else(|| anyhow!("no base layer"))?.context("building the sequence")
-    }
 }
 
 fn is_checksum(e: &dms_core::Error) -> bool {
