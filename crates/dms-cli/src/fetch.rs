@@ -365,7 +365,6 @@ impl Session {
         }
         Ok(())
     }
-
 }
 
 fn is_checksum(e: &dms_core::Error) -> bool {
