@@ -167,15 +167,15 @@ pub fn run(a: Args) -> Result<()> {
         _ => None,
     };
     progress.step("encoding");
-    let bytes = output::with_spinner(a.quiet, "encoding", || dms_core::encode_source(&crate::memory::Trimmed(src), &cfg))
-        .with_context(|| format!("encoding {}", a.input))?;
-    output::write_atomic(&a.output, &bytes)?;
-    let rate = metrics::bpfv(bytes.len() as u64, src.vertex_count(), src.frame_count());
-    let kg = crate::info::recorded_kg(&bytes);
-    progress.step(format!(
-        "wrote {} ({} bytes, {rate:.3} bpfv, KG {kg:.4} %)",
-        a.output.display(),
-        bytes.len()
-    ));
+    // Each cluster's chunks go to a scratch file as it is built, so that memory does not grow
+    // with the frame count; the file is streamed from there.
+    let scratch = output::scratch_for(&a.output)?;
+    let done = output::with_spinner(a.quiet, "encoding", || {
+        output::write_atomic(&a.output, |out| {
+            dms_core::encode_to(&crate::memory::Trimmed(src), &cfg, out, Some(&scratch)).with_context(|| format!("encoding {}", a.input))
+        })
+    })?;
+    let rate = metrics::bpfv(done.bytes, src.vertex_count(), src.frame_count());
+    progress.step(format!("wrote {} ({} bytes, {rate:.3} bpfv, KG {:.4} %)", a.output.display(), done.bytes, done.kg));
     Ok(())
 }

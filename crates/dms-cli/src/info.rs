@@ -16,11 +16,6 @@ pub struct Args {
     pub chunks: bool,
 }
 
-/// The KG error the index records after the last chunk (NaN if none or unknown).
-pub fn recorded_kg(bytes: &[u8]) -> f64 {
-    container::parse_head(bytes, &Limits::default()).ok().and_then(|(_, b)| b.chunks.last().map(|c| c.kg_after as f64)).unwrap_or(f64::NAN)
-}
-
 pub fn run(a: Args) -> Result<()> {
     let bytes = std::fs::read(&a.input).with_context(|| format!("reading {}", a.input.display()))?;
     let (pre, base) = container::parse_head(&bytes, &Limits::default()).with_context(|| format!("reading {}", a.input.display()))?;

@@ -1,7 +1,6 @@
 //! Writing results without leaving partial files behind.
 
 use anyhow::{bail, Context, Result};
-use std::io::Write;
 use std::path::Path;
 
 /// What `-o` of `dms decode` and `dms fetch` names, decided from the path before any work.
@@ -59,21 +58,33 @@ fn check_parent(path: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same directory, then renames.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+/// Writes `path` through a temporary file in the same folder: `write` fills it, and it is
+/// renamed over `path` once written and on disk. On any error the temporary file is removed
+/// and `path` is left as it was.
+pub fn write_atomic<T>(path: &Path, write: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> Result<T>) -> Result<T> {
     let dir = folder_of(path);
     let name = path.file_name().context("output path has no file name")?;
     let tmp = dir.join(format!(".{}.{}.tmp", name.to_string_lossy(), std::process::id()));
-    let write = || -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
+    let run = || -> Result<T> {
+        let file = std::fs::File::create(&tmp).with_context(|| format!("writing {}", path.display()))?;
+        let mut out = std::io::BufWriter::new(file);
+        let value = write(&mut out)?;
+        let finish = |out: std::io::BufWriter<std::fs::File>| -> std::io::Result<()> {
+            out.into_inner().map_err(std::io::IntoInnerError::into_error)?.sync_all()?;
+            std::fs::rename(&tmp, path)
+        };
+        finish(out).with_context(|| format!("writing {}", path.display()))?;
+        Ok(value)
     };
-    write().inspect_err(|_| {
+    run().inspect_err(|_| {
         let _ = std::fs::remove_file(&tmp);
     })
-    .with_context(|| format!("writing {}", path.display()))
+}
+
+/// A scratch file in the folder of `output` (not in the temporary folder, which may be held in
+/// memory), removed when dropped; for the encoder's chunks (`dms_core::encode_to`).
+pub fn scratch_for(output: &Path) -> Result<std::fs::File> {
+    tempfile::tempfile_in(folder_of(output)).with_context(|| format!("creating a scratch file in {}", folder_of(output).display()))
 }
 
 /// Runs `work` while a spinner with the elapsed time ticks on stderr (only when stderr is a

@@ -76,6 +76,31 @@ fn encode_info_decode_eval() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
+/// The names in folder `d`.
+fn names(d: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn encode_leaves_only_its_output_in_the_folder() {
+    // The chunks wait in a scratch file next to the output while the encoder works.
+    let d = tmp("scratch");
+    let out = d.join("w.dms");
+    ok(&dms(&["encode", "builtin:wander:100x300", "-o", s(&out), "--max-cluster-len", "100", "--quiet"]));
+    assert_eq!(names(&d), ["w.dms"]);
+    let mem = dms_core::encode_source(
+        &dms_core::synth::Wander::new(100, 300, 1),
+        &dms_core::EncoderConfig { max_cluster_len: 100, ..Default::default() },
+    );
+    assert_eq!(std::fs::read(&out).unwrap().len(), mem.unwrap().len());
+    // A failed encode leaves nothing either (the budget is below the base layer).
+    fails(&dms(&["encode", "builtin:wander:100x300", "-o", s(&d.join("x.dms")), "--bytes", "10"]), "base layer");
+    assert_eq!(names(&d), ["w.dms"]);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
 #[test]
 fn failures_exit_2_with_a_clear_message_and_no_output() {
     let d = tmp("fail");

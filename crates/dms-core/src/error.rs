@@ -24,6 +24,9 @@ pub enum Error {
     /// Decoding would exceed a caller-set [`crate::Limits`] bound.
     #[error("limit exceeded: {what} ({value} > {limit})")]
     LimitsExceeded { what: &'static str, value: u64, limit: u64 },
+    /// Writing the encoded file, or the encoder's scratch file, failed ([`crate::encode_to`]).
+    #[error("writing the encoded file: {0}")]
+    Output(std::io::Error),
 }
 
 // The inner error is part of the message, so it is not also exposed as `source()` (which would

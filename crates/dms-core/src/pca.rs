@@ -281,14 +281,31 @@ fn gram_by_blocks<T: Sample>(centred: &DMatrix<T>, block: usize) -> DMatrix<f64>
 
 /// s = B^T T' (p x N for a basis of p columns), a block of vertices at a time.
 pub fn project<T: Sample>(basis: &DMatrix<f64>, centred: &DMatrix<T>) -> DMatrix<f64> {
+    let (p, n) = (basis.ncols(), centred.ncols());
+    let mut s = vec![0.0; p * n];
+    project_into(basis, centred, &mut s, p, 0);
+    DMatrix::from_vec(p, n, s)
+}
+
+/// [`project`] written vertex-major into rows of `stride` values: coefficient j of vertex v
+/// at `out[v * stride + col0 + j]`. Several groups' coefficients then share one signal
+/// array with no p x N matrix per group (5 MB per worker at cow's 220 components).
+pub fn project_into<T: Sample>(basis: &DMatrix<f64>, centred: &DMatrix<T>, out: &mut [f64], stride: usize, col0: usize) {
+    let (p, n) = (basis.ncols(), centred.ncols());
+    if p == 0 {
+        return;
+    }
     let bt = basis.transpose();
-    let n = centred.ncols();
-    let mut s = DMatrix::zeros(basis.ncols(), n);
+    let mut block = DMatrix::zeros(p, BLOCK.min(n));
     for v0 in (0..n).step_by(BLOCK) {
         let w = BLOCK.min(n - v0);
-        s.columns_mut(v0, w).gemm(1.0, &bt, &block_f64(centred, v0, w), 0.0);
+        let mut s = block.columns_mut(0, w);
+        s.gemm(1.0, &bt, &block_f64(centred, v0, w), 0.0);
+        for (k, col) in s.column_iter().enumerate() {
+            let at = (v0 + k) * stride + col0;
+            out[at..at + p].copy_from_slice(col.as_slice());
+        }
     }
-    s
 }
 
 /// Coefficients of one group as the decoder holds them: p x N, any strides.

@@ -62,14 +62,15 @@ impl Spatial {
     }
 
     /// Analysis of c signals (vertex-major) into bands (position-major, see module docs).
-    pub fn forward(&self, x: &[f64], c: usize) -> Vec<Vec<f64>> {
+    /// The signals are taken by value: the lifting scheme works in place, so the encoder
+    /// holds the signals and the bands, not a copy as well.
+    pub fn forward(&self, mut x: Vec<f64>, c: usize) -> Vec<Vec<f64>> {
         match self {
-            Spatial::None { order } => vec![gather(x, order, c)],
-            Spatial::Sgwt { lap, sgwt, order } => sgwt.forward(lap, x, c).iter().map(|b| gather(b, order, c)).collect(),
+            Spatial::None { order } => vec![gather(&x, order, c)],
+            Spatial::Sgwt { lap, sgwt, order } => sgwt.forward(lap, &x, c).iter().map(|b| gather(b, order, c)).collect(),
             Spatial::Lifting(l) => {
-                let mut y = x.to_vec();
-                l.forward(&mut y, c);
-                (0..l.band_lens().len()).map(|b| gather(&y, l.band(b), c)).collect()
+                l.forward(&mut x, c);
+                (0..l.band_lens().len()).map(|b| gather(&x, l.band(b), c)).collect()
             }
         }
     }

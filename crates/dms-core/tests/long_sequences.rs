@@ -4,7 +4,7 @@
 
 use dms_core::metrics::distortion;
 use dms_core::synth::Wander;
-use dms_core::{container, decode, decode_prefix, encode, encode_source, source, Budget, EncoderConfig, FrameSource, Limits};
+use dms_core::{container, decode, decode_prefix, encode, encode_source, encode_to, source, Budget, EncoderConfig, FrameSource, Limits};
 
 fn clusters(bytes: &[u8]) -> Vec<container::ClusterRecord> {
     container::parse_head(bytes, &Limits::default()).unwrap().1.clusters
@@ -53,6 +53,27 @@ fn frames_read_on_demand_encode_as_the_sequence_in_memory() {
         assert_eq!(encode_source(&src, &cfg).unwrap(), encode(&seq, &cfg).unwrap(), "{:?}", cfg.budget);
     }
     assert_eq!(source::to_sequence(&src).unwrap(), seq);
+}
+
+#[test]
+fn chunks_kept_in_a_scratch_file_make_the_file_made_in_memory() {
+    // Cut by a byte budget, searched for a KG, and whole: rate control reads the chunks back.
+    let src = Wander::new(80, 400, 4);
+    let path = std::env::temp_dir().join(format!("dms-scratch-test-{}", std::process::id()));
+    let scratch = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(true).open(&path).unwrap();
+    for budget in [None, Some(Budget::Bytes(6000)), Some(Budget::Kg(0.2))] {
+        let cfg = EncoderConfig { max_cluster_len: 120, budget, ..Default::default() };
+        let mut out = Vec::new();
+        let done = encode_to(&src, &cfg, &mut out, Some(&scratch)).unwrap();
+        let mem = encode_source(&src, &cfg).unwrap();
+        assert_eq!(out, mem, "{budget:?}");
+        assert_eq!(done.bytes, mem.len() as u64);
+        let recorded = container::parse_head(&mem, &Limits::default()).unwrap().1.chunks.last().unwrap().kg_after as f64;
+        assert_eq!(done.kg, recorded);
+    }
+    // Every chunk went to the scratch file (the candidates a search tried too).
+    assert!(scratch.metadata().unwrap().len() > 6000);
+    std::fs::remove_file(path).unwrap();
 }
 
 #[test]

@@ -13,7 +13,7 @@ mod read;
 mod write;
 
 pub use read::{parse_base, parse_head, parse_preamble};
-pub use write::write;
+pub use write::{write, write_base};
 
 /// First four bytes of every `.dms` file (0x89 keeps text tools from taking it for text).
 pub const MAGIC: [u8; 4] = [0x89, b'D', b'M', b'S'];

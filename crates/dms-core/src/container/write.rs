@@ -44,6 +44,18 @@ fn head(h: &Header) -> Vec<u8> {
 /// The whole file. Chunk offsets, lengths and checksums are computed here from `chunks`
 /// (which must be in the order of `base.chunks`); the other record fields are kept.
 pub fn write(base: &BaseLayer, chunks: &[&[u8]]) -> Vec<u8> {
+    let sizes: Vec<(u32, u32)> = chunks.iter().map(|c| (c.len() as u32, crc32(c))).collect();
+    let mut out = write_base(base, &sizes);
+    for c in chunks {
+        out.extend_from_slice(c);
+    }
+    out
+}
+
+/// The file up to its first chunk (preamble and base layer): what [`write`] puts before the
+/// chunks, for chunks of these (length, CRC-32) in the order of `base.chunks`. A writer that
+/// streams the chunks from elsewhere appends them after it.
+pub fn write_base(base: &BaseLayer, chunks: &[(u32, u32)]) -> Vec<u8> {
     debug_assert_eq!(base.chunks.len(), chunks.len());
     let mut body = Vec::new();
     section(&mut body, TAG_HEAD, &head(&base.header));
@@ -78,18 +90,18 @@ pub fn write(base: &BaseLayer, chunks: &[&[u8]]) -> Vec<u8> {
     let mut indx = Vec::with_capacity(index_len);
     indx.extend_from_slice(&(chunks.len() as u32).to_le_bytes());
     let mut offset = base_len;
-    for (r, c) in base.chunks.iter().zip(chunks) {
+    for (r, &(len, crc)) in base.chunks.iter().zip(chunks) {
         indx.extend_from_slice(&offset.to_le_bytes());
-        indx.extend_from_slice(&(c.len() as u32).to_le_bytes());
-        indx.extend_from_slice(&crc32(c).to_le_bytes());
+        indx.extend_from_slice(&len.to_le_bytes());
+        indx.extend_from_slice(&crc.to_le_bytes());
         indx.extend_from_slice(&r.cluster.to_le_bytes());
         indx.extend_from_slice(&[r.group, r.level, r.span, 0, 0, 0]);
         indx.extend_from_slice(&r.kg_after.to_le_bytes());
-        offset += c.len() as u64;
+        offset += len as u64;
     }
     section(&mut body, TAG_INDX, &indx);
     let file_len = offset;
-    let mut out = Vec::with_capacity(file_len as usize);
+    let mut out = Vec::with_capacity(base_len as usize);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&MAJOR.to_le_bytes());
     // Without a predicted cluster the file is exactly a 2.3 file, and says so.
@@ -100,8 +112,5 @@ pub fn write(base: &BaseLayer, chunks: &[&[u8]]) -> Vec<u8> {
     let pre_crc = crc32(&out);
     out.extend_from_slice(&pre_crc.to_le_bytes());
     out.extend_from_slice(&body);
-    for c in chunks {
-        out.extend_from_slice(c);
-    }
     out
 }

@@ -196,7 +196,7 @@ fn analyse_cluster(ctx: &Context, motion: Motion) -> (Analysis, f64, f64) {
     let (x, c) = signals(top.each_ref(), groups, n);
     let mut max_weighted = 0.0f64;
     if c > 0 {
-        for (b, band) in ctx.spatial.forward(&x, c).iter().enumerate() {
+        for (b, band) in ctx.spatial.forward(x, c).iter().enumerate() {
             let w = ctx.weights[b] as f64;
             max_weighted = band.iter().fold(max_weighted, |m, &y| m.max((y * w).abs()));
         }
@@ -211,12 +211,7 @@ pub(super) fn signals(bases: [&DMatrix<f64>; 3], centred: &[DMatrix<f32>; 3], n:
     let mut x = vec![0.0f64; n * c];
     let mut col0 = 0;
     for g in 0..3 {
-        let s = pca::project(bases[g], &centred[g]);
-        for j in 0..bases[g].ncols() {
-            for v in 0..n {
-                x[v * c + col0 + j] = s[(j, v)];
-            }
-        }
+        pca::project_into(bases[g], &centred[g], &mut x, c, col0);
         col0 += bases[g].ncols();
     }
     (x, c)

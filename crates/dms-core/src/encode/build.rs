@@ -110,8 +110,7 @@ pub(super) fn cluster(
 
     // Coefficients against the decoder's (quantized) mean and basis.
     let (x, c) = signals(qb.each_ref().map(|b| &b.matrix), &truth.centred, n);
-    let band_data = ctx.spatial.forward(&x, c);
-    drop(x);
+    let band_data = ctx.spatial.forward(x, c);
     let band_lens = ctx.spatial.band_lens();
     let bands = band_lens.len();
     let groups = if cfg.band_chunks {
@@ -122,11 +121,14 @@ pub(super) fn cluster(
         1
     };
     // Weighted coefficients per band, channel-major (a band's layout within a stream).
-    let y: Vec<Vec<f64>> = (0..bands)
-        .map(|b| {
+    // Each band's vertex-major data is dropped once it is laid out.
+    let y: Vec<Vec<f64>> = band_data
+        .into_iter()
+        .enumerate()
+        .map(|(b, data)| {
             let (w, len) = (ctx.weights[b] as f64 / step, band_lens[b]);
             let mut v = vec![0.0; len * c];
-            for (pos, row) in band_data[b].chunks_exact(c.max(1)).enumerate().take(len) {
+            for (pos, row) in data.chunks_exact(c.max(1)).enumerate().take(len) {
                 for (j, &x) in row.iter().enumerate() {
                     v[j * len + pos] = x * w;
                 }
@@ -134,7 +136,6 @@ pub(super) fn cluster(
             v
         })
         .collect();
-    drop(band_data);
     // The threshold of the file's last kept level (1 when every level is kept).
     let last_kept = design.planes.map_or(1.0, |p| f64::powi(2.0, (levels as i32 - p as i32).max(0)));
     let (prediction, publish) = keys.choose(index, &y, c, last_kept);

@@ -7,14 +7,18 @@
 //! - [`build`]: one cluster's stream (side info, coefficients, CSPECK, basis columns);
 //! - [`replay`]: the KG error after each chunk, with the decoder's own model, per cluster;
 //! - [`rate`]: rate control, the owner of the budget (which chunks a file keeps, where the last
-//!   one is cut, which candidate wins, the level and component searches).
+//!   one is cut, which candidate wins, the level and component searches);
+//! - [`chunks`]: where the built chunks wait for the file to be written (memory, or a scratch
+//!   file).
 //!
 //! Cost: clusters are at most `EncoderConfig::max_cluster_len` frames (`cluster::segment_bounded`),
 //! and a cluster of m frames costs O(N m^2 + m^3), so an encode is O(F) in time; memory holds
-//! the clusters in flight (one per worker) and the compressed chunks.
+//! the clusters in flight (one per worker) and, unless [`encode_to`] is given a scratch file,
+//! the compressed chunks.
 
 mod analysis;
 mod build;
+mod chunks;
 mod rate;
 mod reference;
 mod replay;
@@ -30,7 +34,9 @@ use crate::transform::{sgwt_lambda_max, Spatial};
 use crate::connectivity;
 use analysis::Analyses;
 use build::{Design, Truth};
+use chunks::{Chunk, Store};
 use rate::{Candidate, Index, RateControl};
+use std::borrow::Cow;
 use std::ops::Range;
 use std::sync::{Arc, Mutex};
 
@@ -65,17 +71,63 @@ pub fn encode(seq: &Sequence, cfg: &EncoderConfig) -> Result<Vec<u8>, Error> {
 /// assert_eq!(base.clusters.len(), 3); // 300 frames, at most 120 per cluster
 /// ```
 pub fn encode_source(src: &dyn FrameSource, cfg: &EncoderConfig) -> Result<Vec<u8>, Error> {
-    encode_with(src, cfg, build::TWO_STREAMS)
+    let mut out = Vec::new();
+    encode_with(src, cfg, build::TWO_STREAMS, None, &mut out)?;
+    Ok(out)
+}
+
+/// What [`encode_to`] wrote.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Encoded {
+    /// The file's length in bytes.
+    pub bytes: u64,
+    /// The KG error (percent) the file's index records for the whole file (NaN for a file
+    /// without chunks).
+    pub kg: f64,
+}
+
+/// [`encode_source`] into `out`, with memory that does not grow with the frame count: each
+/// cluster's chunks go to `scratch` (read, write and seek; a temporary file, its contents are
+/// of no use afterwards) as soon as the cluster is built, and the file is streamed into `out`
+/// from there at the end. It holds every chunk the encode builds (under a budget, those of the
+/// candidates the search tries too). Without `scratch` the chunks wait in memory.
+///
+/// # Errors
+/// As [`encode_source`], and [`Error::Output`] if writing `out` or `scratch` fails (`out` then
+/// holds part of a file).
+///
+/// ```
+/// use dms_core::{encode_source, encode_to, synth, EncoderConfig};
+/// let src = synth::Wander::new(200, 300, 7);
+/// let cfg = EncoderConfig { max_cluster_len: 100, ..Default::default() };
+/// let scratch = std::env::temp_dir().join(format!("dms-doctest-{}.scratch", std::process::id()));
+/// let file = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(true).open(&scratch).unwrap();
+/// let mut out = Vec::new();
+/// let done = encode_to(&src, &cfg, &mut out, Some(&file)).unwrap();
+/// std::fs::remove_file(&scratch).unwrap();
+/// assert_eq!(done.bytes, out.len() as u64);
+/// assert_eq!(out, encode_source(&src, &cfg).unwrap()); // the same file as in memory
+/// ```
+pub fn encode_to(src: &dyn FrameSource, cfg: &EncoderConfig, out: &mut dyn std::io::Write, scratch: Option<&std::fs::File>) -> Result<Encoded, Error> {
+    encode_with(src, cfg, build::TWO_STREAMS, scratch, out)
 }
 
 /// [`encode`] with clusters of at least `two_streams` coefficients coded as two streams (the
 /// encoder's threshold is `build::TWO_STREAMS`, a million): the fuzz seeds' small two-stream file.
 #[cfg(feature = "fuzzing")]
 pub(crate) fn encode_two_streams_from(seq: &Sequence, cfg: &EncoderConfig, two_streams: usize) -> Result<Vec<u8>, Error> {
-    encode_with(seq, cfg, two_streams)
+    let mut out = Vec::new();
+    encode_with(seq, cfg, two_streams, None, &mut out)?;
+    Ok(out)
 }
 
-fn encode_with(src: &dyn FrameSource, cfg: &EncoderConfig, two_streams: usize) -> Result<Vec<u8>, Error> {
+fn encode_with(
+    src: &dyn FrameSource,
+    cfg: &EncoderConfig,
+    two_streams: usize,
+    scratch: Option<&std::fs::File>,
+    out: &mut dyn std::io::Write,
+) -> Result<Encoded, Error> {
     cfg.validate()?;
     let limits = Limits::default();
     let (n, f) = (src.vertex_count(), src.frame_count());
@@ -92,19 +144,19 @@ fn encode_with(src: &dyn FrameSource, cfg: &EncoderConfig, two_streams: usize) -
     }
     // A budget the design cannot use (the file at the finest step q allows is smaller, or its
     // error is above the target) gets a finer step: q + 2 until it can, or q = 24.
-    let mut ctx = Context::new(src, cfg)?;
+    let mut ctx = Context::new(src, cfg, Store::new(scratch))?;
     ctx.two_streams = two_streams;
     loop {
         let best = match encode_at(&ctx) {
             // Predicted clusters' table is 2 bytes per cluster larger: a budget that only the
             // 2.3 layout's base layer fits gets that layout.
             Err(Error::Config(_)) if cfg.prediction && cfg.budget.is_some() => {
-                return encode_with(src, &EncoderConfig { prediction: false, ..cfg.clone() }, two_streams);
+                return encode_with(src, &EncoderConfig { prediction: false, ..cfg.clone() }, two_streams, scratch, out);
             }
             other => other?,
         };
         if !ctx.rate.leaves_room(&best) || ctx.quant_bits + 2 > MAX_QUANT_BITS || cfg.planes.is_some() {
-            return Ok(best.bytes);
+            return best.write(&ctx.store, out);
         }
         ctx.quant_bits += 2;
     }
@@ -155,6 +207,8 @@ fn candidate(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64], index
 /// What one encode shares between its candidates.
 struct Context<'a> {
     src: &'a dyn FrameSource,
+    /// Where built chunks wait for the file.
+    store: Store<'a>,
     cfg: &'a EncoderConfig,
     scan: Scan,
     spec: TransformSpec,
@@ -216,7 +270,7 @@ impl Scan {
 }
 
 impl<'a> Context<'a> {
-    fn new(src: &'a dyn FrameSource, cfg: &'a EncoderConfig) -> Result<Self, Error> {
+    fn new(src: &'a dyn FrameSource, cfg: &'a EncoderConfig, store: Store<'a>) -> Result<Self, Error> {
         let n = src.vertex_count();
         let spec = match cfg.transform {
             Transform::None => TransformSpec::None,
@@ -235,6 +289,7 @@ impl<'a> Context<'a> {
         let weights = spatial.gains().iter().map(|g| g.powf(w) as f32).collect();
         Ok(Context {
             src,
+            store,
             cfg,
             scan: Scan::new(src)?,
             spatial: Arc::new(spatial),
@@ -285,7 +340,7 @@ impl<'a> Context<'a> {
 /// file order, and what rate control needs to measure its KG error.
 struct Built {
     base: BaseLayer,
-    chunks: Vec<Vec<u8>>,
+    chunks: Vec<Chunk>,
     /// Keep only levels below this.
     planes: Option<u8>,
     /// Per cluster: its squared error from the base layer alone (NaN: not measured).
@@ -361,7 +416,7 @@ impl Built {
             let cluster = (&self.base.clusters[k], self.base.side[k].as_slice());
             let mut r = replay::ClusterReplay::new(&self.base.header, &ctx.spatial, cluster, key, truth)?;
             for i in self.chunks_of(k).into_iter().filter(|&i| i < upto) {
-                r.apply(&self.base.chunks[i], &self.chunks[i])?;
+                r.apply(&self.base.chunks[i], &ctx.store.bytes(&self.chunks[i])?)?;
             }
             f(&mut r)
         })?
@@ -375,7 +430,7 @@ impl Built {
         for i in self.chunks_of(key) {
             let mut r = self.base.chunks[i];
             r.cluster = 0;
-            model.apply(&r, &self.chunks[i]).map_err(crate::error::FormatError::from)?;
+            model.apply(&r, &ctx.store.bytes(&self.chunks[i])?).map_err(crate::error::FormatError::from)?;
         }
         Ok(Arc::new(model.key_coefs(0)))
     }
@@ -383,8 +438,9 @@ impl Built {
     /// Measures cluster `k` again (after a merge changed what its chunks see).
     fn remeasure(&mut self, ctx: &Context, k: usize) -> Result<(), Error> {
         let ids = self.chunks_of(k);
+        let data: Vec<Cow<[u8]>> = ids.iter().map(|&i| ctx.store.bytes(&self.chunks[i])).collect::<Result<_, _>>()?;
         let (before, after) = self.replay(ctx, k, 0, |r| {
-            replay::errors(r, ids.iter().map(|&i| (&self.base.chunks[i], self.chunks[i].as_slice())))
+            replay::errors(r, ids.iter().zip(&data).map(|(&i, d)| (&self.base.chunks[i], &**d)))
         })?;
         self.err0[k] = before;
         for (i, e) in ids.into_iter().zip(after) {
@@ -398,7 +454,8 @@ impl Built {
 struct ClusterOut {
     record: ClusterRecord,
     side: Vec<u8>,
-    units: Vec<Vec<Vec<u8>>>,
+    /// Per band group, per plane.
+    units: Vec<Vec<Chunk>>,
     /// Its truth, if the analyses are kept (else dropped by the worker).
     truth: Option<Truth>,
     /// Squared errors before and after each of its chunks, if measured.
@@ -437,11 +494,12 @@ fn build_all(
             let (key, coefs) = prediction.map_or((None, None), |c| (Some(c.key), Some(c.coefs)));
             let errors = if measure {
                 let mut r = replay::ClusterReplay::new(&header, &ctx.spatial, (&record, &side), coefs, &truth)?;
-                let chunks = cluster_chunks(&record, &units, levels, 0);
+                let chunks = cluster_chunks(&record, &units, Vec::len, levels, 0);
                 Some(replay::errors(&mut r, chunks.iter().map(|(rec, g, i)| (rec, units[*g][*i].as_slice())))?)
             } else {
                 None
             };
+            let units = units.into_iter().map(|g| g.into_iter().map(|u| ctx.store.keep(u)).collect()).collect::<Result<_, _>>()?;
             Ok(Ok(ClusterOut { record, side, units, truth: keep_truth.then_some(truth), errors, key }))
         })?;
         let actual = outs.iter().map(|o| o.as_ref().map_or_else(|&p| p, |o| o.record.planes)).max().unwrap_or(0);
@@ -461,9 +519,9 @@ fn build_all(
     for (k, mut out) in outs.into_iter().enumerate() {
         keys.push(out.key);
         // The units move into the file's chunk list (no copy).
-        let chunks: Vec<(ChunkRecord, Vec<u8>)> = cluster_chunks(&out.record, &out.units, levels, k)
+        let chunks: Vec<(ChunkRecord, Chunk)> = cluster_chunks(&out.record, &out.units, Chunk::len, levels, k)
             .into_iter()
-            .map(|(r, g, i)| (r, std::mem::take(&mut out.units[g][i])))
+            .map(|(r, g, i)| (r, std::mem::replace(&mut out.units[g][i], Chunk::Held(Vec::new()))))
             .collect();
         let (e0, after) = out.errors.unwrap_or((f64::NAN, vec![f64::NAN; chunks.len()]));
         records.push(out.record);
@@ -494,8 +552,9 @@ fn build_all(
 }
 
 /// A cluster's chunks in its own order (by level, then band group), one plane each, as cluster
-/// `k` of a stream of `levels` levels: each record with the (band group, plane) of its unit.
-fn cluster_chunks(record: &ClusterRecord, units: &[Vec<Vec<u8>>], levels: u8, k: usize) -> Vec<(ChunkRecord, usize, usize)> {
+/// `k` of a stream of `levels` levels: each record with the (band group, plane) of its unit
+/// (`units` per band group, per plane; `len` a unit's length).
+fn cluster_chunks<T>(record: &ClusterRecord, units: &[Vec<T>], len: impl Fn(&T) -> usize, levels: u8, k: usize) -> Vec<(ChunkRecord, usize, usize)> {
     let nbp = record.planes;
     let first = levels - nbp;
     let mut out = Vec::new();
@@ -504,7 +563,7 @@ fn cluster_chunks(record: &ClusterRecord, units: &[Vec<Vec<u8>>], levels: u8, k:
             if let Some(data) = gp.get(i) {
                 let rec = ChunkRecord {
                     offset: 0,
-                    len: data.len() as u32,
+                    len: len(data) as u32,
                     crc: 0,
                     cluster: k as u16,
                     group: g as u8,

@@ -3,16 +3,43 @@
 //! the KG error after every chunk in the index, compares candidates, and searches the design
 //! (level count, components per cluster) that does best under the budget.
 
-use super::{candidate, replay, Built, Context};
+use super::chunks::{Chunk, Store};
+use super::{candidate, replay, Built, Context, Encoded};
 use crate::config::{Budget, Components};
-use crate::container::{self, join_units, split_units};
+use crate::container::{self, join_units, split_units, BaseLayer};
 use crate::error::{ConfigError, Error};
 use crate::metrics::bpfv;
 
-/// An encoded file and the KG error its index records for the whole file.
+/// An encoded file: its length, the KG error its index records for the whole file, and what
+/// it is made of (a candidate that is only compared, [`Index::Last`], keeps nothing).
 pub(super) struct Candidate {
-    pub bytes: Vec<u8>,
+    pub len: u64,
     pub kg: f64,
+    file: Option<(BaseLayer, Vec<Chunk>)>,
+}
+
+impl Candidate {
+    /// A design whose base layer alone exceeds the budget.
+    fn infeasible() -> Candidate {
+        Candidate { len: 0, kg: f64::INFINITY, file: None }
+    }
+
+    fn feasible(&self) -> bool {
+        self.len > 0
+    }
+
+    /// Writes the file: the base layer with every chunk's length and checksum, then the chunks
+    /// (read from the store twice, once for the checksums).
+    pub fn write(self, store: &Store, out: &mut dyn std::io::Write) -> Result<Encoded, Error> {
+        let (base, chunks) = self.file.expect("only a candidate with its file is written");
+        let sizes = chunks.iter().map(|c| Ok((c.len() as u32, container::crc32(&store.bytes(c)?)))).collect::<Result<Vec<_>, Error>>()?;
+        out.write_all(&container::write_base(&base, &sizes)).map_err(Error::Output)?;
+        for c in &chunks {
+            out.write_all(&store.bytes(c)?).map_err(Error::Output)?;
+        }
+        out.flush().map_err(Error::Output)?;
+        Ok(Encoded { bytes: self.len, kg: self.kg })
+    }
 }
 
 /// How much of the index to fill with measured KG errors.
@@ -56,8 +83,8 @@ impl RateControl {
     /// above its KG target. Then a finer step is worth trying.
     pub fn leaves_room(&self, best: &Candidate) -> bool {
         match self.budget {
-            Some(Budget::Bytes(b)) => (best.bytes.len() as f64) < 0.97 * b as f64,
-            Some(Budget::Bpfv(r)) => bpfv(best.bytes.len() as u64, self.n, self.f) < 0.97 * r,
+            Some(Budget::Bytes(b)) => (best.len as f64) < 0.97 * b as f64,
+            Some(Budget::Bpfv(r)) => bpfv(best.len, self.n, self.f) < 0.97 * r,
             Some(Budget::Kg(t)) => best.kg > t,
             None => false,
         }
@@ -69,11 +96,11 @@ impl RateControl {
         match self.budget {
             Some(Budget::Bytes(_) | Budget::Bpfv(_)) => a.kg < b.kg,
             Some(Budget::Kg(t)) => match (a.kg <= t, b.kg <= t) {
-                (true, true) => a.bytes.len() < b.bytes.len(),
+                (true, true) => a.len < b.len,
                 (x, y) if x != y => x,
                 _ => a.kg < b.kg,
             },
-            None => a.bytes.len() < b.bytes.len(),
+            None => a.len < b.len,
         }
     }
 
@@ -89,7 +116,7 @@ impl RateControl {
         let kg0 = if index == Index::Full { make_monotone(ctx, &mut built)? } else { f64::NAN };
         let (mut cut, mut known) = (false, None);
         if let Some(b) = self.bytes() {
-            cut = cut_to_bytes(&mut built, b)?;
+            cut = cut_to_bytes(&ctx.store, &mut built, b)?;
         } else if let Some(Budget::Kg(target)) = self.budget {
             (cut, known) = cut_to_kg(ctx, &mut built, target)?;
         }
@@ -121,18 +148,20 @@ impl RateControl {
         }
         // The KG the index records for the whole file (NaN without chunks).
         let kg = built.base.chunks.last().map_or(f64::NAN, |c| c.kg_after as f64);
-        let refs: Vec<&[u8]> = built.chunks.iter().map(Vec::as_slice).collect();
-        Ok(Candidate { bytes: container::write(&built.base, &refs), kg })
+        let sizes: Vec<(u32, u32)> = built.chunks.iter().map(|c| (c.len() as u32, 0)).collect();
+        let len = container::write_base(&built.base, &sizes).len() as u64 + built.chunks.iter().map(|c| c.len() as u64).sum::<u64>();
+        let file = (index == Index::Full).then_some((built.base, built.chunks));
+        Ok(Candidate { len, kg, file })
     }
 }
 
 /// Keeps the chunks that fit `budget` bytes in file order, and a prefix of the next one (CSPECK
 /// is embedded) if it holds more than the chunk's basis columns. Returns whether a chunk was cut.
-fn cut_to_bytes(built: &mut Built, budget: u64) -> Result<bool, Error> {
-    // The head's size with an empty index (each kept chunk adds a record); `write` expects one
-    // chunk per record, so the records are set aside meanwhile.
+fn cut_to_bytes(store: &Store, built: &mut Built, budget: u64) -> Result<bool, Error> {
+    // The head's size with an empty index (each kept chunk adds a record); `write_base`
+    // expects one size per record, so the records are set aside meanwhile.
     let records = std::mem::take(&mut built.base.chunks);
-    let base_len = container::write(&built.base, &[]).len() as u64;
+    let base_len = container::write_base(&built.base, &[]).len() as u64;
     built.base.chunks = records;
     let record = container::CHUNK_RECORD_LEN as u64;
     if base_len > budget {
@@ -148,7 +177,7 @@ fn cut_to_bytes(built: &mut Built, budget: u64) -> Result<bool, Error> {
             keep += 1;
         } else {
             let room = budget.saturating_sub(total + record) as usize;
-            if room > container::plane_start(c, built.base.chunks[keep].span) {
+            if room > container::plane_start(&store.bytes(c)?, built.base.chunks[keep].span) {
                 cut_len = Some(room);
             }
             break;
@@ -191,7 +220,7 @@ fn cut_to_kg(ctx: &Context, built: &mut Built, target: f64) -> Result<(bool, Opt
     }
     let rec = built.base.chunks[last];
     let full = built.chunks[last].len();
-    let data = built.chunks[last].clone();
+    let data = ctx.store.bytes(&built.chunks[last])?.into_owned();
     let long = built.replay(ctx, k, last, |r| {
         let before = r.snapshot();
         let (mut short, mut long) = (container::plane_start(&data, rec.span), full);
@@ -266,9 +295,11 @@ fn make_monotone(ctx: &Context, built: &mut Built) -> Result<f64, Error> {
         let affected = (i + 1..end).any(|t| built.base.chunks[t].cluster == rec.cluster);
         if let Some(j) = next {
             let rj = built.base.chunks[j];
-            let mut planes: Vec<Vec<u8>> = split_units(&built.chunks[i], rec.span).into_iter().map(<[u8]>::to_vec).collect();
-            planes.extend(split_units(&built.chunks[j], rj.span).into_iter().map(<[u8]>::to_vec));
-            built.chunks[j] = join_units(&planes);
+            let (a, b) = (ctx.store.bytes(&built.chunks[i])?, ctx.store.bytes(&built.chunks[j])?);
+            let mut planes: Vec<Vec<u8>> = split_units(&a, rec.span).into_iter().map(<[u8]>::to_vec).collect();
+            planes.extend(split_units(&b, rj.span).into_iter().map(<[u8]>::to_vec));
+            drop((a, b));
+            built.chunks[j] = ctx.store.keep(join_units(&planes))?;
             built.base.chunks[j].level = rec.level;
             built.base.chunks[j].span = rec.span + rj.span;
             built.base.chunks[j].len = built.chunks[j].len() as u32;
@@ -297,7 +328,7 @@ pub(super) fn search_levels(ctx: &Context, k: usize) -> Result<Candidate, Error>
             match candidate(ctx, k, Some(l), &[], Index::Last) {
                 Ok(c) => tried.push((l, c)),
                 // A design whose base layer alone exceeds the budget is not a candidate.
-                Err(Error::Config(_)) => tried.push((l, Candidate { bytes: Vec::new(), kg: f64::INFINITY })),
+                Err(Error::Config(_)) => tried.push((l, Candidate::infeasible())),
                 Err(e) => return Err(e),
             }
         }
@@ -316,7 +347,7 @@ pub(super) fn search_levels(ctx: &Context, k: usize) -> Result<Candidate, Error>
     let mut worse = 0;
     while l >= 2 && worse < 2 {
         eval(l, &mut tried)?;
-        let feasible = tried.iter().any(|t| !t.1.bytes.is_empty());
+        let feasible = tried.iter().any(|t| t.1.feasible());
         worse = if !feasible || best_level(&tried) == l { 0 } else { worse + 1 };
         l -= 2;
     }
@@ -331,7 +362,7 @@ pub(super) fn search_levels(ctx: &Context, k: usize) -> Result<Candidate, Error>
     }
     neighbours(&mut tried)?;
     let b = best_level(&tried);
-    let feasible = tried.iter().any(|t| t.0 == b && !t.1.bytes.is_empty());
+    let feasible = tried.iter().any(|t| t.0 == b && t.1.feasible());
     // The winner again, with every chunk's KG in its index (or, if nothing fits, the error).
     let level = if feasible { b } else { 1 };
     let factors = if feasible && ctx.cfg.components == Components::Auto {
@@ -381,8 +412,8 @@ fn search_components(ctx: &Context, k: usize, level: u8, mut best: Option<Candid
 mod tests {
     use super::*;
 
-    fn c(len: usize, kg: f64) -> Candidate {
-        Candidate { bytes: vec![0; len], kg }
+    fn c(len: u64, kg: f64) -> Candidate {
+        Candidate { len, kg, file: None }
     }
 
     #[test]
