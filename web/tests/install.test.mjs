@@ -3,7 +3,7 @@
 // in $DMS_INSTALLED_SERVER), started from an empty folder with only --root (and --listen on a
 // free port): `/` lists the sequences and plays one in headless Chromium from the built-in viewer
 // (positions equal to the native decoder's; screenshot target/viewer/installed-playing.png), its
-// files under content-hashed names with immutable caching, gzipped. Then every failure shows on the
+// files under content-hashed names with immutable caching, compressed (brotli or gzip). Then every failure shows on the
 // page in words: a file whose base layer is corrupt (the server's 500 and its reason), a chunk that
 // fails its checksum on every fetch, an unknown sequence (404), and, with `--web DIR` (which
 // overrides the built-in viewer), a decoder asset that is missing or is not wasm.
@@ -109,7 +109,7 @@ test('the installed server plays a sequence at / with its built-in viewer', asyn
   const f0 = await page.evaluate(() => window.dmsViewer.state.frame);
   await page.waitForFunction((f) => window.dmsViewer.state.frame !== f, f0, { timeout: 5000 });
   await page.screenshot({ path: join(shots, 'installed-playing.png') });
-  // The built-in files: hashed names, immutable, gzipped; the page itself revalidated.
+  // The built-in files: hashed names, immutable, compressed; the page itself revalidated.
   const doc = responses.find((r) => r.url === `${base}/`);
   assert.equal(doc.headers['cache-control'], 'no-cache');
   const asset = (re) => {
@@ -122,7 +122,8 @@ test('the installed server plays a sequence at / with its built-in viewer', asyn
     assert.equal(r.status, 200);
     assert.ok(r.headers['content-type'].startsWith(type), `${r.url}: ${r.headers['content-type']}`);
     assert.equal(r.headers['cache-control'], 'public, max-age=31536000, immutable', r.url);
-    assert.equal(r.headers['content-encoding'], 'gzip', r.url);
+    // Brotli where the browser offers it (Chromium does over HTTPS), else gzip.
+    assert.ok(['br', 'gzip'].includes(r.headers['content-encoding']), `${r.url}: ${r.headers['content-encoding']}`);
   }
   assert.deepEqual(errors, []);
   await page.close();

@@ -11,8 +11,11 @@
 //! references are rewritten at startup (each must occur exactly once in its file, or the server
 //! refuses to build the table: a test catches an edit that breaks it). The unhashed names
 //! (`/dms.wasm`, `/dms.js`, `/viewer.js`) are served too, revalidated, for pages of one's own.
-//! Every file is also held gzipped (level 9, about 40 % of the wasm) and sent so to clients that
-//! accept gzip.
+//! Every file is also held compressed, brotli (quality 11) and gzip (level 9), and sent so to
+//! clients that accept either, brotli first: the wasm is 325 KB, 131 KB gzipped and 110 KB with
+//! brotli. The wasm's brotli form is made at build time (`build.rs`: quality 11 takes over a
+//! second), the rest at startup. (binaryen's `wasm-opt -Oz` makes the wasm 12 % smaller but its
+//! compressed forms 2 % larger, so it is not used; `docs/experiments.md`, 2026-12-24.)
 //!
 //! `dms-server --web DIR` (development) serves the same four names from DIR instead, read on each
 //! request with `no-cache`, so an edited script or a rebuilt `dms.wasm` shows on reload.
@@ -41,6 +44,7 @@ pub const EMBEDDED: Sources = Sources {
     viewer_js: include_bytes!("../../../web/viewer/viewer.js"),
     dms_js: include_bytes!("../../../web/viewer/dms.js"),
     wasm: include_bytes!("../../../web/viewer/dms.wasm"),
+    wasm_br: Some(include_bytes!(concat!(env!("OUT_DIR"), "/dms.wasm.br"))),
 };
 
 const IMMUTABLE: &str = "public, max-age=31536000, immutable";
@@ -53,14 +57,18 @@ pub struct Sources {
     pub viewer_js: &'static [u8],
     pub dms_js: &'static [u8],
     pub wasm: &'static [u8],
+    /// `wasm` brotli-compressed, if done beforehand (else at [`Assets::build`]).
+    pub wasm_br: Option<&'static [u8]>,
 }
 
-/// One servable file: its bytes, gzipped bytes (when smaller), media type, caching and ETag.
+/// One servable file: its bytes, its brotli and gzip forms (when smaller), media type, caching
+/// and ETag.
 #[derive(Debug)]
 pub struct Asset {
     pub path: String,
     pub media: &'static str,
     pub body: Bytes,
+    pub br: Option<Bytes>,
     pub gzip: Option<Bytes>,
     pub cache: &'static str,
     pub etag: HeaderValue,
@@ -93,11 +101,26 @@ fn gzip(bytes: &[u8]) -> Option<Bytes> {
     (out.len() < bytes.len()).then(|| Bytes::from(out))
 }
 
+/// Brotli at its best setting (quality 11, window 2^22): about 100 ms for the viewer's scripts.
+fn brotli(bytes: &[u8]) -> Option<Bytes> {
+    let mut out = Vec::with_capacity(bytes.len() / 2);
+    {
+        let mut w = brotli::CompressorWriter::new(&mut out, 1 << 16, 11, 22);
+        w.write_all(bytes).ok()?;
+    }
+    (out.len() < bytes.len()).then(|| Bytes::from(out))
+}
+
 impl Asset {
-    fn new(path: String, media: &'static str, body: Vec<u8>, cache: &'static str) -> Asset {
+    /// `br`: the body brotli-compressed beforehand (else compressed here).
+    fn new(path: String, media: &'static str, body: Vec<u8>, cache: &'static str, br: Option<&[u8]>) -> Asset {
         let etag = HeaderValue::from_str(&format!("W/\"{:016x}\"", fnv64(&body))).expect("hex is a header value");
         let gzip = gzip(&body);
-        Asset { path, media, body: Bytes::from(body), gzip, cache, etag }
+        let br = match br {
+            Some(b) => (b.len() < body.len()).then(|| Bytes::copy_from_slice(b)),
+            None => brotli(&body),
+        };
+        Asset { path, media, body: Bytes::from(body), br, gzip, cache, etag }
     }
 }
 
@@ -113,15 +136,16 @@ impl Assets {
         let viewer_name = hashed("viewer", "js", &viewer_js);
         let page = replace_once(src.page, "index.html", "src=\"viewer.js\"", &format!("src=\"{viewer_name}\""))?;
         let [(_, html), (_, js), _, (_, wasm)] = FILES;
+        let wasm_br = src.wasm_br.map(Bytes::from_static).or_else(|| brotli(src.wasm));
         let files = vec![
-            Asset::new("/".into(), html, page.clone(), REVALIDATE),
-            Asset::new("/index.html".into(), html, page, REVALIDATE),
-            Asset::new(format!("/{viewer_name}"), js, viewer_js, IMMUTABLE),
-            Asset::new(format!("/{dms_name}"), js, dms_js, IMMUTABLE),
-            Asset::new(format!("/{wasm_name}"), wasm, src.wasm.to_vec(), IMMUTABLE),
-            Asset::new("/viewer.js".into(), js, src.viewer_js.to_vec(), REVALIDATE),
-            Asset::new("/dms.js".into(), js, src.dms_js.to_vec(), REVALIDATE),
-            Asset::new("/dms.wasm".into(), wasm, src.wasm.to_vec(), REVALIDATE),
+            Asset::new("/".into(), html, page.clone(), REVALIDATE, None),
+            Asset::new("/index.html".into(), html, page, REVALIDATE, None),
+            Asset::new(format!("/{viewer_name}"), js, viewer_js, IMMUTABLE, None),
+            Asset::new(format!("/{dms_name}"), js, dms_js, IMMUTABLE, None),
+            Asset::new(format!("/{wasm_name}"), wasm, src.wasm.to_vec(), IMMUTABLE, wasm_br.as_deref()),
+            Asset::new("/viewer.js".into(), js, src.viewer_js.to_vec(), REVALIDATE, None),
+            Asset::new("/dms.js".into(), js, src.dms_js.to_vec(), REVALIDATE, None),
+            Asset::new("/dms.wasm".into(), wasm, src.wasm.to_vec(), REVALIDATE, wasm_br.as_deref()),
         ];
         Ok(Assets { files })
     }
@@ -137,13 +161,13 @@ impl Assets {
     }
 }
 
-/// Does `Accept-Encoding` allow gzip (listed, and not with q=0)?
-fn accepts_gzip(headers: &HeaderMap) -> bool {
+/// Does `Accept-Encoding` allow `coding` (listed or `*`, and not with q=0)?
+fn accepts(headers: &HeaderMap, coding: &str) -> bool {
     headers.get_all(header::ACCEPT_ENCODING).iter().filter_map(|v| v.to_str().ok()).flat_map(|v| v.split(',')).any(|item| {
         let mut parts = item.split(';').map(str::trim);
-        let coding = parts.next().unwrap_or("");
+        let name = parts.next().unwrap_or("");
         let q0 = parts.any(|p| p.strip_prefix("q=").is_some_and(|q| q.trim().parse::<f32>().is_ok_and(|q| q == 0.0)));
-        (coding.eq_ignore_ascii_case("gzip") || coding == "*") && !q0
+        (name.eq_ignore_ascii_case(coding) || name == "*") && !q0
     })
 }
 
@@ -157,15 +181,20 @@ fn serve_asset(a: &Asset, req: &HeaderMap) -> Response {
     let mut h = HeaderMap::new();
     h.insert(header::CACHE_CONTROL, HeaderValue::from_static(a.cache));
     h.insert(header::ETAG, a.etag.clone());
-    if a.gzip.is_some() {
+    if a.gzip.is_some() || a.br.is_some() {
         h.insert(header::VARY, HeaderValue::from_static("accept-encoding"));
     }
     if matched {
         return (StatusCode::NOT_MODIFIED, h).into_response();
     }
     h.insert(header::CONTENT_TYPE, HeaderValue::from_static(a.media));
-    let body = match &a.gzip {
-        Some(z) if accepts_gzip(req) => {
+    // Brotli where accepted (the smaller), else gzip, else the bytes as they are.
+    let body = match (&a.br, &a.gzip) {
+        (Some(b), _) if accepts(req, "br") => {
+            h.insert(header::CONTENT_ENCODING, HeaderValue::from_static("br"));
+            b.clone()
+        }
+        (_, Some(z)) if accepts(req, "gzip") => {
             h.insert(header::CONTENT_ENCODING, HeaderValue::from_static("gzip"));
             z.clone()
         }
@@ -292,15 +321,33 @@ mod tests {
         assert_eq!(get_with(app, "/secret.txt", &[]).await.status, StatusCode::NOT_FOUND);
     }
 
+    fn unbrotli(b: &[u8]) -> Vec<u8> {
+        let mut out = Vec::new();
+        std::io::Read::read_to_end(&mut brotli::Decompressor::new(b, 1 << 16), &mut out).unwrap();
+        out
+    }
+
     #[tokio::test]
-    async fn built_in_files_gzip_when_accepted_and_revalidate_with_304() {
+    async fn built_in_files_compress_when_accepted_and_revalidate_with_304() {
         let app = embedded_router(Assets::embedded());
         let plain = get_with(app.clone(), "/dms.wasm", &[]).await;
         assert_eq!(plain.header(header::CONTENT_ENCODING), "");
-        let z = get_with(app.clone(), "/dms.wasm", &[(header::ACCEPT_ENCODING, "gzip, deflate, br")]).await;
+        let z = get_with(app.clone(), "/dms.wasm", &[(header::ACCEPT_ENCODING, "gzip, deflate")]).await;
         assert_eq!((z.header(header::CONTENT_ENCODING), z.header(header::VARY)), ("gzip", "accept-encoding"));
         assert!(z.body.len() < plain.body.len() * 6 / 10, "{} of {} bytes", z.body.len(), plain.body.len());
         assert_eq!(gunzip(&z.body), plain.body);
+        // Brotli first where accepted: the build script's wasm, and the scripts rewritten at
+        // startup, decompress to what is served plain.
+        for path in ["/dms.wasm", "/", "/viewer.js", "/dms.js"] {
+            let b = get_with(app.clone(), path, &[(header::ACCEPT_ENCODING, "gzip, deflate, br")]).await;
+            assert_eq!((b.header(header::CONTENT_ENCODING), b.header(header::VARY)), ("br", "accept-encoding"), "{path}");
+            assert_eq!(unbrotli(&b.body), get_with(app.clone(), path, &[]).await.body, "{path}");
+            if path == "/dms.wasm" {
+                assert!(b.body.len() < z.body.len() * 9 / 10, "br {} against gzip {} bytes", b.body.len(), z.body.len());
+            }
+        }
+        let no_br = get_with(app.clone(), "/dms.wasm", &[(header::ACCEPT_ENCODING, "br;q=0, gzip")]).await;
+        assert_eq!(no_br.header(header::CONTENT_ENCODING), "gzip");
         let refused = get_with(app.clone(), "/", &[(header::ACCEPT_ENCODING, "gzip;q=0, identity")]).await;
         assert_eq!(refused.header(header::CONTENT_ENCODING), "");
         // The ETag of either encoding revalidates.
@@ -323,14 +370,16 @@ mod tests {
     }
 
     #[test]
-    fn gzip_accepted_parsing() {
-        let h = |v: &str| {
+    fn accepted_codings_parsing() {
+        let h = |v: &str, coding: &str| {
             let mut m = HeaderMap::new();
             m.insert(header::ACCEPT_ENCODING, HeaderValue::from_str(v).unwrap());
-            accepts_gzip(&m)
+            accepts(&m, coding)
         };
-        assert!(h("gzip") && h("br, gzip;q=0.5") && h("*") && h("GZIP"));
-        assert!(!h("br") && !h("gzip;q=0") && !h("gzip; q=0.0") && !h("identity") && !accepts_gzip(&HeaderMap::new()));
+        assert!(h("gzip", "gzip") && h("br, gzip;q=0.5", "gzip") && h("*", "gzip") && h("GZIP", "gzip"));
+        assert!(!h("br", "gzip") && !h("gzip;q=0", "gzip") && !h("gzip; q=0.0", "gzip") && !h("identity", "gzip"));
+        assert!(!accepts(&HeaderMap::new(), "gzip"));
+        assert!(h("gzip, deflate, br", "br") && h("br;q=0.5", "br") && !h("br;q=0, gzip", "br") && !h("gzip", "br"));
     }
 
     #[tokio::test]
