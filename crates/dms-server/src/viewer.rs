@@ -13,8 +13,8 @@
 //! (`/dms.wasm`, `/dms.js`, `/viewer.js`) are served too, revalidated, for pages of one's own.
 //! Every file is also held compressed, brotli (quality 11) and gzip (level 9), and sent so to
 //! clients that accept either, brotli first: the wasm is 325 KB, 131 KB gzipped and 110 KB with
-//! brotli. The wasm's brotli form is made at build time (`build.rs`: quality 11 takes over a
-//! second), the rest at startup. (binaryen's `wasm-opt -Oz` makes the wasm 12 % smaller but its
+//! brotli. The wasm's compressed forms are made at build time (`build.rs`: brotli at quality 11
+//! takes over a second), the rest at startup, once per distinct body (about 0.1 s). (binaryen's `wasm-opt -Oz` makes the wasm 12 % smaller but its
 //! compressed forms 2 % larger, so it is not used; `docs/experiments.md`, 2026-12-24.)
 //!
 //! `dms-server --web DIR` (development) serves the same four names from DIR instead, read on each
@@ -45,6 +45,7 @@ pub const EMBEDDED: Sources = Sources {
     dms_js: include_bytes!("../../../web/viewer/dms.js"),
     wasm: include_bytes!("../../../web/viewer/dms.wasm"),
     wasm_br: Some(include_bytes!(concat!(env!("OUT_DIR"), "/dms.wasm.br"))),
+    wasm_gz: Some(include_bytes!(concat!(env!("OUT_DIR"), "/dms.wasm.gz"))),
 };
 
 const IMMUTABLE: &str = "public, max-age=31536000, immutable";
@@ -57,8 +58,9 @@ pub struct Sources {
     pub viewer_js: &'static [u8],
     pub dms_js: &'static [u8],
     pub wasm: &'static [u8],
-    /// `wasm` brotli-compressed, if done beforehand (else at [`Assets::build`]).
+    /// `wasm` brotli-compressed and gzipped, if done beforehand (else at [`Assets::build`]).
     pub wasm_br: Option<&'static [u8]>,
+    pub wasm_gz: Option<&'static [u8]>,
 }
 
 /// One servable file: its bytes, its brotli and gzip forms (when smaller), media type, caching
@@ -111,16 +113,30 @@ fn brotli(bytes: &[u8]) -> Option<Bytes> {
     (out.len() < bytes.len()).then(|| Bytes::from(out))
 }
 
+/// A file's body and its compressed forms (when smaller), made once per distinct body: the
+/// page and the wasm are served under two names each.
+#[derive(Clone)]
+struct Forms {
+    body: Bytes,
+    br: Option<Bytes>,
+    gzip: Option<Bytes>,
+}
+
+impl Forms {
+    fn of(body: Vec<u8>, made: &mut Vec<Forms>) -> Forms {
+        if let Some(f) = made.iter().find(|f| f.body == body) {
+            return f.clone();
+        }
+        let f = Forms { br: brotli(&body), gzip: gzip(&body), body: Bytes::from(body) };
+        made.push(f.clone());
+        f
+    }
+}
+
 impl Asset {
-    /// `br`: the body brotli-compressed beforehand (else compressed here).
-    fn new(path: String, media: &'static str, body: Vec<u8>, cache: &'static str, br: Option<&[u8]>) -> Asset {
-        let etag = HeaderValue::from_str(&format!("W/\"{:016x}\"", fnv64(&body))).expect("hex is a header value");
-        let gzip = gzip(&body);
-        let br = match br {
-            Some(b) => (b.len() < body.len()).then(|| Bytes::copy_from_slice(b)),
-            None => brotli(&body),
-        };
-        Asset { path, media, body: Bytes::from(body), br, gzip, cache, etag }
+    fn new(path: String, media: &'static str, forms: Forms, cache: &'static str) -> Asset {
+        let etag = HeaderValue::from_str(&format!("W/\"{:016x}\"", fnv64(&forms.body))).expect("hex is a header value");
+        Asset { path, media, body: forms.body, br: forms.br, gzip: forms.gzip, cache, etag }
     }
 }
 
@@ -136,16 +152,22 @@ impl Assets {
         let viewer_name = hashed("viewer", "js", &viewer_js);
         let page = replace_once(src.page, "index.html", "src=\"viewer.js\"", &format!("src=\"{viewer_name}\""))?;
         let [(_, html), (_, js), _, (_, wasm)] = FILES;
-        let wasm_br = src.wasm_br.map(Bytes::from_static).or_else(|| brotli(src.wasm));
+        // The wasm's compressed forms come from the build script where given (smaller only).
+        let smaller = |z: &'static [u8]| (z.len() < src.wasm.len()).then(|| Bytes::from_static(z));
+        let wasm_forms = match (src.wasm_br, src.wasm_gz) {
+            (Some(br), Some(gz)) => Forms { body: Bytes::from_static(src.wasm), br: smaller(br), gzip: smaller(gz) },
+            _ => Forms::of(src.wasm.to_vec(), &mut Vec::new()),
+        };
+        let mut made = Vec::new();
         let files = vec![
-            Asset::new("/".into(), html, page.clone(), REVALIDATE, None),
-            Asset::new("/index.html".into(), html, page, REVALIDATE, None),
-            Asset::new(format!("/{viewer_name}"), js, viewer_js, IMMUTABLE, None),
-            Asset::new(format!("/{dms_name}"), js, dms_js, IMMUTABLE, None),
-            Asset::new(format!("/{wasm_name}"), wasm, src.wasm.to_vec(), IMMUTABLE, wasm_br.as_deref()),
-            Asset::new("/viewer.js".into(), js, src.viewer_js.to_vec(), REVALIDATE, None),
-            Asset::new("/dms.js".into(), js, src.dms_js.to_vec(), REVALIDATE, None),
-            Asset::new("/dms.wasm".into(), wasm, src.wasm.to_vec(), REVALIDATE, wasm_br.as_deref()),
+            Asset::new("/".into(), html, Forms::of(page.clone(), &mut made), REVALIDATE),
+            Asset::new("/index.html".into(), html, Forms::of(page, &mut made), REVALIDATE),
+            Asset::new(format!("/{viewer_name}"), js, Forms::of(viewer_js, &mut made), IMMUTABLE),
+            Asset::new(format!("/{dms_name}"), js, Forms::of(dms_js, &mut made), IMMUTABLE),
+            Asset::new(format!("/{wasm_name}"), wasm, wasm_forms.clone(), IMMUTABLE),
+            Asset::new("/viewer.js".into(), js, Forms::of(src.viewer_js.to_vec(), &mut made), REVALIDATE),
+            Asset::new("/dms.js".into(), js, Forms::of(src.dms_js.to_vec(), &mut made), REVALIDATE),
+            Asset::new("/dms.wasm".into(), wasm, wasm_forms, REVALIDATE),
         ];
         Ok(Assets { files })
     }
