@@ -61,6 +61,7 @@ fn chunks_kept_in_a_scratch_file_make_the_file_made_in_memory() {
     let src = Wander::new(80, 400, 4);
     let path = std::env::temp_dir().join(format!("dms-scratch-test-{}", std::process::id()));
     let scratch = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(true).open(&path).unwrap();
+    let full = encode_source(&src, &EncoderConfig { max_cluster_len: 120, ..Default::default() }).unwrap().len() as u64;
     for budget in [None, Some(Budget::Bytes(6000)), Some(Budget::Kg(0.2))] {
         let cfg = EncoderConfig { max_cluster_len: 120, budget, ..Default::default() };
         let mut out = Vec::new();
@@ -70,9 +71,11 @@ fn chunks_kept_in_a_scratch_file_make_the_file_made_in_memory() {
         assert_eq!(done.bytes, mem.len() as u64);
         let recorded = container::parse_head(&mem, &Limits::default()).unwrap().1.chunks.last().unwrap().kg_after as f64;
         assert_eq!(done.kg, recorded);
+        // The chunks went to the scratch file; of the candidates a search tried, only the
+        // winner's stay there (a finer step's file at most doubles in size).
+        let used = scratch.metadata().unwrap().len();
+        assert!(used > 0 && used <= 3 * full, "{budget:?}: {used} bytes of scratch, full file {full}");
     }
-    // Every chunk went to the scratch file (the candidates a search tried too).
-    assert!(scratch.metadata().unwrap().len() > 6000);
     std::fs::remove_file(path).unwrap();
 }
 

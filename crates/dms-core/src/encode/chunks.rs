@@ -33,8 +33,11 @@ impl Chunk {
     }
 }
 
-/// The chunks' store: memory, or an append-only scratch file (the caller's). The scratch file
-/// holds every chunk the encode builds, those of the candidates a budget search tries too.
+/// The chunks' store: memory, or an append-only scratch file (the caller's). Candidates are
+/// built one after another, so the chunks of one that is dropped are the file's last bytes
+/// until the next is built: [`Store::rewind`] gives them back. Without it a budget search
+/// (about 24 candidates on `builtin:wander:3030x1600 --kg 0.3`) left 4.9 MB in the scratch file
+/// for a 70 KB output.
 pub(super) struct Store<'a> {
     scratch: Option<Mutex<Scratch<'a>>>,
 }
@@ -47,6 +50,24 @@ struct Scratch<'a> {
 impl<'a> Store<'a> {
     pub fn new(file: Option<&'a std::fs::File>) -> Store<'a> {
         Store { scratch: file.map(|file| Mutex::new(Scratch { file, end: 0 })) }
+    }
+
+    /// Where the next chunk goes: a mark for [`Store::rewind`].
+    pub fn mark(&self) -> u64 {
+        self.scratch.as_ref().map_or(0, |s| s.lock().unwrap_or_else(|e| e.into_inner()).end)
+    }
+
+    /// Drops every chunk kept since `mark`, and their space in the scratch file: the caller
+    /// holds none of them any more.
+    pub fn rewind(&self, mark: u64) {
+        if let Some(s) = &self.scratch {
+            let mut s = s.lock().unwrap_or_else(|e| e.into_inner());
+            if mark < s.end {
+                s.end = mark;
+                // Only disk space is at stake: a failure leaves the bytes to be overwritten.
+                let _ = s.file.set_len(mark);
+            }
+        }
     }
 
     /// Takes a chunk's bytes: into the scratch file if there is one.
@@ -89,7 +110,15 @@ mod tests {
             assert_eq!(&*store.bytes(&a).unwrap(), &[1, 2]);
             assert_eq!(a.len(), 2);
             assert_eq!(&*store.bytes(&b).unwrap(), &[9; 1000][..]);
+            // A rewound chunk's space is reused; the chunks before the mark are intact.
+            let mark = store.mark();
+            drop(store.keep(vec![7; 500]).unwrap());
+            store.rewind(mark);
+            let c = store.keep(vec![5; 3]).unwrap();
+            assert_eq!(store.mark(), if matches!(c, Chunk::Spilled { .. }) { 1007 } else { 0 });
+            assert_eq!((&*store.bytes(&a).unwrap(), &*store.bytes(&c).unwrap()), (&[1, 2][..], &[5, 5, 5][..]));
         }
+        assert_eq!(file.metadata().unwrap().len(), 1007);
         std::fs::remove_file(dir).unwrap();
     }
 }

@@ -89,8 +89,9 @@ pub struct Encoded {
 /// [`encode_source`] into `out`, with memory that does not grow with the frame count: each
 /// cluster's chunks go to `scratch` (read, write and seek; a temporary file, its contents are
 /// of no use afterwards) as soon as the cluster is built, and the file is streamed into `out`
-/// from there at the end. It holds every chunk the encode builds (under a budget, those of the
-/// candidates the search tries too). Without `scratch` the chunks wait in memory.
+/// from there at the end. It holds the chunks of the candidates kept (under a budget, a search
+/// gives back the space of each candidate it drops). Without `scratch` the chunks wait in
+/// memory.
 ///
 /// # Errors
 /// As [`encode_source`], and [`Error::Output`] if writing `out` or `scratch` fails (`out` then
@@ -147,6 +148,7 @@ fn encode_with(
     let mut ctx = Context::new(src, cfg, Store::new(scratch))?;
     ctx.two_streams = two_streams;
     loop {
+        let mark = ctx.store.mark();
         let best = match encode_at(&ctx) {
             // Predicted clusters' table is 2 bytes per cluster larger: a budget that only the
             // 2.3 layout's base layer fits gets that layout.
@@ -158,6 +160,8 @@ fn encode_with(
         if !ctx.rate.leaves_room(&best) || ctx.quant_bits + 2 > MAX_QUANT_BITS || cfg.planes.is_some() {
             return best.write(&ctx.store, out);
         }
+        drop(best);
+        ctx.store.rewind(mark);
         ctx.quant_bits += 2;
     }
 }
@@ -183,6 +187,7 @@ fn encode_at(ctx: &Context) -> Result<Candidate, Error> {
     };
     let mut best: Option<Candidate> = None;
     for k in ks {
+        let mark = ctx.store.mark();
         let c = if cfg.budget.is_some() && cfg.planes.is_none() && cfg.coder.is_embedded() {
             rate::search_levels(ctx, k)?
         } else {
@@ -190,6 +195,8 @@ fn encode_at(ctx: &Context) -> Result<Candidate, Error> {
         };
         if best.as_ref().is_none_or(|b| ctx.rate.better(&c, b)) {
             best = Some(c);
+        } else {
+            ctx.store.rewind(mark); // c's chunks, the last kept
         }
     }
     best.ok_or_else(|| ConfigError("no cluster count fits".into()).into())
@@ -198,10 +205,18 @@ fn encode_at(ctx: &Context) -> Result<Candidate, Error> {
 /// One file: `k` clusters designed for `planes` levels (`None`: all), cluster i's component
 /// threshold scaled by `factors[i]` (missing: 1), through rate control.
 fn candidate(ctx: &Context, k: usize, planes: Option<u8>, factors: &[f64], index: Index) -> Result<Candidate, Error> {
-    let analysed = analysis::analyse(ctx, k)?;
-    let design = Design::new(ctx, &analysed, planes);
-    let built = build_all(ctx, analysed, &design, planes, factors, index)?;
-    ctx.rate.finish(ctx, built, index)
+    let mark = ctx.store.mark();
+    let c = (|| {
+        let analysed = analysis::analyse(ctx, k)?;
+        let design = Design::new(ctx, &analysed, planes);
+        let built = build_all(ctx, analysed, &design, planes, factors, index)?;
+        ctx.rate.finish(ctx, built, index)
+    })();
+    // A candidate that is only compared keeps no chunks (nor does a failed one).
+    if !c.as_ref().is_ok_and(Candidate::keeps_chunks) {
+        ctx.store.rewind(mark);
+    }
+    c
 }
 
 /// What one encode shares between its candidates.

@@ -28,6 +28,11 @@ impl Candidate {
         self.len > 0
     }
 
+    /// Whether it holds its chunks (a file to write), not only its figures.
+    pub fn keeps_chunks(&self) -> bool {
+        self.file.is_some()
+    }
+
     /// Writes the file: the base layer with every chunk's length and checksum, then the chunks
     /// (read from the store twice, once for the checksums).
     pub fn write(self, store: &Store, out: &mut dyn std::io::Write) -> Result<Encoded, Error> {
