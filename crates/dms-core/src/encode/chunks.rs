@@ -35,9 +35,8 @@ impl Chunk {
 
 /// The chunks' store: memory, or an append-only scratch file (the caller's). Candidates are
 /// built one after another, so the chunks of one that is dropped are the file's last bytes
-/// until the next is built: [`Store::rewind`] gives them back. Without it a budget search
-/// (about 24 candidates on `builtin:wander:3030x1600 --kg 0.3`) left 4.9 MB in the scratch file
-/// for a 70 KB output.
+/// until the next is built: [`Store::rewind`] gives them back. Without it the budget search of
+/// `builtin:wander:3030x1600 --kg 0.3` left 4.9 MB in the scratch file for a 70 KB output.
 pub(super) struct Store<'a> {
     scratch: Option<Mutex<Scratch<'a>>>,
 }
