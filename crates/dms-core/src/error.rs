@@ -134,6 +134,14 @@ impl InputError {
     }
 }
 
+/// A source's read error met while writing a file (`io::write_pc2` of a decoder's frames):
+/// `InvalidData`, with the error's message.
+impl From<InputError> for std::io::Error {
+    fn from(e: InputError) -> Self {
+        std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string())
+    }
+}
+
 impl From<InputErrorKind> for InputError {
     fn from(kind: InputErrorKind) -> Self {
         InputError::new(kind)

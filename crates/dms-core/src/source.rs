@@ -129,21 +129,21 @@ pub fn to_sequence(src: &dyn FrameSource) -> Result<Sequence, InputError> {
 }
 
 /// The frames of a source seen in blocks of at most `block` frames, in order (`visit` gets each
-/// block's positions). One block is in memory at a time.
+/// block's first frame and positions). One block is in memory at a time.
 ///
 /// # Errors
-/// The first read error.
-pub(crate) fn for_each_block(
+/// The first read error, or the first error `visit` returns.
+pub(crate) fn for_each_block<E: From<InputError>>(
     src: &dyn FrameSource,
     block: usize,
-    mut visit: impl FnMut(&[[f32; 3]]),
-) -> Result<(), InputError> {
+    mut visit: impl FnMut(usize, &[[f32; 3]]) -> Result<(), E>,
+) -> Result<(), E> {
     let f = src.frame_count();
     let mut start = 0;
     while start < f {
         let end = (start + block.max(1)).min(f);
         let frames = src.read(start..end)?;
-        visit(&frames);
+        visit(start, &frames)?;
         start = end;
     }
     Ok(())

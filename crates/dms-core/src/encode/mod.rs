@@ -268,13 +268,14 @@ impl Scan {
         let mut centroids = Vec::with_capacity(src.frame_count());
         let mut bounds = Bounds::default();
         let mut dev2 = 0.0;
-        source::for_each_block(src, SCAN_BLOCK, |frames| {
+        source::for_each_block(src, SCAN_BLOCK, |_, frames| -> Result<(), InputError> {
             bounds.add(frames);
             for fr in frames.chunks_exact(n) {
                 let c = cluster::centroid(fr);
                 centroids.push(c);
                 dev2 += fr.iter().map(|p| (0..3).map(|a| (p[a] as f64 - c[a]).powi(2)).sum::<f64>()).sum::<f64>();
             }
+            Ok(())
         })?;
         Ok(Scan {
             curvature: cluster::curvature(&centroids),

@@ -61,15 +61,10 @@ fn for_each_block(src: &dyn FrameSource, f: impl FnMut(usize, &[[f32; 3]]) -> st
     for_each_block_of(src, WRITE_BYTES, f)
 }
 
-/// [`for_each_block`] with blocks of about `bytes`.
-fn for_each_block_of(src: &dyn FrameSource, bytes: usize, mut f: impl FnMut(usize, &[[f32; 3]]) -> std::io::Result<()>) -> std::io::Result<()> {
-    let (n, count) = (src.vertex_count(), src.frame_count());
-    let per = (bytes / (12 * n.max(1))).max(1);
-    for first in (0..count).step_by(per) {
-        let frames = src.read(first..(first + per).min(count)).map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()))?;
-        f(first, &frames)?;
-    }
-    Ok(())
+/// [`for_each_block`] with blocks of about `bytes` (`source::for_each_block`, in io errors).
+fn for_each_block_of(src: &dyn FrameSource, bytes: usize, f: impl FnMut(usize, &[[f32; 3]]) -> std::io::Result<()>) -> std::io::Result<()> {
+    let per = (bytes / (12 * src.vertex_count().max(1))).max(1);
+    crate::source::for_each_block(src, per, f)
 }
 
 /// Reads a mesh sequence from a directory, glob pattern, `.pc2` file, `.txt`/`.lst` list of OBJ
