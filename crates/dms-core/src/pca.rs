@@ -223,35 +223,63 @@ pub fn principal_of_gram(g: DMatrix<f64>, n: usize) -> (DMatrix<f64>, Vec<f64>) 
     if r == 0 {
         return (DMatrix::zeros(m, 0), Vec::new());
     }
-    let (values, vectors) = eigen(g);
+    let (values, mut basis) = eigen(g);
     let order = sorted_desc(&values);
-    let mut basis = DMatrix::zeros(m, r);
-    let mut eigenvalues = Vec::with_capacity(r);
-    for (k, &j) in order.iter().take(r).enumerate() {
-        let col: Vec<f64> = vectors.column(j).iter().copied().collect();
-        basis.set_column(k, &nalgebra::DVector::from_vec(fix_sign(&col)));
-        eigenvalues.push(values[j].max(0.0));
+    // Column k becomes column order[k], in place (by the permutation's cycles): a copy would
+    // be another m x m matrix at the top of a cluster's memory.
+    let mut placed = vec![false; m];
+    for start in 0..m {
+        let mut k = start;
+        while !placed[k] {
+            placed[k] = true;
+            let from = order[k];
+            if !placed[from] {
+                basis.swap_columns(k, from);
+            }
+            k = from;
+        }
     }
+    basis = basis.remove_columns(r, m - r);
+    for mut col in basis.column_iter_mut() {
+        if flip_sign(col.as_slice()) {
+            col.neg_mut();
+        }
+    }
+    let eigenvalues = order.iter().take(r).map(|&j| values[j].max(0.0)).collect();
     (basis, eigenvalues)
 }
 
 /// Eigenvalues and eigenvectors (columns) of a symmetric matrix, in no particular order.
 /// faer's divide-and-conquer solver where the `faer` feature is on: the 3m x 3m eigensolve is
 /// most of an encode, and faer's took 0.17 s against nalgebra's 0.57 s at 768 x 768, 1.05 s
-/// against 6.0 s at 1536 x 1536 (`docs/experiments.md`, 2026-12-18).
+/// against 6.0 s at 1536 x 1536 (`docs/experiments.md`, 2026-12-18). It reads `g` in place and
+/// writes the eigenvectors straight into the returned matrix, so that its workspace (three
+/// m x m matrices) is the only other memory it holds. faer's QR algorithm would need one
+/// instead of three, but took 1.4x the wall time of a smooth 10 000-frame encode for no
+/// measurable change in peak memory on real data (`docs/experiments.md`, 2026-12-24).
 fn eigen(g: DMatrix<f64>) -> (Vec<f64>, DMatrix<f64>) {
     #[cfg(feature = "faer")]
     {
+        use faer::dyn_stack::{MemBuffer, MemStack};
+        use faer::linalg::evd::{self, ComputeEigenvectors, SelfAdjointEvdParams};
         let m = g.nrows();
-        let f = faer::Mat::<f64>::from_fn(m, m, |i, j| g[(i, j)]);
-        drop(g);
-        if let Ok(e) = f.self_adjoint_eigen(faer::Side::Lower) {
-            let s = e.S();
-            let u = e.U();
-            return ((0..m).map(|i| s[i]).collect(), DMatrix::from_fn(m, m, |i, j| u[(i, j)]));
+        let params: SelfAdjointEvdParams = faer::Auto::<f64>::auto();
+        let mut stack = MemBuffer::new(evd::self_adjoint_evd_scratch::<f64>(m, ComputeEigenvectors::Yes, faer::Par::Seq, params.into()));
+        let mut vectors = DMatrix::<f64>::zeros(m, m);
+        let mut values = faer::Col::<f64>::zeros(m);
+        let solved = evd::self_adjoint_evd(
+            faer::MatRef::from_column_major_slice(g.as_slice(), m, m),
+            values.as_diagonal_mut(),
+            Some(faer::MatMut::from_column_major_slice_mut(vectors.as_mut_slice(), m, m)),
+            faer::Par::Seq,
+            MemStack::new(&mut stack),
+            params.into(),
+        );
+        if solved.is_ok() {
+            return (values.iter().copied().collect(), vectors);
         }
         // faer reports no convergence as an error; nalgebra's solver has the last word then.
-        let g = DMatrix::from_fn(m, m, |i, j| f[(i, j)]);
+        drop((stack, vectors));
         let e = SymmetricEigen::new(g);
         (e.eigenvalues.iter().copied().collect(), e.eigenvectors)
     }
@@ -495,17 +523,23 @@ fn sorted_desc(v: &[f64]) -> Vec<usize> {
 }
 
 fn fix_sign(col: &[f64]) -> Vec<f64> {
+    if flip_sign(col) {
+        col.iter().map(|x| -x).collect()
+    } else {
+        col.to_vec()
+    }
+}
+
+/// Whether a vector's sign is flipped by the convention: its largest entry (the first of equal
+/// ones) made positive.
+fn flip_sign(col: &[f64]) -> bool {
     let mut best = 0usize;
     for (i, x) in col.iter().enumerate() {
         if x.abs() > col[best].abs() + 1e-12 {
             best = i;
         }
     }
-    if col.get(best).copied().unwrap_or(0.0) < 0.0 {
-        col.iter().map(|x| -x).collect()
-    } else {
-        col.to_vec()
-    }
+    col.get(best).copied().unwrap_or(0.0) < 0.0
 }
 
 #[cfg(test)]
