@@ -117,7 +117,7 @@ test('the installed server plays a sequence at / with its built-in viewer', asyn
     assert.ok(r, `a response for ${re}: ${responses.map((x) => x.url)}`);
     return r;
   };
-  for (const [re, type] of [[/^\/viewer\.[0-9a-f]{16}\.js$/, 'text/javascript'], [/^\/dms\.[0-9a-f]{16}\.js$/, 'text/javascript'], [/^\/dms\.[0-9a-f]{16}\.wasm$/, 'application/wasm']]) {
+  for (const [re, type] of [[/^\/viewer\.[0-9a-f]{16}\.js$/, 'text/javascript'], [/^\/stream\.[0-9a-f]{16}\.js$/, 'text/javascript'], [/^\/dms\.[0-9a-f]{16}\.js$/, 'text/javascript'], [/^\/dms\.[0-9a-f]{16}\.wasm$/, 'application/wasm']]) {
     const r = asset(re);
     assert.equal(r.status, 200);
     assert.ok(r.headers['content-type'].startsWith(type), `${r.url}: ${r.headers['content-type']}`);
@@ -154,11 +154,19 @@ test('a corrupt file, a corrupt chunk and an HTTP error are shown on the page in
   }
 });
 
-test('with --web DIR, a missing or broken decoder asset is shown on the page in words', async () => {
+test('with --web DIR, a missing worker script and a missing or broken decoder asset are shown on the page in words', async () => {
   const web = join(work, 'web');
   mkdirSync(web);
   for (const f of ['index.html', 'viewer.js', 'dms.js']) copyFileSync(join(repo, 'web/viewer', f), join(web, f));
   const base = await serve('--web', web);
+  {
+    // Without the worker's script the page cannot stream, and says so.
+    const { page } = await open(base, '?seq=cyl&autoplay=1');
+    const text = await shownError(page);
+    assert.match(text, /^The viewer's stream \(stream\.js\) failed/);
+    await page.close();
+  }
+  copyFileSync(join(repo, 'web/viewer/stream.js'), join(web, 'stream.js'));
   {
     const { page, responses } = await open(base, '?seq=cyl&autoplay=1');
     const text = await shownError(page);

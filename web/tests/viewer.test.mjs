@@ -51,16 +51,18 @@ function assertOnce(fetched, fileLen) {
   assert.equal(spans.reduce((n, [a, b]) => n + b - a, 0), fileLen, 'the whole file');
 }
 
-// The levels of the chunks a run of responses hit, in order: each response is one level's.
+// The levels of the chunks a run of responses hit, in order, as [lowest, highest] per response:
+// a response may hold several levels (a plan takes as many as the measured link carries in a
+// quarter second), never a level below one an earlier response of the run reached.
 function levelsOf(info, responses) {
   return responses.map((r) => {
-    const levels = [...new Set(chunksOf(info, r).map((c) => c.level))];
-    assert.equal(levels.length, 1, `response ${r} holds one level`);
-    return levels[0];
+    const levels = chunksOf(info, r).map((c) => c.level);
+    return [Math.min(...levels), Math.max(...levels)];
   });
 }
 
-const ascending = (xs) => xs.every((x, i) => i === 0 || xs[i - 1] <= x);
+// Level spans in order: each response's lowest level at least the previous one's highest.
+const ascending = (xs) => xs.every((x, i) => i === 0 || xs[i - 1][1] <= x[0]);
 
 before(async () => {
   mkdirSync(join(work, 'seqs'));
@@ -122,6 +124,9 @@ test('the page refines while it plays under a bandwidth limit and ends at the fu
   assert.match(readout, /bpfv/);
   assert.match(readout, /planes \d+\/\d+/);
   assert.match(readout, /frame \d+\/120/);
+  // The index's KG error of the levels in, and the loading bar full.
+  assert.match(readout, /KG [0-9.e+-]+ %/);
+  assert.deepEqual(await page.$eval('#loaded', (b) => [b.value, b.max]), [info.fileLen, info.fileLen]);
   await page.evaluate(() => window.dmsViewer.pause(60));
   await page.waitForTimeout(200);
   await page.screenshot({ path: join(shots, 'viewer-done.png') });
@@ -133,9 +138,12 @@ test('the page refines while it plays under a bandwidth limit and ends at the fu
 
 // The viewer's state with its decoder's info, the frame's positions and the slider, read at one
 // instant (one evaluate: the stream cannot move in between).
-const snapshot = (page, frame) => page.evaluate((f) => {
+// The stream's state is the worker's (its snapshot: every range fetched, and the frame's
+// positions at the same instant); the frame shown and the pause are the page's.
+const snapshot = (page, frame) => page.evaluate(async (f) => {
   const v = window.dmsViewer;
-  return { st: { ...v.state, fetched: v.state.fetched.map((r) => [...r]) }, frame: f === undefined ? null : v.framePositions(f), slider: document.querySelector('#slider').valueAsNumber, shown: document.querySelector('#frameno').textContent };
+  const { state, positions } = await v.snapshot(f === undefined ? null : f);
+  return { st: { ...state, frame: v.state.frame, paused: v.state.paused }, frame: positions, slider: document.querySelector('#slider').valueAsNumber, shown: document.querySelector('#frameno').textContent };
 }, frame);
 
 test('a frame in a middle cluster: its cluster streams first, level by level, then the rest; nothing twice', async () => {
@@ -158,11 +166,12 @@ test('a frame in a middle cluster: its cluster streams first, level by level, th
   const mine = info.chunks.filter((c) => needed(c) && c.length > 0);
   for (const r of first) assert.ok(chunksOf(info, r).every(needed), `bytes ${r} belong to cluster ${k} or its key ${info.keys[k]}`);
   assert.equal(first.reduce((n, [a, b]) => n + b - a, 0), mine.reduce((n, c) => n + c.length, 0), 'all of it');
-  // A level at a time (the key's chunk of a level and the cluster's are two requests when they
+  // Lowest levels first (a level's chunk of the key and of the cluster are two ranges when they
   // are not adjacent).
   const levels = levelsOf(info, first);
-  assert.ok(ascending(levels), `a level at a time: ${levels}`);
-  assert.deepEqual([...new Set(levels)], [...new Set(mine.map((c) => c.level))], 'every level');
+  assert.ok(ascending(levels), `lowest levels first: ${JSON.stringify(levels)}`);
+  const got = [...new Set(first.flatMap((r) => chunksOf(info, r).map((c) => c.level)))];
+  assert.deepEqual(got, [...new Set(mine.map((c) => c.level))], 'every level');
   // Its frames are those of `dms decode --frames`, which reads only that cluster's and its key's chunks.
   compare(frame, decodeNative(['--frames', String(f)], 'wander'), `frame ${f} once its cluster is in`);
   // Then the rest, level by level in file order, each byte once.
@@ -196,7 +205,7 @@ test('moving the slider mid-stream turns the stream to the new cluster without f
   const after = st.fetched.slice(0, st.seek.doneAt).filter(([, , seeks]) => seeks === 1);
   assert.ok(after.length > 0, 'the cluster still had levels to fetch');
   for (const r of after) assert.ok(chunksOf(info, r).every((c) => c.cluster === k || c.cluster === info.keys[k]), `bytes ${r} belong to cluster ${k} or its key`);
-  assert.ok(ascending(levelsOf(info, after)), 'lowest level first');
+  assert.ok(ascending(levelsOf(info, after)), `lowest level first: ${JSON.stringify(levelsOf(info, after))} ${JSON.stringify(after)}`);
   compare(frame, decodeNative(['--frames', String(f)], 'wander'), `frame ${f} once its cluster is in`);
   await page.waitForFunction(() => ['done', 'error'].includes(window.dmsViewer.state.status), null, { timeout: 60000 });
   const end = await snapshot(page);
@@ -238,6 +247,49 @@ test('pause stops the frame counter (button and space key); the slider and the f
   assert.ok(sought.st.paused);
   assert.match(sought.shown, /^frame 300 of 1200, paused$/);
   assert.equal(await frameAfter(300), 300);
+  assert.deepEqual(errors, []);
+  await page.close();
+});
+
+test('the camera orbits (drag), pans (shift-drag, right-drag), zooms (wheel) and resets (double-click)', async () => {
+  const { page, errors } = await open('seq=cyl&autoplay=1');
+  await page.waitForFunction(() => ['done', 'error'].includes(window.dmsViewer.state.status), null, { timeout: 30000 });
+  await page.evaluate(() => window.dmsViewer.pause(30));
+  const view = () => page.evaluate(() => window.dmsViewer.view());
+  const box = await page.locator('#view').boundingBox();
+  const [cx, cy] = [box.x + box.width / 2, box.y + box.height / 2];
+  const drag = async (dx, dy, opts = {}) => {
+    await page.mouse.move(cx, cy);
+    await page.mouse.down(opts);
+    await page.mouse.move(cx + dx, cy + dy, { steps: 4 });
+    await page.mouse.up(opts);
+  };
+  const v0 = await view();
+  await page.waitForTimeout(100);
+  const before = await page.screenshot();
+  await drag(100, 40);
+  const orbited = await view();
+  assert.ok(Math.abs(orbited.yaw - v0.yaw - 1.0) < 1e-9 && Math.abs(orbited.pitch - v0.pitch - 0.4) < 1e-9, `orbit: ${JSON.stringify(orbited)}`);
+  assert.deepEqual(orbited.pan, v0.pan, 'an orbit does not pan');
+  await page.waitForTimeout(100);
+  assert.notDeepEqual(await page.screenshot(), before, 'the picture changes');
+  await page.keyboard.down('Shift');
+  await drag(-60, 30);
+  await page.keyboard.up('Shift');
+  const panned = await view();
+  assert.ok(panned.pan[0] > 0 && panned.pan[1] > 0, `shift-drag pans: ${panned.pan}`);
+  assert.equal(panned.yaw, orbited.yaw, 'a pan does not orbit');
+  await drag(30, 0, { button: 'right' });
+  assert.ok((await view()).pan[0] < panned.pan[0], 'right-drag pans');
+  await page.mouse.move(cx, cy);
+  await page.mouse.wheel(0, 300);
+  await page.waitForTimeout(50);
+  assert.ok((await view()).zoom > 1.2, 'the wheel zooms out');
+  await page.mouse.wheel(0, -600);
+  await page.waitForTimeout(50);
+  assert.ok((await view()).zoom < 1, 'and in');
+  await page.mouse.dblclick(cx, cy);
+  assert.deepEqual(await view(), v0, 'a double-click resets the view');
   assert.deepEqual(errors, []);
   await page.close();
 });

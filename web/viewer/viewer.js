@@ -1,22 +1,24 @@
 // dms viewer: lists the server's sequences, streams one by range requests (level by level, so
 // the whole animation refines together while it plays), decodes in wasm, draws with WebGL2.
-// The frame slider seeks: the temporal cluster holding the frame is fetched first, a level at a
-// time (it shows at once, coarse, and sharpens while it plays), then the rest of the file in the
-// usual order. Space or the Pause button pauses. Frames count from 0, as in `dms decode --frames`.
+// The network and the decoder are in a Web Worker (`stream.js`); this page keeps the controls,
+// the camera and the drawing, and asks the worker for the frame it shows, so it stays
+// responsive while chunks arrive and decode. The frame slider seeks: the temporal cluster
+// holding the frame is fetched first, a level at a time (it shows at once, coarse, and sharpens
+// while it plays), then the rest of the file in the usual order. Space or the Pause button
+// pauses. Drag orbits, shift-drag or right-drag pans, the wheel zooms, a double-click resets
+// the view. Frames count from 0, as in `dms decode --frames`.
 //
 // URL parameters (all optional): seq=ID (preselect), autoplay=1, limit=BYTES_PER_S,
 // levels=N (stop after N bit-plane levels), src=URL (a .dms URL instead of the list),
 // frame=F (start at frame F: its cluster streams first).
-// Every failure is shown on the page in words (#error): the decoder asset missing or broken,
-// an HTTP error (with the server's message), a file that is not valid .dms or whose chunks keep
-// failing their checksums, and anything unexpected (uncaught errors and rejections).
-// For tests, window.dmsViewer exposes the state, the decoded positions and every range fetched.
-
-import { Decoder } from './dms.js';
+// Every failure is shown on the page in words (#error): the worker or the decoder asset missing
+// or broken, an HTTP error (with the server's message), a file that is not valid .dms or whose
+// chunks keep failing their checksums, and anything unexpected (uncaught errors and rejections).
+// For tests, window.dmsViewer exposes the state and asks the worker for positions and for
+// every range fetched.
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
-const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
 // Shows `message` on the page (and keeps it in state.error); empty clears it.
 function showError(message) {
@@ -33,254 +35,61 @@ function fail(e) {
   if (!state.info) $('readout').textContent = 'stopped: see the message above';
 }
 
-// The server's words for an HTTP error: its JSON {"error": ...} or text body, if any.
-async function httpError(what, r) {
-  let why = '';
-  try {
-    const text = (await r.text()).trim();
-    try { why = JSON.parse(text).error || text; } catch { why = text; }
-  } catch { /* no body */ }
-  return new Error(`${what}: HTTP ${r.status}${r.statusText ? ` ${r.statusText}` : ''}${why ? ` (${why.slice(0, 300)})` : ''}`);
-}
-
-// fetch, with a network failure put in words.
-async function get(url, what, init) {
-  try {
-    return await fetch(url, init);
-  } catch (e) {
-    throw new Error(`${what}: the server could not be reached (${e.message || e})`);
-  }
-}
-
-// The wasm decoder, or an error that says it could not be loaded and why.
-async function loadDecoder() {
-  try {
-    return await Decoder.load();
-  } catch (e) {
-    throw new Error(`The decoder (dms.wasm) could not be loaded: ${e.message || e}`);
-  }
-}
-
+// The page's copy of the stream's state (the worker's, `stream.js`, as last posted) and what
+// the page adds: the frame shown and whether it plays.
 const state = {
   status: 'idle', // idle | streaming | done | error
   error: null,
-  received: 0, // bytes fed to the decoder
-  requests: 0,
-  levelsDone: 0, // levels complete in every cluster
+  received: 0,
+  levelsDone: 0,
   levelsTotal: 0,
-  levelsWanted: 0, // where the stream stops (levels=N, else all)
+  levelsWanted: 0,
+  info: null,
+  kg: null,
+  seeks: 0,
+  seek: null,
   frame: 0,
   paused: true,
-  info: null,
-  rejected: 0,
-  fetched: [], // every response, in order: [start, end, seeks] (state.seeks when it was asked for)
-  seeks: 0, // seeks so far: a fetch planned before the latest one stops at its next piece
-  seek: null, // { frame, cluster, levels (of it complete), doneAt (fetched.length when complete) }
-};
-let dec = null;
-let run = 0; // increments on every play; an old stream stops when it sees a newer run
-let have = []; // byte spans fetched by this stream: never asked for again
-let retries = new Map(); // chunk index -> times it failed its checksum
-let pendingSeek = null; // a seek asked for before the base layer could place it
-
-// --- byte spans: sorted, disjoint [start, end) pairs -----------------------------------------
-function addSpan(spans, a, b) {
-  const out = [];
-  for (const [s, e] of spans) {
-    if (e < a || s > b) out.push([s, e]);
-    else [a, b] = [Math.min(a, s), Math.max(b, e)]; // touching or overlapping: merge
-  }
-  out.push([a, b]);
-  return out.sort((x, y) => x[0] - y[0]);
-}
-
-function removeSpan(spans, a, b) {
-  return spans.flatMap(([s, e]) => [[s, Math.min(e, a)], [Math.max(s, b), e]]).filter(([s, e]) => s < e);
-}
-
-// The parts of `ranges` not yet fetched. The decoder's wanted lists name whole chunks; a chunk
-// whose fetch a seek cut short is partly here already, and only the rest may be asked for.
-function missing(ranges) {
-  return have.reduce((out, [a, b]) => removeSpan(out, a, b), ranges);
-}
-
-// --- bandwidth limit: range requests cut into pieces, spaced to average `bps` -------------
-const throttle = {
-  bps: Number(params.get('limit') || 0),
-  t0: 0,
-  sent: 0,
-  set(bps) { this.bps = bps; this.t0 = performance.now(); this.sent = 0; },
-  piece() { return this.bps > 0 ? Math.max(1024, Math.floor(this.bps / 8)) : Infinity; },
-  async wait(n) {
-    if (!(this.bps > 0)) return;
-    this.sent += n;
-    const late = this.t0 + (1000 * this.sent) / this.bps - performance.now();
-    if (late > 0) await sleep(late);
-  },
 };
 
-async function getRange(url, start, end) {
-  state.requests++;
-  const what = `Bytes ${start}-${end - 1} of ${url} could not be fetched`;
-  const r = await get(url, what, { headers: { Range: `bytes=${start}-${end - 1}` } });
-  if (r.status === 206) {
-    const m = /bytes (\d+)-(\d+)/.exec(r.headers.get('Content-Range') || '');
-    if (!m) throw new Error(`${what}: the server answered 206 without a Content-Range`);
-    return { offset: Number(m[1]), bytes: new Uint8Array(await r.arrayBuffer()), whole: false };
-  }
-  if (r.status === 200) return { offset: 0, bytes: new Uint8Array(await r.arrayBuffer()), whole: true };
-  throw await httpError(what, r);
-}
-
-// Hands bytes to the decoder and logs them. A chunk that fails its checksum is taken out of
-// `have`, so the stream fetches it again (at most five times).
-function take(offset, bytes, seeks) {
-  state.fetched.push([offset, offset + bytes.length, seeks]);
-  state.received += bytes.length;
-  have = addSpan(have, offset, offset + bytes.length);
-  let events;
+// The stream: network and decoder in a worker, so that drawing never waits on them.
+let worker = null;
+let questions = 0;
+const answers = new Map(); // id -> resolve, for the test hooks' questions
+let entriesWaiting = null; // the list's resolve
+function startWorker() {
   try {
-    events = dec.feed(offset, bytes);
+    worker = new Worker(new URL('./stream.js', import.meta.url), { type: 'module' });
   } catch (e) {
-    throw new Error(`The file is not a valid .dms file: ${e.message || e}`);
+    throw new Error(`The viewer's stream (stream.js) could not be started: ${e.message || e}`);
   }
-  for (const e of events) if ('rejected' in e) refetch(e.rejected);
+  worker.onmessage = ({ data: m }) => {
+    if (m.type === 'state') onState(m.state);
+    else if (m.type === 'begin') begin(m.faces);
+    else if (m.type === 'frame') onFrame(m);
+    else if (m.type === 'list') entriesWaiting && entriesWaiting(m);
+    else if (m.type === 'answer') { answers.get(m.id)(m.value); answers.delete(m.id); }
+  };
+  worker.onerror = (e) => { e.preventDefault(); fail(new Error(`The viewer's stream (stream.js) failed: ${e.message || 'it could not be loaded'}`)); };
 }
+const ask = (what, frame) => new Promise((resolve) => {
+  const id = ++questions;
+  answers.set(id, resolve);
+  worker.postMessage({ type: 'ask', id, what, frame });
+});
 
-function refetch(i) {
-  const n = (retries.get(i) || 0) + 1;
-  if (n > 5) throw new Error(`The file is corrupt: chunk ${i} failed its checksum in ${n} downloads`);
-  retries.set(i, n);
-  state.rejected++;
-  const c = dec.chunk(i);
-  have = removeSpan(have, c.offset, c.offset + c.len);
+function onState(s) {
+  const wasError = state.status === 'error';
+  Object.assign(state, s);
+  if (state.status === 'error' && !wasError) fail(new Error(state.error));
+  if (state.levelsDone !== shownLevels) { shownLevels = state.levelsDone; refit(); }
 }
+let shownLevels = 0;
 
-// Fetches [a, b) in throttled pieces for stream `me`. `plan` is state.seeks when the range was
-// chosen: a later seek stops it at the next piece, so the stream can turn to the new frame
-// (null: the base layer, which every plan needs). Returns true if the server sent the whole
-// file instead.
-async function fetchRange(url, a, b, me, plan = null) {
-  const current = () => me === run && (plan === null || plan === state.seeks);
-  for (let s = a; s < b && current(); ) {
-    const e = Math.min(b, s + throttle.piece());
-    const seeks = state.seeks;
-    const r = await getRange(url, s, e);
-    if (me !== run) return false; // a newer stream has dropped this decoder
-    take(r.offset, r.bytes, seeks);
-    if (r.whole) return true;
-    await throttle.wait(r.bytes.length);
-    if (r.offset + r.bytes.length < e) { // the file ends there: nothing more to ask for
-      have = addSpan(have, s, e);
-      break;
-    }
-    s = e;
-  }
-  return false;
-}
-
-// The preamble and the base layer in one request where the list gave their length, else a
-// first block that holds typical base layers (what follows them is the file's first levels,
-// which every plan fetches first anyway), then whatever of the base layer is still missing.
-// One round trip to the first drawn frame.
-const FIRST_BLOCK = 16384;
-async function fetchBase(url, me, baseLen) {
-  if (await fetchRange(url, 0, baseLen > 0 ? baseLen : FIRST_BLOCK, me)) return;
-  for (let i = 0; me === run && !dec.info(); i++) {
-    if (i > 5) throw new Error('The file has no complete base layer (is it a .dms file?)');
-    for (const [a, b] of missing(dec.wanted('all'))) if (await fetchRange(url, a, b, me)) return;
-  }
-}
-
-// What to fetch next: the seeked cluster's lowest missing level while it has one, so it
-// sharpens first; else the lowest missing level of the whole file. Null when all is in.
-function nextRanges() {
-  const s = state.seek;
-  for (let L = 1; s && L <= state.levelsWanted; L++) {
-    const r = missing(dec.wantedFrames(s.frame, s.frame + 1, L));
-    if (r.length) return r;
-  }
-  for (let L = 1; L <= state.levelsWanted; L++) {
-    const r = missing(dec.wanted('levels', L));
-    if (r.length) return r;
-  }
-  return null;
-}
-
-// Fetches `ranges` in order, until done or until a seek wants something else first.
-async function fetchPlan(url, ranges, me) {
-  const plan = state.seeks;
-  for (const [a, b] of ranges) {
-    if (await fetchRange(url, a, b, me, plan)) return; // the server sent the whole file
-    if (plan !== state.seeks) return;
-  }
-}
-
-// How many of the first `state.levelsWanted` levels `wanted(L)` (the decoder's list of missing
-// chunks below level L) says are complete.
-function levelsComplete(wanted) {
-  let L = 0;
-  while (L < state.levelsWanted && !wanted(L + 1).length) L++;
-  return L;
-}
-
-// After each batch of ranges: the levels complete everywhere and in the seeked cluster.
-function progress() {
-  const before = state.levelsDone;
-  state.levelsDone = levelsComplete((L) => dec.wanted('levels', L));
-  const s = state.seek;
-  if (s) {
-    s.levels = levelsComplete((L) => dec.wantedFrames(s.frame, s.frame + 1, L));
-    if (s.levels === state.levelsWanted && s.doneAt === null) s.doneAt = state.fetched.length;
-  }
-  if (state.levelsDone !== before) refit();
-}
-
-async function stream(url, baseLen) {
-  const me = ++run;
-  // The old stream's decoder goes now; that stream notices `run` and stops before using it.
-  if (dec) dec.free();
-  dec = null;
-  dropMesh();
-  have = [];
-  retries = new Map();
-  Object.assign(state, {
-    status: 'streaming', error: null, received: 0, requests: 0, levelsDone: 0, rejected: 0, info: null, fetched: [], seek: null,
-  });
-  state.startedMs = performance.now();
-  throttle.set(throttle.bps);
-  try {
-    const d = await loadDecoder();
-    if (me !== run) return d.free();
-    dec = d;
-    await fetchBase(url, me, baseLen);
-    if (me !== run) return;
-    begin();
-    for (let next; me === run && (next = nextRanges()); ) {
-      await fetchPlan(url, next, me);
-      if (me === run) progress();
-    }
-    if (me === run) {
-      state.status = 'done';
-      state.ms = performance.now() - state.startedMs;
-    }
-  } catch (e) {
-    if (me === run) fail(e);
-  }
-  if (me === run && dec) state.info = dec.info();
-}
-
-// The base layer is in: what it says, the mesh, the controls, and a seek that was waiting.
-function begin() {
-  state.info = dec.info();
-  let top = 0;
-  for (let i = 0; i < state.info.chunkCount; i++) top = Math.max(top, dec.chunk(i).level + 1);
-  state.levelsTotal = top;
-  state.levelsWanted = Math.min(top, Number(params.get('levels') || top));
-  setupMesh();
+// The base layer is in: the mesh and the controls.
+function begin(faces) {
+  setupMesh(faces);
   setupControls(state.info);
-  if (pendingSeek !== null) seek(pendingSeek);
-  pendingSeek = null;
 }
 
 // --- playback ---------------------------------------------------------------------------------
@@ -305,26 +114,17 @@ function setPaused(paused) {
   $('pause').textContent = paused ? 'Play' : 'Pause';
 }
 
-// Shows `frame` and makes its cluster what the stream fetches next: the current fetch stops
-// at its next piece (state.seeks changes) and the loop in `stream` plans again. Until the
-// stream has read the base layer (`begin`) there are no clusters, so the seek waits for it.
+// Shows `frame` and makes its cluster what the stream fetches next (the worker stops the
+// current fetch at its next piece and plans again; before the base layer, the seek waits for it).
 function seek(frame) {
-  state.seeks++;
-  const info = dec && state.info;
-  if (!info) {
-    pendingSeek = frame;
-    return;
-  }
-  frame = Math.min(Math.max(0, Math.floor(frame) || 0), info.frames - 1);
-  const cluster = dec.clusters().findIndex(([a, b]) => a <= frame && frame < b);
-  state.seek = { frame, cluster, levels: 0, doneAt: null };
-  showFrame(frame);
-  progress(); // already complete, if it was fetched before
+  const n = state.info && state.info.frames;
+  if (n) showFrame(Math.min(Math.max(0, Math.floor(frame) || 0), n - 1));
+  worker.postMessage({ type: 'seek', frame });
 }
 
 // --- WebGL2 ---------------------------------------------------------------------------------
 const canvas = $('view');
-const gl = canvas.getContext('webgl2', { antialias: true, preserveDrawingBuffer: true });
+const gl = canvas.getContext('webgl2', { antialias: true });
 let mesh = null; // { vao, vbo, ibo, count, radius }
 let prog = null;
 
@@ -355,6 +155,29 @@ function compile() {
   return p;
 }
 
+// The program compiled and drawn once as the page loads: compiling and a first draw block the
+// page for tens of milliseconds (more with software rendering), which is better spent before
+// the stream starts than in the middle of its refinement.
+function warmUp() {
+  prog = compile();
+  const vao = gl.createVertexArray();
+  gl.bindVertexArray(vao);
+  const vbo = gl.createBuffer();
+  gl.bindBuffer(gl.ARRAY_BUFFER, vbo);
+  gl.bufferData(gl.ARRAY_BUFFER, new Float32Array(9), gl.STATIC_DRAW);
+  gl.enableVertexAttribArray(gl.getAttribLocation(prog, 'p'));
+  gl.vertexAttribPointer(gl.getAttribLocation(prog, 'p'), 3, gl.FLOAT, false, 0, 0);
+  const ibo = gl.createBuffer();
+  gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, ibo);
+  gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, new Uint32Array([0, 1, 2]), gl.STATIC_DRAW);
+  gl.useProgram(prog);
+  gl.uniformMatrix4fv(gl.getUniformLocation(prog, 'mvp'), false, new Float32Array(16));
+  gl.drawElements(gl.TRIANGLES, 3, gl.UNSIGNED_INT, 0);
+  gl.deleteVertexArray(vao);
+  gl.deleteBuffer(vbo);
+  gl.deleteBuffer(ibo);
+}
+
 // The bounding sphere of positions [from, to) (x y z floats).
 function sphere(pos, from, to) {
   const lo = [Infinity, Infinity, Infinity];
@@ -383,10 +206,12 @@ function dropMesh() {
     gl.deleteBuffer(mesh.ibo);
   }
   mesh = null;
+  shown = null;
 }
 
-function setupMesh() {
-  const info = dec.info();
+function setupMesh(faces) {
+  dropMesh();
+  const info = state.info;
   if (!gl) return;
   prog = prog || compile();
   const vao = gl.createVertexArray();
@@ -399,8 +224,32 @@ function setupMesh() {
   gl.vertexAttribPointer(loc, 3, gl.FLOAT, false, 0, 0);
   const ibo = gl.createBuffer();
   gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, ibo);
-  gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, dec.faces(), gl.STATIC_DRAW);
+  gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, faces, gl.STATIC_DRAW);
   mesh = { vao, vbo, ibo, count: info.triangles * 3, radius: 0 };
+}
+
+// --- frames from the worker -------------------------------------------------------------------
+// One request in flight at a time: the frame to show, again whenever the frame or the decoder's
+// state (`version`) changes. Drawing goes on with the last frame received meanwhile.
+let shown = null; // { t, version, positions, sphere }
+let inFlight = false;
+
+function wantFrame() {
+  if (inFlight || !worker || !state.info) return;
+  if (shown && shown.t === state.frame && shown.version === state.version) return;
+  inFlight = true;
+  worker.postMessage({ type: 'frame', t: state.frame });
+}
+
+function onFrame(m) {
+  inFlight = false;
+  if (!m.positions || !state.info || m.positions.length !== state.info.vertices * 3) return;
+  shown = { t: m.t, version: m.version, positions: m.positions, sphere: sphere(m.positions, 0, m.positions.length) };
+  if (mesh && gl) {
+    gl.bindBuffer(gl.ARRAY_BUFFER, mesh.vbo);
+    gl.bufferSubData(gl.ARRAY_BUFFER, 0, m.positions);
+  }
+  wantFrame();
 }
 
 function perspective(fovy, aspect, near, far) {
@@ -426,21 +275,55 @@ function lookAt(eye, at) {
   return [x[0], y[0], z[0], 0, x[1], y[1], z[1], 0, x[2], y[2], z[2], 0, -dot(x, eye), -dot(y, eye), -dot(z, eye), 1];
 }
 
-let yaw = 0.6;
-let dragging = null;
-canvas.addEventListener('pointerdown', (e) => { dragging = e.clientX; });
-addEventListener('pointerup', () => { dragging = null; });
-addEventListener('pointermove', (e) => {
-  if (dragging !== null) { yaw += (e.clientX - dragging) * 0.01; dragging = e.clientX; }
+// --- camera: drag orbits, shift-drag or right-drag pans, the wheel zooms, double-click resets.
+const view = { yaw: 0.6, pitch: 0.3, zoom: 1, pan: [0, 0] };
+const resetView = () => Object.assign(view, { yaw: 0.6, pitch: 0.3, zoom: 1, pan: [0, 0] });
+let dragging = null; // { x, y, pan }
+canvas.addEventListener('contextmenu', (e) => e.preventDefault());
+canvas.addEventListener('pointerdown', (e) => {
+  dragging = { x: e.clientX, y: e.clientY, pan: e.shiftKey || e.button === 2 };
+  canvas.setPointerCapture(e.pointerId);
 });
+canvas.addEventListener('pointerup', () => { dragging = null; });
+canvas.addEventListener('pointermove', (e) => {
+  if (!dragging) return;
+  const dx = e.clientX - dragging.x;
+  const dy = e.clientY - dragging.y;
+  Object.assign(dragging, { x: e.clientX, y: e.clientY });
+  if (dragging.pan) {
+    // In units of the view's radius, so a drag across the canvas moves about one radius.
+    const k = (2.5 * view.zoom) / Math.max(1, canvas.clientHeight);
+    view.pan = [view.pan[0] - dx * k, view.pan[1] + dy * k];
+  } else {
+    view.yaw += dx * 0.01;
+    view.pitch = Math.min(1.5, Math.max(-1.5, view.pitch + dy * 0.01));
+  }
+});
+canvas.addEventListener('wheel', (e) => {
+  e.preventDefault();
+  view.zoom = Math.min(20, Math.max(0.05, view.zoom * Math.exp(e.deltaY * 0.001)));
+}, { passive: false });
+canvas.addEventListener('dblclick', resetView);
+
+// The camera's eye and target for a frame whose bounding sphere is (c, r).
+function camera(c, r) {
+  const d = 2 * r * view.zoom;
+  const fwd = [Math.sin(view.yaw) * Math.cos(view.pitch), Math.sin(view.pitch), Math.cos(view.yaw) * Math.cos(view.pitch)];
+  // The view's right and up, for panning in the image plane.
+  const right = [Math.cos(view.yaw), 0, -Math.sin(view.yaw)];
+  const up = [-Math.sin(view.yaw) * Math.sin(view.pitch), Math.cos(view.pitch), -Math.cos(view.yaw) * Math.sin(view.pitch)];
+  const at = c.map((v, i) => v + r * (view.pan[0] * right[i] + view.pan[1] * up[i]));
+  return { eye: at.map((v, i) => v + d * fwd[i]), at, near: Math.max(1e-4 * r, d - 3 * r, 0.01 * d), far: d + 3 * r };
+}
 
 function draw(now) {
   requestAnimationFrame(draw);
-  const info = dec && dec.info();
-  if (info) {
+  const info = state.info;
+  if (info && state.levelsTotal) {
     tick(now, info.frames);
     followSlider(info);
     readout(info);
+    wantFrame();
   }
   if (!gl) return;
   const w = canvas.clientWidth * devicePixelRatio;
@@ -449,17 +332,10 @@ function draw(now) {
   gl.viewport(0, 0, canvas.width, canvas.height);
   gl.clearColor(0.11, 0.12, 0.13, 1);
   gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
-  if (!mesh || !info) return;
-  const n = info.vertices * 3;
-  const shown = dec.frame(state.frame);
-  if (!shown) return;
-  gl.bindBuffer(gl.ARRAY_BUFFER, mesh.vbo);
-  gl.bufferSubData(gl.ARRAY_BUFFER, 0, shown);
-  const s = sphere(shown, 0, n);
-  const r = (mesh.radius = Math.max(mesh.radius, s.radius));
-  const c = s.center;
-  const eye = [c[0] + 1.9 * r * Math.sin(yaw), c[1] + 0.6 * r, c[2] + 1.9 * r * Math.cos(yaw)];
-  const mvp = mul(perspective(0.8, canvas.width / canvas.height, 0.05 * r, 10 * r), lookAt(eye, c));
+  if (!mesh || !shown) return;
+  const r = (mesh.radius = Math.max(mesh.radius, shown.sphere.radius));
+  const cam = camera(shown.sphere.center, r);
+  const mvp = mul(perspective(0.8, canvas.width / canvas.height, cam.near, cam.far), lookAt(cam.eye, cam.at));
   gl.enable(gl.DEPTH_TEST);
   gl.useProgram(prog);
   gl.uniformMatrix4fv(gl.getUniformLocation(prog, 'mvp'), false, mvp);
@@ -467,33 +343,36 @@ function draw(now) {
   gl.drawElements(gl.TRIANGLES, mesh.count, gl.UNSIGNED_INT, 0);
 }
 
+// The loading bar (bytes received of the file) and the quality readout.
 function readout(info) {
   const bpfv = (8 * state.received) / (info.vertices * info.frames);
-  $('readout').textContent =
+  const bar = $('loaded');
+  if (bar.max !== info.fileLen) bar.max = info.fileLen;
+  if (bar.value !== state.received) bar.value = state.received;
+  const text =
     `${state.status.padEnd(9)} ${String(state.received).padStart(9)} / ${info.fileLen} bytes` +
     `   ${bpfv.toFixed(3)} bpfv   planes ${state.levelsDone}/${state.levelsTotal}` +
+    (state.kg !== null ? `   KG ${state.kg < 0.01 ? state.kg.toExponential(2) : state.kg.toFixed(3)} %` : '') +
     `   chunks ${info.chunksApplied}/${info.chunkCount}   frame ${state.frame}/${info.frames}` +
     (state.seek ? `   seek: cluster ${state.seek.cluster} planes ${state.seek.levels}/${state.levelsWanted}` : '') +
     `   ${info.vertices} vertices   ${throttle.bps > 0 ? `limit ${throttle.bps / 1000} KB/s` : 'no limit'}` +
     (state.rejected ? `   ${state.rejected} chunks refetched` : '') +
     (gl ? '' : '   (no WebGL2: decoding only)');
+  if ($('readout').textContent !== text) $('readout').textContent = text;
 }
 
 // --- UI ---------------------------------------------------------------------------------------
 let entries = [];
 
+// The server's list of sequences (fetched by the worker), into the sequence menu.
 async function list() {
   if (params.get('src')) {
     entries = [{ id: params.get('src'), stream: params.get('src') }];
   } else {
-    const what = 'The list of sequences could not be loaded';
-    const r = await get(new URL('v1/sequences', location.href.replace(/[^/]*$/, '')), what);
-    if (!r.ok) throw await httpError(what, r);
-    try {
-      entries = (await r.json()).sequences;
-    } catch (e) {
-      throw new Error(`${what}: the answer is not the server's JSON list (${e.message || e})`);
-    }
+    entries = await new Promise((resolve, reject) => {
+      entriesWaiting = (m) => (m.error ? reject(new Error(m.error)) : resolve(m.entries));
+      worker.postMessage({ type: 'list', url: new URL('v1/sequences', location.href.replace(/[^/]*$/, '')).href });
+    });
     if (!entries.length) $('readout').textContent = 'the server has no sequences: put .dms files in the folder it serves (--root)';
   }
   $('seq').replaceChildren(...entries.map((e, i) => new Option(`${e.id}${e.frames ? ` (${e.vertices} v x ${e.frames} f)` : ''}`, i)));
@@ -501,21 +380,35 @@ async function list() {
   if (want >= 0) $('seq').value = String(want);
 }
 
+// The bandwidth limit (bytes per second, 0 for none): the worker paces its requests to it.
+const throttle = { bps: Number(params.get('limit') || 0) };
 $('limit').value = String(throttle.bps);
 if ($('limit').value === '') $('limit').append(new Option(`${throttle.bps / 1000} KB/s`, throttle.bps)), ($('limit').value = String(throttle.bps));
-$('limit').addEventListener('change', () => throttle.set(Number($('limit').value)));
+$('limit').addEventListener('change', () => {
+  throttle.bps = Number($('limit').value);
+  worker.postMessage({ type: 'limit', bps: throttle.bps });
+});
 
 // Starts streaming the chosen sequence from its first frame, or from frame=F of the URL.
 function play() {
   const e = entries[Number($('seq').value)];
   if (!e) return;
   state.fps = e.fps;
-  showFrame(0);
+  Object.assign(state, { status: 'streaming', error: null, info: null, levelsTotal: 0, seek: null });
+  dropMesh();
+  resetView();
+  showFrame(params.has('frame') ? Number(params.get('frame')) : 0);
   setPaused(false);
-  pendingSeek = params.has('frame') ? Number(params.get('frame')) : null;
   $('play').textContent = 'Restart';
   showError('');
-  stream(new URL(e.stream, location.href).href, e.base_len);
+  worker.postMessage({
+    type: 'stream',
+    url: new URL(e.stream, location.href).href,
+    baseLen: e.base_len,
+    levels: Number(params.get('levels') || 0),
+    limit: throttle.bps,
+    seek: params.has('frame') ? Number(params.get('frame')) : null,
+  });
 }
 $('play').addEventListener('click', play);
 
@@ -549,15 +442,18 @@ addEventListener('keydown', (e) => {
 });
 addEventListener('keyup', (e) => { if (e.code === 'Space') e.preventDefault(); });
 
+// For tests: the state (the worker's as last posted, with the page's frame and pause), and
+// questions to the worker, answered at one instant of its stream.
 window.dmsViewer = {
   state,
-  positions: () => (dec && dec.frames() ? Array.from(dec.frames()) : null),
-  // Frame f's positions as drawn (vertices * 3 floats).
-  framePositions(f) {
-    const one = dec && dec.frame(f);
-    return one ? Array.from(one) : null;
-  },
+  // Every frame's positions (vertices * frames * 3 floats), as the decoder holds them.
+  positions: () => ask('positions'),
+  // The worker's state with every range fetched, and frame f's positions as drawn (vertices * 3
+  // floats; null without f), read at one instant.
+  snapshot: (f) => ask('snapshot', f),
   webgl: !!gl,
+  // The camera: yaw and pitch (radians), zoom (distance factor), pan (in view radii).
+  view: () => ({ ...view, pan: [...view.pan] }),
   seek,
   pause(frame) {
     setPaused(true);
@@ -570,7 +466,13 @@ window.dmsViewer = {
 addEventListener('error', (e) => fail(new Error(`Unexpected error: ${e.message}`)));
 addEventListener('unhandledrejection', (e) => fail(new Error(`Unexpected error: ${(e.reason && e.reason.message) || e.reason}`)));
 
-list()
-  .then(() => { if (params.get('autoplay')) play(); })
-  .catch(fail);
+try {
+  startWorker();
+  list()
+    .then(() => { if (params.get('autoplay')) play(); })
+    .catch(fail);
+  if (gl) warmUp(); // while the list is on its way
+} catch (e) {
+  fail(e);
+}
 requestAnimationFrame(draw);

@@ -1,0 +1,157 @@
+// Streaming measured as a user sees it: the viewer in headless Chromium against dms-server on
+// loopback, each file at each rate (the page's `limit`, which paces the .dms ranges; the
+// decoder asset and the page come at loopback speed, and their transfer time at the rate is
+// added to the first-frame goal, not to the figure). Run by scripts/stream-bench.sh:
+//
+//   node stream-bench.mjs [--web DIR] [--runs N] FILE.dms...
+//
+// For each file and rate, from navigation: the first drawn frame, the first frame drawn once the
+// index's KG error of the levels in is at most 1 %, the first frame drawn with the whole file
+// in; the bytes on the wire (every response's body as sent, the decoder asset included); the
+// longest gap between drawn frames from the first to the last; the least, over the stream, of
+// the longest task on the page's main thread (the long-task API: 0 when none passed 50 ms); the
+// bytes of the responses arrived (the viewer's `arrived`; fed to the decoder for a viewer
+// without it) against what the link could have delivered since the first range request
+// (after its first eighth of a second; sampled at each draw); and the whole file decoded in the page (`feed` of all
+// bytes, then `frames()`) for the unthrottled goal. Medians over --runs (default 3).
+
+import { readFileSync } from 'node:fs';
+import { basename, dirname, join, resolve } from 'node:path';
+import { mkdtempSync, mkdirSync, copyFileSync, rmSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import { fileURLToPath } from 'node:url';
+import { startServer, launchBrowser } from './lib.mjs';
+
+const repo = resolve(dirname(fileURLToPath(import.meta.url)), '../..');
+const args = process.argv.slice(2);
+const opt = (name, dflt) => {
+  const i = args.indexOf(name);
+  if (i < 0) return dflt;
+  const v = args[i + 1];
+  args.splice(i, 2);
+  return v;
+};
+const web = opt('--web', null);
+const runs = Number(opt('--runs', 3));
+const files = args;
+if (!files.length) {
+  console.error('usage: node stream-bench.mjs [--web DIR] [--runs N] FILE.dms...');
+  process.exit(2);
+}
+
+// Bytes per second: 1, 5 and 50 Mbit/s and no limit.
+const RATES = [[125000, '1 Mbit/s'], [625000, '5 Mbit/s'], [6250000, '50 Mbit/s'], [0, 'unthrottled']];
+
+// Every drawElements call, with what the viewer's state said then (installed before the page).
+function hookDraws() {
+  window.__draws = [];
+  window.__long = [];
+  // The page's own long tasks (over 50 ms on its main thread), apart from the drawing's pace,
+  // which in headless Chromium is software rendering sharing two cores with the decoder.
+  new PerformanceObserver((l) => { for (const e of l.getEntries()) window.__long.push([e.startTime, e.duration]); }).observe({ type: 'longtask', buffered: true });
+  const draw = WebGL2RenderingContext.prototype.drawElements;
+  WebGL2RenderingContext.prototype.drawElements = function (...a) {
+    const s = window.dmsViewer && window.dmsViewer.state;
+    window.__draws.push([performance.now(), s ? s.received : 0, s && s.kg != null ? s.kg : null, s ? s.status : null, s ? s.arrived ?? s.received : 0]);
+    return draw.apply(this, a);
+  };
+}
+
+const median = (xs) => {
+  const v = xs.filter((x) => x != null && !Number.isNaN(x)).sort((a, b) => a - b);
+  return v.length ? v[Math.floor((v.length - 1) / 2)] : null;
+};
+
+async function once(browser, base, id, bps) {
+  const page = await browser.newPage({ viewport: { width: 900, height: 640 } });
+  await page.addInitScript(hookDraws);
+  const bodies = [];
+  let firstRange = null;
+  page.on('request', (r) => {
+    if (firstRange === null && r.headers().range) firstRange = Date.now();
+  });
+  page.on('requestfinished', async (r) => {
+    try { bodies.push((await r.sizes()).responseBodySize); } catch { /* gone */ }
+  });
+  await page.goto(`${base}/?seq=${encodeURIComponent(id)}&autoplay=1${bps ? `&limit=${bps}` : ''}`);
+  await page.waitForFunction(() => window.dmsViewer && ['done', 'error'].includes(window.dmsViewer.state.status), null, { timeout: 600000 });
+  await page.waitForTimeout(300); // the last level's frame drawn
+  const r = await page.evaluate(() => ({ draws: window.__draws, long: window.__long, st: { ...window.dmsViewer.state } }));
+  // `firstRange` is ms since the epoch; the page's times count from its navigation.
+  const origin = await page.evaluate(() => performance.timeOrigin);
+  await page.close();
+  if (r.st.status !== 'done') throw new Error(`${id}: ${r.st.error}`);
+  const d = r.draws.filter(([, received]) => received > 0); // not the viewer's warm-up draw
+  const first = d.length ? d[0][0] : null;
+  const kg1 = d.find(([, , kg]) => kg !== null && kg <= 1);
+  const full = d.find(([, , , status]) => status === 'done');
+  let gap = 0;
+  for (let i = 1; i < d.length && d[i - 1][0] <= (full ? full[0] : Infinity); i++) gap = Math.max(gap, d[i][0] - d[i - 1][0]);
+  // The longest main-thread task from the first draw to full quality.
+  const longest = r.long.filter(([t, ms]) => t + ms >= (first ?? 0) && t <= (full ? full[0] : Infinity)).reduce((m, [, ms]) => Math.max(m, ms), 0);
+  // Received against the link since the first range request (its first 1/8 s excluded: one piece).
+  let link = null;
+  if (bps && firstRange !== null) {
+    const t0 = firstRange - origin;
+    for (const [t, , , status, arrived] of d) {
+      if (status === 'done' || t - t0 < 125) continue;
+      const could = (bps * (t - t0)) / 1000;
+      link = Math.min(link ?? Infinity, Math.min(1, arrived / could));
+    }
+  }
+  return { first, kg1: kg1 ? kg1[0] : null, full: full ? full[0] : null, wire: bodies.reduce((a, b) => a + b, 0), gap, longest, link };
+}
+
+// The whole file decoded in the page: feed all bytes, then every frame.
+async function inPage(browser, base, url) {
+  const page = await browser.newPage();
+  await page.goto(`${base}/`);
+  const t = await page.evaluate(async (u) => {
+    const { Decoder } = await import('./dms.js');
+    const bytes = new Uint8Array(await (await fetch(u)).arrayBuffer());
+    const d = await Decoder.load();
+    const t0 = performance.now();
+    d.feed(0, bytes);
+    const t1 = performance.now();
+    d.frames();
+    const t2 = performance.now();
+    d.free();
+    return [t1 - t0, t2 - t1];
+  }, url);
+  await page.close();
+  return t;
+}
+
+const work = mkdtempSync(join(tmpdir(), 'dms-stream-bench-'));
+mkdirSync(join(work, 'seqs'));
+for (const f of files) copyFileSync(f, join(work, 'seqs', basename(f)));
+const bin = join(repo, 'target/release/dms-server');
+const { server, base } = await startServer(bin, ['--root', join(work, 'seqs'), '--listen', '127.0.0.1:0', ...(web ? ['--web', web] : [])]);
+const browser = await launchBrowser();
+try {
+  const list = (await (await fetch(`${base}/v1/sequences`)).json()).sequences;
+  console.log(`viewer: ${web || 'built in'}; medians of ${runs} runs; times in ms from navigation`);
+  console.log('| file | bytes | base layer | rate | first frame | KG <= 1 % | full | bytes on the wire | longest gap between draws | longest task on the page | received / link (least) | in-page decode (feed + frames) |');
+  console.log('|---|---|---|---|---|---|---|---|---|---|---|---|');
+  for (const f of files) {
+    const id = basename(f, '.dms');
+    const e = list.find((x) => x.id === id);
+    const size = readFileSync(f).length;
+    const decode = [];
+    for (let i = 0; i < runs; i++) decode.push(await inPage(browser, base, new URL(e.stream, base).href));
+    const dec = `${median(decode.map((x) => x[0] + x[1])).toFixed(0)} (${median(decode.map((x) => x[0])).toFixed(0)} + ${median(decode.map((x) => x[1])).toFixed(0)})`;
+    for (const [bps, name] of RATES) {
+      const rs = [];
+      for (let i = 0; i < runs; i++) rs.push(await once(browser, base, id, bps));
+      const m = (k, digits = 0) => {
+        const v = median(rs.map((r) => r[k]));
+        return v === null ? '-' : v.toFixed(digits);
+      };
+      console.log(`| ${id} | ${size} | ${e.base_len} | ${name} | ${m('first')} | ${m('kg1')} | ${m('full')} | ${m('wire')} | ${m('gap')} | ${m('longest')} | ${bps ? m('link', 2) : '-'} | ${bps ? '' : dec} |`);
+    }
+  }
+} finally {
+  await browser.close();
+  server.kill('SIGTERM');
+  rmSync(work, { recursive: true, force: true });
+}

@@ -1,0 +1,505 @@
+// The viewer's stream, in a Web Worker: it owns the network and the decoder, so that fetching,
+// feeding chunks and synthesizing frames never hold up the page's drawing. It lists the
+// server's sequences and streams one by range requests: the preamble and base layer with a
+// guess at the bytes after them (the first levels), then the lowest missing levels of every
+// cluster, as many at once as the measured link carries in PLAN_MS; a seek fetches the cluster
+// holding the frame first. DEPTH requests are in the air while the decoder works on what has
+// arrived, a slice at a time. It decodes in wasm and answers the page's requests for a frame
+// with that frame's positions, synthesized alone (`Decoder.frame`).
+//
+// Messages from the page: {type: 'list', url} | {type: 'stream', url, baseLen, levels, limit,
+// seek} | {type: 'seek', frame} | {type: 'limit', bps} | {type: 'frame', t} | {type: 'ask', id,
+// what: 'positions' | 'snapshot', frame}. To the page: {type: 'list', entries | error} | {type: 'state',
+// state} (after every change; `fetched` only in snapshots) | {type: 'begin', faces}
+// (the base layer is in) | {type: 'frame', t, version, positions} | {type: 'answer', id, value}.
+// A failure of any kind comes as a state whose status is 'error' and whose error says what
+// went wrong, in words.
+
+import { Decoder } from './dms.js';
+
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+const post = (msg, transfer = []) => self.postMessage(msg, transfer);
+
+const state = {
+  status: 'idle', // idle | streaming | done | error
+  error: null,
+  received: 0, // bytes fed to the decoder
+  arrived: 0, // bytes of responses arrived (fed or waiting to be)
+  requests: 0,
+  levelsDone: 0, // levels complete in every cluster
+  levelsTotal: 0,
+  levelsWanted: 0, // where the stream stops (levels=N, else all)
+  info: null,
+  kg: null, // the index's KG error (%) of the complete levels, once there is one
+  rejected: 0,
+  version: 0, // increments whenever a chunk or the base layer is applied
+  fetched: [], // every response, in order: [start, end, seeks] (state.seeks when it was asked for)
+  seeks: 0, // seeks so far: a fetch planned before the latest one stops at its next piece
+  seek: null, // { frame, cluster, levels (of it complete), doneAt (fetched.length when complete) }
+};
+let dec = null;
+let run = 0; // increments on every stream; an old stream stops when it sees a newer run
+let retries = new Map(); // chunk index -> times it failed its checksum
+let pendingSeek = null; // a seek asked for before the base layer could place it
+let startedMs = 0;
+
+function publish() {
+  const { fetched, ...rest } = state;
+  post({ type: 'state', state: rest });
+}
+
+// A failure of the stream: the state says what went wrong.
+function fail(e) {
+  state.status = 'error';
+  state.error = String((e && e.message) || e);
+  publish();
+}
+
+// The server's words for an HTTP error: its JSON {"error": ...} or text body, if any.
+async function httpError(what, r) {
+  let why = '';
+  try {
+    const text = (await r.text()).trim();
+    try { why = JSON.parse(text).error || text; } catch { why = text; }
+  } catch { /* no body */ }
+  return new Error(`${what}: HTTP ${r.status}${r.statusText ? ` ${r.statusText}` : ''}${why ? ` (${why.slice(0, 300)})` : ''}`);
+}
+
+// fetch, with a network failure put in words.
+async function get(url, what, init) {
+  try {
+    return await fetch(url, init);
+  } catch (e) {
+    throw new Error(`${what}: the server could not be reached (${e.message || e})`);
+  }
+}
+
+// The server's list of sequences.
+async function list(url) {
+  const what = 'The list of sequences could not be loaded';
+  const r = await get(url, what);
+  if (!r.ok) throw await httpError(what, r);
+  try {
+    return (await r.json()).sequences;
+  } catch (e) {
+    throw new Error(`${what}: the answer is not the server's JSON list (${e.message || e})`);
+  }
+}
+
+// The wasm decoder, or an error that says it could not be loaded and why.
+async function loadDecoder() {
+  try {
+    return await Decoder.load();
+  } catch (e) {
+    throw new Error(`The decoder (dms.wasm) could not be loaded: ${e.message || e}`);
+  }
+}
+
+// --- byte spans: sorted, disjoint [start, end) pairs -----------------------------------------
+function addSpan(spans, a, b) {
+  const out = [];
+  for (const [s, e] of spans) {
+    if (e < a || s > b) out.push([s, e]);
+    else [a, b] = [Math.min(a, s), Math.max(b, e)]; // touching or overlapping: merge
+  }
+  out.push([a, b]);
+  return out.sort((x, y) => x[0] - y[0]);
+}
+
+function removeSpan(spans, a, b) {
+  return spans.flatMap(([s, e]) => [[s, Math.min(e, a)], [Math.max(s, b), e]]).filter(([s, e]) => s < e);
+}
+
+// --- the link: a bandwidth limit (range requests cut into pieces whose starts are spaced to
+// average `bps`) and the measured rate, which sizes each plan --------------------------------
+const throttle = {
+  bps: 0,
+  t0: 0,
+  sent: 0,
+  set(bps) { this.bps = bps; this.t0 = performance.now(); this.sent = 0; },
+  piece() { return this.bps > 0 ? Math.max(1024, Math.floor(this.bps / 8)) : Infinity; },
+  // Waits until the link would have carried what was asked for before, and counts n more.
+  async pace(n) {
+    if (!(this.bps > 0)) return;
+    const late = this.t0 + (1000 * this.sent) / this.bps - performance.now();
+    this.sent += n;
+    if (late > 0) await sleep(late);
+  },
+};
+
+// Bytes per millisecond over the last responses (each one's bytes over its request's time).
+const link = {
+  rate: 0,
+  add(bytes, ms) {
+    const r = bytes / Math.max(ms, 1);
+    this.rate = this.rate ? 0.5 * this.rate + 0.5 * r : r;
+  },
+};
+
+// A plan asks for about this much of the link's time (and at least one level): on a fast link
+// the whole file comes in a request or two, on a slow one a level or less at a time, so that
+// the picture refines as often as the link allows and a seek is never queued behind much.
+const PLAN_MS = 250;
+// Requests in the air at once, and the bytes asked for but not yet fed to the decoder: the next
+// requests are on their way while the decoder works (on a link faster than the decoder the file
+// is fetched ahead of it, up to UNFED bytes; a seek's answers are fed before them).
+const DEPTH = 2;
+const UNFED = 32 << 20;
+
+async function getRange(url, start, end) {
+  state.requests++;
+  const what = `Bytes ${start}-${end - 1} of ${url} could not be fetched`;
+  const t = performance.now();
+  const r = await get(url, what, { headers: { Range: `bytes=${start}-${end - 1}` } });
+  let got;
+  if (r.status === 206) {
+    const m = /bytes (\d+)-(\d+)/.exec(r.headers.get('Content-Range') || '');
+    if (!m) throw new Error(`${what}: the server answered 206 without a Content-Range`);
+    got = { offset: Number(m[1]), bytes: new Uint8Array(await r.arrayBuffer()), whole: false };
+  } else if (r.status === 200) {
+    got = { offset: 0, bytes: new Uint8Array(await r.arrayBuffer()), whole: true };
+  } else {
+    throw await httpError(what, r);
+  }
+  link.add(got.bytes.length, performance.now() - t);
+  state.arrived += got.bytes.length;
+  return got;
+}
+
+// Bytes fed to the decoder at once: between two slices the worker answers the page (a frame
+// to draw), so a large response does not stall playback while it decodes.
+const SLICE = 1 << 18;
+const nextTask = () => new Promise((resolve) => {
+  const c = new MessageChannel();
+  c.port1.onmessage = () => resolve();
+  c.port2.postMessage(0);
+});
+
+// Logs a response and hands its bytes to the decoder, a slice at a time: the parts the decoder
+// still wants (all of it before the base layer; afterwards the chunks of the levels wanted, so a
+// guess fetched with the base layer never brings a level beyond levels=N). A chunk that fails
+// its checksum is taken out of the spans asked for, so the stream fetches it again (at most
+// five times).
+async function take(offset, bytes, seeks, me) {
+  state.fetched.push([offset, offset + bytes.length, seeks]);
+  const end = offset + bytes.length;
+  const parts = state.levelsTotal
+    ? dec.wanted('levels', state.levelsWanted).map(([a, b]) => [Math.max(a, offset), Math.min(b, end)]).filter(([a, b]) => a < b)
+    : [[offset, end]];
+  for (const [a, b] of parts) {
+    for (let i = a; i < b; i += SLICE) {
+      await nextTask();
+      if (me !== run) return;
+      feed(i, bytes.subarray(i - offset, Math.min(b, i + SLICE) - offset));
+    }
+  }
+}
+
+function feed(offset, bytes) {
+  state.received += bytes.length;
+  let events;
+  try {
+    events = dec.feed(offset, bytes);
+  } catch (e) {
+    throw new Error(`The file is not a valid .dms file: ${e.message || e}`);
+  }
+  for (const e of events) if ('rejected' in e) refetch(e.rejected);
+  if (events.some((e) => !('rejected' in e))) state.version++;
+  state.info = dec.info();
+  publish();
+}
+
+function refetch(i) {
+  const n = (retries.get(i) || 0) + 1;
+  if (n > 5) throw new Error(`The file is corrupt: chunk ${i} failed its checksum in ${n} downloads`);
+  retries.set(i, n);
+  state.rejected++;
+  const c = dec.chunk(i);
+  asked = removeSpan(asked, c.offset, c.offset + c.len);
+}
+
+// --- the plan: what to ask for next ------------------------------------------------------
+// Byte spans asked for by this stream (in flight or in): never asked for twice. A chunk that
+// fails its checksum leaves it again (`refetch`).
+let asked = [];
+const unasked = (ranges) => asked.reduce((out, [a, b]) => removeSpan(out, a, b), ranges);
+const bytesOf = (ranges) => ranges.reduce((n, [a, b]) => n + b - a, 0);
+
+// The lowest missing levels that `wanted(L)` (the decoder's list of missing chunks below level
+// L) names, as many as fit in `budget` bytes and at least one.
+function levelsUpTo(wanted, budget) {
+  let out = [];
+  for (let L = 1; L <= state.levelsWanted; L++) {
+    const r = unasked(wanted(L));
+    if (out.length && bytesOf(r) > budget) break;
+    out = r;
+    if (out.length && bytesOf(out) >= budget) break;
+  }
+  return out;
+}
+
+// The preamble and the base layer in one request where the list gave their length, else a
+// first block that holds typical base layers (what follows them is the file's first levels,
+// which every plan fetches first anyway), then whatever of the base layer is still missing:
+// one round trip to the first drawn frame. Then the seeked cluster's lowest missing levels
+// while it has any, so it sharpens first; else the lowest missing levels of the whole file.
+// Empty when all is asked for.
+const FIRST_BLOCK = 16384;
+function nextRanges(baseLen) {
+  if (!state.levelsTotal) return asked.length ? unasked(dec.wanted('all')) : first(baseLen);
+  const budget = link.rate * PLAN_MS;
+  const s = state.seek;
+  const seeking = s ? levelsUpTo((L) => dec.wantedFrames(s.frame, s.frame + 1, L), budget) : [];
+  return seeking.length ? seeking : levelsUpTo((L) => dec.wanted('levels', L), budget);
+}
+
+// The first request, and with it (unless a seek waits) a guess at the next: the bytes after the
+// base layer are the first levels of every cluster, which the first plan would ask for once the
+// base layer is decoded; asked for now, they keep the link busy while it decodes.
+function first(baseLen) {
+  if (!(baseLen > 0)) return [[0, FIRST_BLOCK]];
+  const guess = Math.min(throttle.piece(), 1 << 18);
+  return pendingSeek === null ? [[0, baseLen], [baseLen, baseLen + guess]] : [[0, baseLen]];
+}
+
+// The pieces of `ranges` (at most throttle.piece() bytes each), in order.
+function pieces(ranges) {
+  const n = throttle.piece();
+  return ranges.flatMap(([a, b]) => {
+    const out = [];
+    for (let s = a; s < b; s += n) out.push([s, Math.min(b, s + n)]);
+    return out;
+  });
+}
+
+// Requests waiting for the limit to allow them: a seek cancels them (`cancelWaiting`).
+const waiting = new Set();
+
+// Asks for [a, b) once the limit allows; null if a seek or a newer stream cancelled it first.
+// `seeks` is state.seeks when it was planned.
+function request(url, me, a, b) {
+  asked = addSpan(asked, a, b);
+  const plan = state.seeks;
+  const w = { a, b, cancelled: false };
+  waiting.add(w);
+  return (async () => {
+    await throttle.pace(b - a);
+    waiting.delete(w);
+    if (me !== run || w.cancelled) return null;
+    try {
+      return { ...(await getRange(url, a, b)), seeks: plan };
+    } catch (e) {
+      if (me !== run) return null; // a newer stream dropped this one
+      throw e;
+    }
+  })();
+}
+
+// A seek: what waits for the limit is not asked for after all, so that the new plan (the
+// sought cluster first) may ask for it in its order, and the limit does not count it.
+function cancelWaiting() {
+  for (const w of waiting) {
+    w.cancelled = true;
+    asked = removeSpan(asked, w.a, w.b);
+    throttle.sent -= w.b - w.a;
+  }
+  waiting.clear();
+}
+
+// Fetches and feeds until every wanted level is in: requests go out as the link and UNFED allow
+// and are fed in the order they were asked for.
+async function pump(url, me, baseLen, levels, shown) {
+  const flight = [];
+  try {
+    await pumpWith(flight, url, me, baseLen, levels, shown);
+  } finally {
+    for (const f of flight) f.p.catch(() => {}); // failed or dropped: their ends are not news
+  }
+}
+
+async function pumpWith(flight, url, me, baseLen, levels, shown) {
+  let queue = [];
+  let queued = state.seeks;
+  let inAir = 0; // requests sent, not yet answered
+  let unfed = 0; // bytes asked for and not yet fed (in the air or waiting in `flight`)
+  // Asks for more while fewer than DEPTH requests are in the air and less than UNFED bytes
+  // wait: run again as each answer arrives, so the link stays busy while the decoder works.
+  const issue = () => {
+    if (me !== run) return;
+    if (queued !== state.seeks) [queue, queued] = [[], state.seeks]; // a seek plans again
+    while (inAir < DEPTH && unfed < UNFED) {
+      if (!queue.length) [queue, queued] = [pieces(nextRanges(baseLen)), state.seeks];
+      if (!queue.length) break;
+      const [a, b] = queue.shift();
+      inAir++;
+      unfed += b - a;
+      const p = request(url, me, a, b);
+      const land = (r) => {
+        inAir--;
+        if (!r) unfed -= b - a; // cancelled
+        issue();
+      };
+      p.then(land, () => { inAir--; });
+      flight.push({ p, n: b - a, plan: queued });
+    }
+  };
+  for (;;) {
+    issue();
+    if (!flight.length) return;
+    // The latest plan's answers first (after a seek, the sought cluster's), else in order.
+    const k = Math.max(0, flight.findIndex((f) => f.plan === state.seeks));
+    const { p, n } = flight[k];
+    const r = await p;
+    flight.splice(flight.findIndex((f) => f.p === p), 1);
+    if (me !== run) return;
+    if (!r) continue;
+    await take(r.offset, r.bytes, r.seeks, me);
+    unfed -= n;
+    if (me !== run) return;
+    if (r.whole) { // the server sent the whole file: nothing more to ask for
+      asked = [[0, r.bytes.length]];
+      for (const f of flight.splice(0)) f.p.catch(() => {});
+      queue = [];
+    }
+    if (!state.levelsTotal && dec.info()) begin(levels, shown);
+    if (state.levelsTotal) progress();
+  }
+}
+
+// How many of the first `state.levelsWanted` levels `wanted(L)` (the decoder's list of missing
+// chunks below level L) says are complete.
+function levelsComplete(wanted) {
+  let L = 0;
+  while (L < state.levelsWanted && !wanted(L + 1).length) L++;
+  return L;
+}
+
+// The index's KG error once the first `levels` levels are in everywhere: that of the last
+// chunk, in file order, of those levels (the file is level-major). Null before the first.
+function kgAt(levels) {
+  let kg = null;
+  const n = state.info.chunkCount;
+  for (let i = 0; i < n; i++) {
+    const c = dec.chunk(i);
+    if (c.level < levels && !Number.isNaN(c.kgAfter)) kg = c.kgAfter;
+  }
+  return kg;
+}
+
+// After each response: the levels complete everywhere and in the seeked cluster.
+function progress() {
+  const before = state.levelsDone;
+  state.levelsDone = levelsComplete((L) => dec.wanted('levels', L));
+  if (state.levelsDone !== before) state.kg = kgAt(state.levelsDone);
+  const s = state.seek;
+  if (s) {
+    s.levels = levelsComplete((L) => dec.wantedFrames(s.frame, s.frame + 1, L));
+    if (s.levels === state.levelsWanted && s.doneAt === null) s.doneAt = state.fetched.length;
+  }
+  publish();
+}
+
+// The decoder, compiled once as the worker starts (while the page asks for the list); each
+// stream gets a decoder of its own in that instance.
+const decoderLoad = loadDecoder();
+decoderLoad.catch(() => {}); // reported by the first stream that needs it
+
+async function stream(url, baseLen, levels, seekTo, shown) {
+  const me = ++run;
+  // The old stream's decoder goes now; that stream notices `run` and stops before using it.
+  if (dec) dec.free();
+  dec = null;
+  asked = [];
+  cancelWaiting();
+  retries = new Map();
+  pendingSeek = seekTo;
+  Object.assign(state, {
+    status: 'streaming', error: null, received: 0, arrived: 0, requests: 0, levelsDone: 0, levelsTotal: 0, rejected: 0, info: null, kg: null, fetched: [], seek: null,
+  });
+  state.version++;
+  startedMs = performance.now();
+  throttle.set(throttle.bps);
+  publish();
+  try {
+    const first = await decoderLoad;
+    if (me !== run) return;
+    dec = new Decoder(first.x);
+    await pump(url, me, baseLen, levels, shown);
+    if (me !== run) return;
+    if (!state.levelsTotal) throw new Error('The file has no complete base layer (is it a .dms file?)');
+    state.status = 'done';
+    state.ms = performance.now() - startedMs;
+    publish();
+  } catch (e) {
+    if (me === run) fail(e);
+  }
+}
+
+// The base layer is in: what it says, the mesh, and a seek that was waiting.
+function begin(levels, shown) {
+  state.info = dec.info();
+  let top = 0;
+  for (let i = 0; i < state.info.chunkCount; i++) top = Math.max(top, dec.chunk(i).level + 1);
+  state.levelsTotal = top;
+  state.levelsWanted = Math.min(top, levels || top);
+  const faces = dec.faces();
+  post({ type: 'begin', faces }, [faces.buffer]);
+  // The frame the page shows first, without waiting for it to ask (its question would wait
+  // behind the next response's decoding).
+  sendFrame(Math.min(Math.max(0, Math.floor(shown) || 0), state.info.frames - 1));
+  if (pendingSeek !== null) seek(pendingSeek);
+  pendingSeek = null;
+  publish();
+}
+
+// Makes the cluster holding `frame` what the stream fetches next: the current fetch stops at
+// its next piece (state.seeks changes) and the loop in `stream` plans again. Until the stream
+// has read the base layer there are no clusters, so the seek waits for it.
+function seek(frame) {
+  state.seeks++;
+  const info = dec && state.info;
+  if (!info || state.levelsTotal === 0) {
+    pendingSeek = frame;
+    return;
+  }
+  frame = Math.min(Math.max(0, Math.floor(frame) || 0), info.frames - 1);
+  cancelWaiting();
+  const cluster = dec.clusters().findIndex(([a, b]) => a <= frame && frame < b);
+  state.seek = { frame, cluster, levels: 0, doneAt: null };
+  progress(); // already complete, if it was fetched before
+}
+
+// Frame t as it stands (a copy, handed over to the page), or null before the base layer.
+function frame(t) {
+  const one = dec && state.info && dec.frame(t);
+  return one ? one.slice() : null;
+}
+
+function sendFrame(t) {
+  const positions = frame(t);
+  post({ type: 'frame', t, version: state.version, positions }, positions ? [positions.buffer] : []);
+}
+
+const answers = {
+  positions: () => (dec && dec.frames() ? Array.from(dec.frames()) : null),
+  // The state, with every response fetched, and frame f's positions at one instant.
+  snapshot: (f) => {
+    const positions = f === null || f === undefined ? null : frame(f);
+    return { state: { ...state, fetched: state.fetched.map((r) => [...r]), seek: state.seek && { ...state.seek } }, positions: positions && Array.from(positions) };
+  },
+};
+
+self.onmessage = ({ data: m }) => {
+  try {
+    if (m.type === 'list') list(m.url).then((entries) => post({ type: 'list', entries }), (e) => post({ type: 'list', error: String(e.message || e) }));
+    else if (m.type === 'stream') { throttle.bps = m.limit || 0; stream(m.url, m.baseLen, m.levels, m.seek ?? null, m.seek ?? 0); }
+    else if (m.type === 'seek') seek(m.frame);
+    else if (m.type === 'limit') throttle.set(m.bps);
+    else if (m.type === 'frame') sendFrame(m.t); else if (m.type === 'ask') post({ type: 'answer', id: m.id, value: answers[m.what](m.frame) });
+  } catch (e) {
+    fail(e);
+  }
+};
+
+// Anything not caught above is shown too, not only logged.
+self.addEventListener('unhandledrejection', (e) => fail(new Error(`Unexpected error: ${(e.reason && e.reason.message) || e.reason}`)));
