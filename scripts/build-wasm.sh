@@ -19,7 +19,10 @@ case "${1:-}" in
 esac
 root=$(pwd)
 cargo_home=${CARGO_HOME:-$HOME/.cargo}
-RUSTFLAGS="--remap-path-prefix=$root=/dms --remap-path-prefix=$cargo_home=/cargo" \
+# simd128 (128-bit SIMD, in every current browser: Chrome 91, Firefox 89, Safari 16.4): the
+# synthesis' f32 products vectorize, frames() 1.4-1.9x faster in Chromium (docs/experiments.md,
+# 2026-12-24).
+RUSTFLAGS="--remap-path-prefix=$root=/dms --remap-path-prefix=$cargo_home=/cargo -C target-feature=+simd128" \
   cargo build --locked -p dms-wasm --target wasm32-unknown-unknown --profile wasm
 built=${CARGO_TARGET_DIR:-target}/wasm32-unknown-unknown/wasm/dms_wasm.wasm
 if [ -n "$check" ]; then
