@@ -1,4 +1,4 @@
-//! The `.dms` container, version 1 (byte layout: `docs/format.md`).
+//! The `.dms` container, version 2.4 (`MAJOR`.`MINOR`; byte layout: `docs/format.md`).
 //!
 //! A file is a fixed 32-byte preamble, a base layer of tagged sections (header, connectivity,
 //! cluster table, side info, chunk index) and then the chunks: byte-aligned, individually
