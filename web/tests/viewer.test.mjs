@@ -136,10 +136,9 @@ test('the page refines while it plays under a bandwidth limit and ends at the fu
   await page.close();
 });
 
-// The viewer's state with its decoder's info, the frame's positions and the slider, read at one
-// instant (one evaluate: the stream cannot move in between).
-// The stream's state is the worker's (its snapshot: every range fetched, and the frame's
-// positions at the same instant); the frame shown and the pause are the page's.
+// The viewer's state, the frame's positions and the slider. The stream's state and the frame's
+// positions are the worker's, read at one instant (its snapshot: the stream cannot move in
+// between); the frame shown and the pause are the page's.
 const snapshot = (page, frame) => page.evaluate(async (f) => {
   const v = window.dmsViewer;
   const { state, positions } = await v.snapshot(f === undefined ? null : f);
