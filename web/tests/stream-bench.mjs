@@ -15,9 +15,8 @@
 // (after its first eighth of a second; sampled at each draw); and the whole file decoded in the page (`feed` of all
 // bytes, then `frames()`) for the unthrottled goal. Medians over --runs (default 3).
 
-import { readFileSync } from 'node:fs';
+import { readFileSync, mkdtempSync, mkdirSync, copyFileSync, rmSync } from 'node:fs';
 import { basename, dirname, join, resolve } from 'node:path';
-import { mkdtempSync, mkdirSync, copyFileSync, rmSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import { fileURLToPath } from 'node:url';
 import { startServer, launchBrowser } from './lib.mjs';

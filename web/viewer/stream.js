@@ -276,10 +276,9 @@ function pieces(ranges) {
 const waiting = new Set();
 
 // Asks for [a, b) once the limit allows; null if a seek or a newer stream cancelled it first.
-// `seeks` is state.seeks when it was planned.
-function request(url, me, a, b) {
+// `plan` is state.seeks when it was planned (the answer's `seeks`).
+function request(url, me, a, b, plan) {
   asked = addSpan(asked, a, b);
-  const plan = state.seeks;
   const w = { a, b, cancelled: false };
   waiting.add(w);
   return (async () => {
@@ -309,15 +308,7 @@ function cancelWaiting() {
 // Fetches and feeds until every wanted level is in: requests go out as the link and UNFED allow
 // and are fed in the order they were asked for.
 async function pump(url, me, baseLen, levels, shown) {
-  const flight = [];
-  try {
-    await pumpWith(flight, url, me, baseLen, levels, shown);
-  } finally {
-    for (const f of flight) f.p.catch(() => {}); // failed or dropped: their ends are not news
-  }
-}
-
-async function pumpWith(flight, url, me, baseLen, levels, shown) {
+  const flight = []; // requests asked for and not yet fed: { p, n (bytes), plan }
   let queue = [];
   let queued = state.seeks;
   let inAir = 0; // requests sent, not yet answered
@@ -333,7 +324,7 @@ async function pumpWith(flight, url, me, baseLen, levels, shown) {
       const [a, b] = queue.shift();
       inAir++;
       unfed += b - a;
-      const p = request(url, me, a, b);
+      const p = request(url, me, a, b, queued);
       const land = (r) => {
         inAir--;
         if (!r) unfed -= b - a; // cancelled
@@ -343,26 +334,30 @@ async function pumpWith(flight, url, me, baseLen, levels, shown) {
       flight.push({ p, n: b - a, plan: queued });
     }
   };
-  for (;;) {
-    issue();
-    if (!flight.length) return;
-    // The latest plan's answers first (after a seek, the sought cluster's), else in order.
-    const k = Math.max(0, flight.findIndex((f) => f.plan === state.seeks));
-    const { p, n } = flight[k];
-    const r = await p;
-    flight.splice(flight.findIndex((f) => f.p === p), 1);
-    if (me !== run) return;
-    if (!r) continue;
-    await take(r.offset, r.bytes, r.seeks, me);
-    unfed -= n;
-    if (me !== run) return;
-    if (r.whole) { // the server sent the whole file: nothing more to ask for
-      asked = [[0, r.bytes.length]];
-      for (const f of flight.splice(0)) f.p.catch(() => {});
-      queue = [];
+  try {
+    for (;;) {
+      issue();
+      if (!flight.length) return;
+      // The latest plan's answers first (after a seek, the sought cluster's), else in order.
+      // Entries only join at the end while this one is awaited, so k stays its index.
+      const k = Math.max(0, flight.findIndex((f) => f.plan === state.seeks));
+      const r = await flight[k].p;
+      const { n } = flight.splice(k, 1)[0];
+      if (me !== run) return;
+      if (!r) continue;
+      await take(r.offset, r.bytes, r.seeks, me);
+      unfed -= n;
+      if (me !== run) return;
+      if (r.whole) { // the server sent the whole file: nothing more to ask for
+        asked = [[0, r.bytes.length]];
+        for (const f of flight.splice(0)) f.p.catch(() => {});
+        queue = [];
+      }
+      if (!state.levelsTotal && dec.info()) begin(levels, shown);
+      if (state.levelsTotal) progress();
     }
-    if (!state.levelsTotal && dec.info()) begin(levels, shown);
-    if (state.levelsTotal) progress();
+  } finally {
+    for (const f of flight) f.p.catch(() => {}); // failed or dropped: their ends are not news
   }
 }
 
@@ -404,7 +399,7 @@ function progress() {
 const decoderLoad = loadDecoder();
 decoderLoad.catch(() => {}); // reported by the first stream that needs it
 
-async function stream(url, baseLen, levels, seekTo, shown) {
+async function stream(url, baseLen, levels, seekTo) {
   const me = ++run;
   // The old stream's decoder goes now; that stream notices `run` and stops before using it.
   if (dec) dec.free();
@@ -424,7 +419,7 @@ async function stream(url, baseLen, levels, seekTo, shown) {
     const first = await decoderLoad;
     if (me !== run) return;
     dec = new Decoder(first.x);
-    await pump(url, me, baseLen, levels, shown);
+    await pump(url, me, baseLen, levels, seekTo ?? 0);
     if (me !== run) return;
     if (!state.levelsTotal) throw new Error('The file has no complete base layer (is it a .dms file?)');
     state.status = 'done';
@@ -492,7 +487,7 @@ const answers = {
 self.onmessage = ({ data: m }) => {
   try {
     if (m.type === 'list') list(m.url).then((entries) => post({ type: 'list', entries }), (e) => post({ type: 'list', error: String(e.message || e) }));
-    else if (m.type === 'stream') { throttle.bps = m.limit || 0; stream(m.url, m.baseLen, m.levels, m.seek ?? null, m.seek ?? 0); }
+    else if (m.type === 'stream') { throttle.bps = m.limit || 0; stream(m.url, m.baseLen, m.levels, m.seek ?? null); }
     else if (m.type === 'seek') seek(m.frame);
     else if (m.type === 'limit') throttle.set(m.bps);
     else if (m.type === 'frame') sendFrame(m.t); else if (m.type === 'ask') post({ type: 'answer', id: m.id, value: answers[m.what](m.frame) });

@@ -155,27 +155,43 @@ function compile() {
   return p;
 }
 
+// Buffers for a mesh: positions (a Float32Array, or a byte size to fill later) and faces.
+function makeMesh(positions, usage, faces) {
+  const vao = gl.createVertexArray();
+  gl.bindVertexArray(vao);
+  const vbo = gl.createBuffer();
+  gl.bindBuffer(gl.ARRAY_BUFFER, vbo);
+  gl.bufferData(gl.ARRAY_BUFFER, positions, usage);
+  const loc = gl.getAttribLocation(prog, 'p');
+  gl.enableVertexAttribArray(loc);
+  gl.vertexAttribPointer(loc, 3, gl.FLOAT, false, 0, 0);
+  const ibo = gl.createBuffer();
+  gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, ibo);
+  gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, faces, gl.STATIC_DRAW);
+  return { vao, vbo, ibo, count: faces.length };
+}
+
+function deleteMesh(m) {
+  gl.deleteVertexArray(m.vao);
+  gl.deleteBuffer(m.vbo);
+  gl.deleteBuffer(m.ibo);
+}
+
+function drawMesh(m, mvp) {
+  gl.useProgram(prog);
+  gl.uniformMatrix4fv(gl.getUniformLocation(prog, 'mvp'), false, mvp);
+  gl.bindVertexArray(m.vao);
+  gl.drawElements(gl.TRIANGLES, m.count, gl.UNSIGNED_INT, 0);
+}
+
 // The program compiled and drawn once as the page loads: compiling and a first draw block the
 // page for tens of milliseconds (more with software rendering), which is better spent before
 // the stream starts than in the middle of its refinement.
 function warmUp() {
   prog = compile();
-  const vao = gl.createVertexArray();
-  gl.bindVertexArray(vao);
-  const vbo = gl.createBuffer();
-  gl.bindBuffer(gl.ARRAY_BUFFER, vbo);
-  gl.bufferData(gl.ARRAY_BUFFER, new Float32Array(9), gl.STATIC_DRAW);
-  gl.enableVertexAttribArray(gl.getAttribLocation(prog, 'p'));
-  gl.vertexAttribPointer(gl.getAttribLocation(prog, 'p'), 3, gl.FLOAT, false, 0, 0);
-  const ibo = gl.createBuffer();
-  gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, ibo);
-  gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, new Uint32Array([0, 1, 2]), gl.STATIC_DRAW);
-  gl.useProgram(prog);
-  gl.uniformMatrix4fv(gl.getUniformLocation(prog, 'mvp'), false, new Float32Array(16));
-  gl.drawElements(gl.TRIANGLES, 3, gl.UNSIGNED_INT, 0);
-  gl.deleteVertexArray(vao);
-  gl.deleteBuffer(vbo);
-  gl.deleteBuffer(ibo);
+  const m = makeMesh(new Float32Array(9), gl.STATIC_DRAW, new Uint32Array([0, 1, 2]));
+  drawMesh(m, new Float32Array(16));
+  deleteMesh(m);
 }
 
 // The bounding sphere of positions [from, to) (x y z floats).
@@ -200,32 +216,16 @@ function refit() {
 
 // The old sequence's buffers, when a new stream starts.
 function dropMesh() {
-  if (mesh && gl) {
-    gl.deleteVertexArray(mesh.vao);
-    gl.deleteBuffer(mesh.vbo);
-    gl.deleteBuffer(mesh.ibo);
-  }
+  if (mesh && gl) deleteMesh(mesh);
   mesh = null;
   shown = null;
 }
 
 function setupMesh(faces) {
   dropMesh();
-  const info = state.info;
   if (!gl) return;
   prog = prog || compile();
-  const vao = gl.createVertexArray();
-  gl.bindVertexArray(vao);
-  const vbo = gl.createBuffer();
-  gl.bindBuffer(gl.ARRAY_BUFFER, vbo);
-  gl.bufferData(gl.ARRAY_BUFFER, info.vertices * 12, gl.DYNAMIC_DRAW);
-  const loc = gl.getAttribLocation(prog, 'p');
-  gl.enableVertexAttribArray(loc);
-  gl.vertexAttribPointer(loc, 3, gl.FLOAT, false, 0, 0);
-  const ibo = gl.createBuffer();
-  gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, ibo);
-  gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, faces, gl.STATIC_DRAW);
-  mesh = { vao, vbo, ibo, count: info.triangles * 3, radius: 0 };
+  mesh = { ...makeMesh(state.info.vertices * 12, gl.DYNAMIC_DRAW, faces), radius: 0 };
 }
 
 // --- frames from the worker -------------------------------------------------------------------
@@ -337,10 +337,7 @@ function draw(now) {
   const cam = camera(shown.sphere.center, r);
   const mvp = mul(perspective(0.8, canvas.width / canvas.height, cam.near, cam.far), lookAt(cam.eye, cam.at));
   gl.enable(gl.DEPTH_TEST);
-  gl.useProgram(prog);
-  gl.uniformMatrix4fv(gl.getUniformLocation(prog, 'mvp'), false, mvp);
-  gl.bindVertexArray(mesh.vao);
-  gl.drawElements(gl.TRIANGLES, mesh.count, gl.UNSIGNED_INT, 0);
+  drawMesh(mesh, mvp);
 }
 
 // The loading bar (bytes received of the file) and the quality readout.
