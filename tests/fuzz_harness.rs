@@ -71,6 +71,24 @@ fn connectivity() {
 }
 
 #[test]
+fn attributes() {
+    run("attributes", fuzzing::attributes, 3000, 300, 0x2545_f491_4f6c_dd1d);
+    // Random bytes rarely get past the header: also the seed payload with a few bytes damaged.
+    let seeds = fuzzing::seed_inputs();
+    let (_, _, seed) = seeds.iter().find(|(t, _, _)| *t == "attributes").expect("an attributes seed");
+    fuzzing::attributes(seed);
+    let mut rng = Rng(0x6a09_e667_f3bc_c908);
+    for _ in 0..3000 {
+        let mut b = seed.clone();
+        for _ in 0..1 + rng.next() % 4 {
+            let i = (rng.next() % b.len() as u64) as usize;
+            b[i] ^= 1 << (rng.next() % 8);
+        }
+        fuzzing::attributes(&b);
+    }
+}
+
+#[test]
 fn obj() {
     // Random bytes rarely look like OBJ: also random lines of OBJ tokens.
     run("obj", fuzzing::obj, 500, 300, 7);
@@ -96,7 +114,7 @@ fn obj() {
 #[ignore]
 fn write_seeds() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/seeds");
-    for target in ["raw_file", "resealed_file", "progressive", "connectivity", "obj"] {
+    for target in ["raw_file", "resealed_file", "progressive", "connectivity", "attributes", "obj"] {
         let _ = std::fs::remove_dir_all(root.join(target));
         std::fs::create_dir_all(root.join(target)).unwrap();
     }
@@ -122,6 +140,8 @@ fn seeds_decode() {
     // The new fields of 2.4 (predicted clusters) are in the seeds the targets mutate.
     let predicted = seeds.iter().filter(|(_, f)| dms_core::container::parse_head(f, &fuzzing::limits()).unwrap().1.keys.iter().any(Option::is_some)).count();
     assert!(predicted >= 2, "{predicted} seeds with predicted clusters");
+    // And those of 2.5 (the ATTR section).
+    assert!(seeds.iter().any(|(_, f)| !dms_core::container::parse_head(f, &fuzzing::limits()).unwrap().1.attributes.is_empty()), "no seed with attributes");
     for (name, file) in &seeds {
         assert!(dms_core::decode(file, &fuzzing::limits()).is_ok(), "seed {name}");
         assert!(file.len() <= 4096, "seed {name}: {} bytes, above libFuzzer's default -max_len", file.len());

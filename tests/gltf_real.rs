@@ -2,6 +2,7 @@
 //! (skipped, with a message, when the data is absent).
 
 use dms_core::io::gltf::{write_glb, GltfFrames, GltfOptions};
+use dms_core::attributes::TexCoords;
 use dms_core::metrics::distortion;
 use dms_core::{decode, encode_source, source, EncoderConfig, FrameSource, Limits};
 use std::path::PathBuf;
@@ -33,6 +34,21 @@ fn horse_through_the_codec_and_back_to_glb() {
     let kg = distortion(&seq, dec.positions()).kg;
     eprintln!("Horse: {} bytes, KG {kg:.5} %", bytes.len());
     assert!(kg < 0.05, "KG {kg} %");
+    // Its TEXCOORD_0 and material come back bit-exact, per vertex (the decoded vertex order is
+    // the primitive's; only the triangles are reordered).
+    let (Some(TexCoords::PerVertex(uv)), Some(TexCoords::PerVertex(back))) =
+        (src.attributes().and_then(|a| a.uv.as_ref()), dec.attributes().and_then(|a| a.uv.as_ref()))
+    else {
+        panic!("Horse has TEXCOORD_0, and the decoded file should too")
+    };
+    assert_eq!(uv.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>(), back.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>());
+    assert_eq!(dec.attributes().unwrap().materials, src.attributes().unwrap().materials.as_ref().map(|m| {
+        dms_core::attributes::Labels { names: m.names.clone(), faces: vec![0; dec.faces().len()] }
+    }));
+    let attr_bytes = dms_core::container::parse_head(&bytes, &Limits::default()).unwrap().1.attributes.len();
+    eprintln!("Horse: ATTR {attr_bytes} bytes for {} UVs ({} raw)", uv.len(), uv.len() * 8);
+    // Lossless: 6-digit decimals spread over the unit square (3 392 bytes on 2026-12-24).
+    assert!(attr_bytes * 10 < uv.len() * 8 * 6, "{attr_bytes} bytes");
 
     // Resampled at 30 fps: 46 frames over 1.5 s, the keys among them.
     let at30 = GltfFrames::open(&path, &GltfOptions { fps: Some(30.0), ..Default::default() }).unwrap();
@@ -52,6 +68,8 @@ fn horse_through_the_codec_and_back_to_glb() {
     let r = prim.reader(|_| Some(blob));
     let base: Vec<[f32; 3]> = r.read_positions().unwrap().collect();
     assert_eq!(base, dec.frame(0));
+    let uv_out: Vec<[f32; 2]> = r.read_tex_coords(0).unwrap().into_f32().collect();
+    assert_eq!(&uv_out, back);
     let tol = 1e-6 * dec.bbox_diagonal() as f32;
     let mut worst = 0.0f32;
     for (k, (d, _, _)) in r.read_morph_targets().enumerate() {

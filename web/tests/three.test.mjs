@@ -256,3 +256,34 @@ test("the README's smallest page, as written (only the server's address changed)
   }
   await page.close();
 });
+
+test('DMSLoader: a file with UVs has a uv attribute, corner by corner the UVs of `dms decode` to OBJ', async () => {
+  // Two quads with their own UVs on a shared edge (its two vertices are split for the uv
+  // attribute), over four frames.
+  const dir = join(work, 'uvobj');
+  mkdirSync(dir);
+  for (let f = 0; f < 4; f++) {
+    writeFileSync(join(dir, `f${f}.obj`), `v 0 0 0\nv 1 0 ${f * 0.1}\nv 1 1 0\nv 0 1 0\nv 2 0 0\nv 2 1 ${f * 0.2}\n` +
+      'vt 0 0\nvt 0.5 0\nvt 0.5 1\nvt 0 1\nvt 0.75 0\nvt 1 0\nvt 1 1\nvt 0.75 1\nf 1/1 2/2 3/3 4/4\nf 2/5 5/6 6/7 3/8\n');
+  }
+  execFileSync(bin('dms'), ['encode', dir, '-o', join(work, 'seqs/uv.dms'), '-q']);
+  const out = join(work, 'uv-out');
+  execFileSync(bin('dms'), ['decode', join(work, 'seqs/uv.dms'), '-o', out, '-q']);
+  const obj = readFileSync(join(out, 'frame_00001.obj'), 'utf8').split('\n');
+  const vt = obj.filter((l) => l.startsWith('vt ')).map((l) => l.split(' ').slice(1).map(Number));
+  const corners = obj.filter((l) => l.startsWith('f ')).flatMap((l) => l.split(' ').slice(1).map((c) => vt[Number(c.split('/')[1]) - 1]));
+  const { page, errors } = await open('seq=none&autoplay=0');
+  const got = await page.evaluate(async (url) => {
+    const { loader } = window.dmsExample;
+    const mesh = await loader.loadAsync(url);
+    const g = mesh.geometry;
+    const uv = g.getAttribute('uv');
+    const index = Array.from(g.index.array);
+    return { count: uv.count, vertices: g.getAttribute('position').count, corners: index.map((i) => [uv.getX(i), uv.getY(i)]) };
+  }, `${base}/v1/sequences/uv/stream`);
+  assert.equal(got.count, 8, 'the edge (1, 2) has two UVs at each end: two copies');
+  assert.equal(got.vertices, 8);
+  assert.deepEqual(got.corners, corners);
+  assert.deepEqual(errors, []);
+  await page.close();
+});

@@ -9,7 +9,7 @@
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import { execFileSync } from 'node:child_process';
-import { mkdtempSync, mkdirSync, rmSync } from 'node:fs';
+import { mkdtempSync, mkdirSync, rmSync, writeFileSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import { join, dirname, resolve } from 'node:path';
 import { fileURLToPath } from 'node:url';
@@ -70,6 +70,19 @@ before(async () => {
   execFileSync(bin('dms'), ['encode', 'builtin:cylinder', '--clusters', '3', '-o', join(work, 'seqs/cyl.dms'), '-q']);
   // Ten clusters of at most 128 frames (0.5 s to encode), for seeking.
   execFileSync(bin('dms'), ['encode', 'builtin:wander:600x1200', '--max-cluster-len', '128', '-o', join(work, 'seqs/wander.dms'), '-q']);
+  // A waving 8 x 8 grid with UVs (OBJ frames with `vt`), for textures.
+  mkdirSync(join(work, 'texobj'));
+  for (let f = 0; f < 6; f++) {
+    const lines = [];
+    for (let i = 0; i < 64; i++) lines.push(`v ${i % 8} ${Math.floor(i / 8)} ${Math.sin(i % 8 + f * 0.3).toFixed(4)}`);
+    for (let i = 0; i < 64; i++) lines.push(`vt ${(i % 8) / 7} ${Math.floor(i / 8) / 7}`);
+    for (let y = 0; y < 7; y++) for (let x = 0; x < 7; x++) {
+      const a = y * 8 + x + 1;
+      lines.push(`f ${a}/${a} ${a + 1}/${a + 1} ${a + 9}/${a + 9}`, `f ${a}/${a} ${a + 9}/${a + 9} ${a + 8}/${a + 8}`);
+    }
+    writeFileSync(join(work, 'texobj', `f${f}.obj`), lines.join('\n') + '\n');
+  }
+  execFileSync(bin('dms'), ['encode', join(work, 'texobj'), '-o', join(work, 'seqs/tex.dms'), '-q']);
   ({ server, base } = await startServer(bin('dms-server'), ['--root', join(work, 'seqs'), '--listen', '127.0.0.1:0', '--web', join(repo, 'web/viewer')]));
   browser = await launchBrowser();
 });
@@ -290,5 +303,77 @@ test('the camera orbits (drag), pans (shift-drag, right-drag), zooms (wheel) and
   await page.mouse.dblclick(cx, cy);
   assert.deepEqual(await view(), v0, 'a double-click resets the view');
   assert.deepEqual(errors, []);
+  await page.close();
+});
+
+// The pixels of the canvas that are clearly red and clearly blue (the test texture's halves):
+// their counts and mean heights on the screen (0 at the top).
+async function colours(page) {
+  const shot = (await page.locator('#view').screenshot()).toString('base64');
+  return page.evaluate(async (b64) => {
+    const img = new Image();
+    img.src = `data:image/png;base64,${b64}`;
+    await img.decode();
+    const c = new OffscreenCanvas(img.width, img.height);
+    const g = c.getContext('2d');
+    g.drawImage(img, 0, 0);
+    const d = g.getImageData(0, 0, img.width, img.height).data;
+    const out = { red: 0, blue: 0, redY: 0, blueY: 0 };
+    for (let i = 0; i < d.length; i += 4) {
+      const [r, gr, b] = [d[i], d[i + 1], d[i + 2]];
+      const y = Math.floor(i / 4 / img.width) / img.height;
+      if (r > 60 && r > 2.5 * gr && r > 2.5 * b) (out.red++, (out.redY += y));
+      if (b > 60 && b > 2.5 * gr && b > 2.5 * r) (out.blue++, (out.blueY += y));
+    }
+    out.redY /= out.red || 1;
+    out.blueY /= out.blue || 1;
+    return out;
+  }, shot);
+}
+
+test('a file with UVs is drawn with the texture given (texture=URL), and without one as before', async () => {
+  // A 4 x 4 PNG, made by the browser: its top half blue, its bottom half red. The grid's UVs
+  // put v = 0 (OBJ: the image's bottom) at its low y, which the camera shows lower: red below.
+  const { page: blank } = await open('');
+  const png = await blank.evaluate(async () => {
+    const c = new OffscreenCanvas(4, 4);
+    const g = c.getContext('2d');
+    g.fillStyle = '#0000ff';
+    g.fillRect(0, 0, 4, 2);
+    g.fillStyle = '#ff0000';
+    g.fillRect(0, 2, 4, 2);
+    const blob = await c.convertToBlob({ type: 'image/png' });
+    return new Promise((r) => { const f = new FileReader(); f.onload = () => r(f.result); f.readAsDataURL(blob); });
+  });
+  await blank.close();
+  const { page, errors } = await open(`seq=tex&autoplay=1&texture=${encodeURIComponent(png)}`);
+  await page.waitForFunction(() => window.dmsViewer.state.status === 'done' && window.dmsViewer.state.textured, null, { timeout: 30000 });
+  assert.deepEqual(await page.evaluate(() => window.dmsViewer.texture().width), 4);
+  assert.equal((await status(page)).uv, true);
+  await page.waitForTimeout(100);
+  const c = await colours(page);
+  await page.screenshot({ path: join(shots, 'viewer-textured.png') });
+  assert.ok(c.red > 2000 && c.blue > 2000, `the texture's two halves: ${JSON.stringify(c)}`);
+  assert.ok(c.redY > c.blueY + 0.1, `v = 0 is the image's bottom: ${JSON.stringify(c)}`);
+  assert.match(await page.textContent('#readout'), /texture 4x4/);
+  assert.deepEqual(errors, []);
+  await page.close();
+
+  const plain = await open('seq=tex&autoplay=1');
+  await plain.page.waitForFunction(() => window.dmsViewer.state.status === 'done', null, { timeout: 30000 });
+  await plain.page.waitForTimeout(100);
+  const st = await status(plain.page);
+  assert.equal(st.uv, true);
+  assert.equal(st.textured, false);
+  const none = await colours(plain.page);
+  assert.ok(none.red + none.blue < 50, `no texture, no red or blue: ${JSON.stringify(none)}`);
+  assert.match(await plain.page.textContent('#readout'), /UVs \(drop an image to texture\)/);
+  await plain.page.close();
+});
+
+test('a texture that cannot be loaded is named on the page', async () => {
+  const { page } = await open('seq=tex&autoplay=1&texture=/no-such-texture.png');
+  await page.waitForFunction(() => !document.getElementById('error').hidden, null, { timeout: 30000 });
+  assert.match(await page.textContent('#error'), /The texture \/no-such-texture.png could not be loaded: HTTP 404/);
   await page.close();
 });

@@ -96,6 +96,20 @@ export class Decoder {
     return i && p ? new Uint32Array(this.mem, p, i.triangles * 3).slice() : null;
   }
 
+  // The textured mesh, for a file with UVs (null without, or before the base layer): `uv` (2
+  // floats per vertex), `source` (the decoded vertex each vertex takes its position from: the
+  // first `vertices` are themselves, copies of seam vertices follow) and `faces` on them.
+  uvMesh() {
+    const i = this.info();
+    const count = this.x.dms_uv_count(this.d);
+    if (!i || !(count > 0)) return null;
+    return {
+      uv: new Float32Array(this.mem, this.x.dms_uvs(this.d), 2 * count).slice(),
+      source: new Uint32Array(this.mem, this.x.dms_uv_source(this.d), count).slice(),
+      faces: new Uint32Array(this.mem, this.x.dms_uv_faces(this.d), i.triangles * 3).slice(),
+    };
+  }
+
   free() {
     this.x.dms_drop(this.d);
     this.d = 0;

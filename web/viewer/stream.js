@@ -10,8 +10,8 @@
 // Messages from the page: {type: 'list', url} | {type: 'stream', url, baseLen, levels, limit,
 // seek} | {type: 'seek', frame} | {type: 'limit', bps} | {type: 'frame', t} | {type: 'ask', id,
 // what: 'positions' | 'snapshot', frame}. To the page: {type: 'list', entries | error} | {type: 'state',
-// state} (after every change; `fetched` only in snapshots) | {type: 'begin', faces}
-// (the base layer is in) | {type: 'frame', t, version, positions} | {type: 'answer', id, value}.
+// state} (after every change; `fetched` only in snapshots) | {type: 'begin', faces, uv}
+// (the base layer is in; uv: the textured mesh, Decoder.uvMesh) | {type: 'frame', t, version, positions} | {type: 'answer', id, value}.
 // A failure of any kind comes as a state whose status is 'error' and whose error says what
 // went wrong, in words.
 
@@ -438,7 +438,8 @@ function begin(levels, shown) {
   state.levelsTotal = top;
   state.levelsWanted = Math.min(top, levels || top);
   const faces = dec.faces();
-  post({ type: 'begin', faces }, [faces.buffer]);
+  const uv = dec.uvMesh();
+  post({ type: 'begin', faces, uv }, uv ? [faces.buffer, uv.uv.buffer, uv.source.buffer, uv.faces.buffer] : [faces.buffer]);
   // The frame the page shows first, without waiting for it to ask (its question would wait
   // behind the next response's decoding).
   sendFrame(Math.min(Math.max(0, Math.floor(shown) || 0), state.info.frames - 1));

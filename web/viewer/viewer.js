@@ -10,7 +10,8 @@
 //
 // URL parameters (all optional): seq=ID (preselect), autoplay=1, limit=BYTES_PER_S,
 // levels=N (stop after N bit-plane levels), src=URL (a .dms URL instead of the list),
-// frame=F (start at frame F: its cluster streams first).
+// frame=F (start at frame F: its cluster streams first), texture=URL (an image mapped by the
+// file's UVs; an image file dropped on the canvas does the same).
 // Every failure is shown on the page in words (#error): the worker or the decoder asset missing
 // or broken, an HTTP error (with the server's message), a file that is not valid .dms or whose
 // chunks keep failing their checksums, and anything unexpected (uncaught errors and rejections).
@@ -50,6 +51,8 @@ const state = {
   seek: null,
   frame: 0,
   paused: true,
+  uv: false, // the file has UVs
+  textured: false, // the last draw used the texture
 };
 
 // The stream: network and decoder in a worker, so that drawing never waits on them.
@@ -65,7 +68,7 @@ function startWorker() {
   }
   worker.onmessage = ({ data: m }) => {
     if (m.type === 'state') onState(m.state);
-    else if (m.type === 'begin') begin(m.faces);
+    else if (m.type === 'begin') begin(m.faces, m.uv);
     else if (m.type === 'frame') onFrame(m);
     else if (m.type === 'list') entriesWaiting && entriesWaiting(m);
     else if (m.type === 'answer') { answers.get(m.id)(m.value); answers.delete(m.id); }
@@ -87,8 +90,8 @@ function onState(s) {
 let shownLevels = 0;
 
 // The base layer is in: the mesh and the controls.
-function begin(faces) {
-  setupMesh(faces);
+function begin(faces, uv) {
+  setupMesh(faces, uv);
   setupControls(state.info);
 }
 
@@ -128,15 +131,18 @@ const gl = canvas.getContext('webgl2', { antialias: true });
 let mesh = null; // { vao, vbo, ibo, count, radius }
 let prog = null;
 
+// UVs have their origin at the image's bottom-left (`Decoder.uvMesh`), and textures are
+// uploaded bottom row first, so they are sampled as they are.
 const VS = `#version 300 es
-in vec3 p; uniform mat4 mvp; out vec3 wp;
-void main() { wp = p; gl_Position = mvp * vec4(p, 1.0); }`;
+in vec3 p; in vec2 uv; uniform mat4 mvp; out vec3 wp; out vec2 tc;
+void main() { wp = p; tc = uv; gl_Position = mvp * vec4(p, 1.0); }`;
 const FS = `#version 300 es
-precision highp float; in vec3 wp; out vec4 o;
+precision highp float; in vec3 wp; in vec2 tc; uniform sampler2D tex; uniform bool textured; out vec4 o;
 void main() {
   vec3 n = normalize(cross(dFdx(wp), dFdy(wp)));
   float l = 0.25 + 0.75 * abs(dot(n, normalize(vec3(0.4, 0.7, 0.6))));
-  o = vec4(vec3(0.9, 0.62, 0.35) * l, 1.0);
+  vec3 base = textured ? texture(tex, tc).rgb : vec3(0.9, 0.62, 0.35);
+  o = vec4(base * l, 1.0);
 }`;
 
 function compile() {
@@ -155,34 +161,89 @@ function compile() {
   return p;
 }
 
-// Buffers for a mesh: positions (a Float32Array, or a byte size to fill later) and faces.
-function makeMesh(positions, usage, faces) {
+// Buffers for a mesh: positions (a Float32Array, or a byte size to fill later), faces, and
+// UVs (2 floats per vertex) or null.
+function makeMesh(positions, usage, faces, uv) {
   const vao = gl.createVertexArray();
   gl.bindVertexArray(vao);
-  const vbo = gl.createBuffer();
-  gl.bindBuffer(gl.ARRAY_BUFFER, vbo);
-  gl.bufferData(gl.ARRAY_BUFFER, positions, usage);
-  const loc = gl.getAttribLocation(prog, 'p');
-  gl.enableVertexAttribArray(loc);
-  gl.vertexAttribPointer(loc, 3, gl.FLOAT, false, 0, 0);
+  const buffer = (data, name, size) => {
+    const b = gl.createBuffer();
+    gl.bindBuffer(gl.ARRAY_BUFFER, b);
+    gl.bufferData(gl.ARRAY_BUFFER, data, name === 'p' ? usage : gl.STATIC_DRAW);
+    const loc = gl.getAttribLocation(prog, name);
+    gl.enableVertexAttribArray(loc);
+    gl.vertexAttribPointer(loc, size, gl.FLOAT, false, 0, 0);
+    return b;
+  };
+  const vbo = buffer(positions, 'p', 3);
+  const tbo = uv ? buffer(uv, 'uv', 2) : null;
   const ibo = gl.createBuffer();
   gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, ibo);
   gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, faces, gl.STATIC_DRAW);
-  return { vao, vbo, ibo, count: faces.length };
+  return { vao, vbo, tbo, ibo, count: faces.length };
 }
 
 function deleteMesh(m) {
   gl.deleteVertexArray(m.vao);
-  gl.deleteBuffer(m.vbo);
-  gl.deleteBuffer(m.ibo);
+  for (const b of [m.vbo, m.tbo, m.ibo]) if (b) gl.deleteBuffer(b);
 }
 
 function drawMesh(m, mvp) {
   gl.useProgram(prog);
   gl.uniformMatrix4fv(gl.getUniformLocation(prog, 'mvp'), false, mvp);
+  const textured = !!(m.tbo && texture.gl);
+  gl.uniform1i(gl.getUniformLocation(prog, 'textured'), textured ? 1 : 0);
+  if (textured) {
+    gl.activeTexture(gl.TEXTURE0);
+    gl.bindTexture(gl.TEXTURE_2D, texture.gl);
+    gl.uniform1i(gl.getUniformLocation(prog, 'tex'), 0);
+  }
+  state.textured = textured;
   gl.bindVertexArray(m.vao);
   gl.drawElements(gl.TRIANGLES, m.count, gl.UNSIGNED_INT, 0);
 }
+
+// --- texture: texture=URL, or an image file dropped on the canvas ---------------------------
+const texture = { gl: null, name: null, width: 0, height: 0, error: '' };
+
+// Loads `source` (a URL or a File) as the texture; failures are shown on the page.
+async function loadTexture(source) {
+  const name = source.name || String(source);
+  try {
+    let blob = source;
+    if (typeof source === 'string') {
+      const res = await fetch(source);
+      if (!res.ok) throw new Error(`HTTP ${res.status}`);
+      blob = await res.blob();
+    }
+    // Bottom row first: UV (0, 0) is the image's bottom-left.
+    const image = await createImageBitmap(blob, { imageOrientation: 'flipY' }).catch(() => {
+      throw new Error('not an image the browser can decode');
+    });
+    if (!gl) return;
+    if (texture.gl) gl.deleteTexture(texture.gl);
+    const t = gl.createTexture();
+    gl.bindTexture(gl.TEXTURE_2D, t);
+    gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, image);
+    gl.generateMipmap(gl.TEXTURE_2D);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.LINEAR_MIPMAP_LINEAR);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_S, gl.REPEAT);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_T, gl.REPEAT);
+    Object.assign(texture, { gl: t, name, width: image.width, height: image.height, error: '' });
+    image.close();
+  } catch (e) {
+    // Kept until a texture loads: a new stream's start does not clear it.
+    texture.error = `The texture ${name} could not be loaded: ${e.message || e}`;
+    showError(texture.error);
+  }
+}
+if (params.get('texture')) loadTexture(params.get('texture'));
+canvas.addEventListener('dragover', (e) => e.preventDefault());
+canvas.addEventListener('drop', (e) => {
+  e.preventDefault();
+  const file = e.dataTransfer && e.dataTransfer.files[0];
+  if (file) loadTexture(file);
+});
 
 // The program compiled and drawn once as the page loads: compiling and a first draw block the
 // page for tens of milliseconds (more with software rendering), which is better spent before
@@ -221,11 +282,30 @@ function dropMesh() {
   shown = null;
 }
 
-function setupMesh(faces) {
+// The sequence's mesh; with UVs, on the textured vertices (`Decoder.uvMesh`: seam vertices
+// copied), whose positions each frame fills from the decoded ones.
+function setupMesh(faces, uv) {
   dropMesh();
+  state.uv = !!uv;
   if (!gl) return;
   prog = prog || compile();
-  mesh = { ...makeMesh(state.info.vertices * 12, gl.DYNAMIC_DRAW, faces), radius: 0 };
+  const n = uv ? uv.source.length : state.info.vertices;
+  mesh = { ...makeMesh(n * 12, gl.DYNAMIC_DRAW, uv ? uv.faces : faces, uv && uv.uv), radius: 0 };
+  if (uv && n > state.info.vertices) Object.assign(mesh, { source: uv.source, scratch: new Float32Array(3 * n) });
+}
+
+// A frame's positions on the mesh's vertices: the decoded ones, then the seam copies.
+function meshPositions(m, positions) {
+  if (!m.source) return positions;
+  const out = m.scratch;
+  out.set(positions);
+  for (let i = positions.length / 3; i < m.source.length; i++) {
+    const s = 3 * m.source[i];
+    out[3 * i] = positions[s];
+    out[3 * i + 1] = positions[s + 1];
+    out[3 * i + 2] = positions[s + 2];
+  }
+  return out;
 }
 
 // --- frames from the worker -------------------------------------------------------------------
@@ -247,7 +327,7 @@ function onFrame(m) {
   shown = { t: m.t, version: m.version, positions: m.positions, sphere: sphere(m.positions, 0, m.positions.length) };
   if (mesh && gl) {
     gl.bindBuffer(gl.ARRAY_BUFFER, mesh.vbo);
-    gl.bufferSubData(gl.ARRAY_BUFFER, 0, m.positions);
+    gl.bufferSubData(gl.ARRAY_BUFFER, 0, meshPositions(mesh, m.positions));
   }
   wantFrame();
 }
@@ -354,6 +434,7 @@ function readout(info) {
     (state.seek ? `   seek: cluster ${state.seek.cluster} planes ${state.seek.levels}/${state.levelsWanted}` : '') +
     `   ${info.vertices} vertices   ${throttle.bps > 0 ? `limit ${throttle.bps / 1000} KB/s` : 'no limit'}` +
     (state.rejected ? `   ${state.rejected} chunks refetched` : '') +
+    (texture.gl ? (state.uv ? `   texture ${texture.width}x${texture.height}` : '   texture unused: the file has no UVs') : state.uv ? '   UVs (drop an image to texture)' : '') +
     (gl ? '' : '   (no WebGL2: decoding only)');
   if ($('readout').textContent !== text) $('readout').textContent = text;
 }
@@ -397,7 +478,7 @@ function play() {
   showFrame(params.has('frame') ? Number(params.get('frame')) : 0);
   setPaused(false);
   $('play').textContent = 'Restart';
-  showError('');
+  showError(texture.error);
   worker.postMessage({
     type: 'stream',
     url: new URL(e.stream, location.href).href,
@@ -449,6 +530,8 @@ window.dmsViewer = {
   // floats; null without f), read at one instant.
   snapshot: (f) => ask('snapshot', f),
   webgl: !!gl,
+  // The texture in use: its name and size (null name: none).
+  texture: () => ({ name: texture.name, width: texture.width, height: texture.height }),
   // The camera: yaw and pitch (radians), zoom (distance factor), pan (in view radii).
   view: () => ({ ...view, pan: [...view.pan] }),
   seek,

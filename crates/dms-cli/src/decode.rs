@@ -40,6 +40,7 @@ pub fn run(a: Args) -> Result<()> {
         return Ok(());
     }
     let bytes = std::fs::read(&a.input).with_context(|| format!("reading {}", a.input.display()))?;
+    check_length(&a.input, &bytes, a.bytes, &limits)?;
     let mut d = if let Some(b) = a.bytes {
         let cut = bytes.len().min(usize::try_from(b).unwrap_or(usize::MAX));
         ProgressiveDecoder::of_prefix(&bytes[..cut], &limits)
@@ -77,6 +78,29 @@ pub fn write_sequence(out: &std::path::Path, seq: &dyn FrameSource, fps: Option<
 }
 
 /// The base layer and the first `levels` bit-plane levels of every cluster.
+/// A file shorter than its preamble says, or a `--bytes` shorter than the base layer: what is
+/// there, what is missing, and what the user can do (the decoder would say "needed N more
+/// bytes" of the first piece it lacks).
+fn check_length(path: &std::path::Path, bytes: &[u8], cut: Option<u64>, limits: &Limits) -> Result<()> {
+    let Ok(pre) = dms_core::container::parse_preamble(bytes, limits) else { return Ok(()) };
+    let present = bytes.len() as u64;
+    let name = path.display();
+    if let Some(b) = cut.filter(|&b| b < pre.base_len) {
+        bail!("--bytes {b}: the base layer of {name} takes its first {} bytes; nothing decodes from fewer", pre.base_len);
+    }
+    if present < pre.file_len && cut.is_none_or(|b| b > present) {
+        if present < pre.base_len {
+            bail!("{name} is truncated: {present} of {} bytes, and its base layer needs the first {}; nothing can be decoded", pre.file_len, pre.base_len);
+        }
+        bail!(
+            "{name} is truncated: {present} of {} bytes (the base layer and the chunks before byte {present} are there); \
+             `--bytes {present}` decodes what is there, as an interrupted download would",
+            pre.file_len
+        );
+    }
+    Ok(())
+}
+
 fn decode_levels(bytes: &[u8], levels: u8, limits: &Limits) -> dms_core::Result<ProgressiveDecoder> {
     let pre = dms_core::container::parse_preamble(bytes, limits)?;
     let mut d = ProgressiveDecoder::new(*limits);

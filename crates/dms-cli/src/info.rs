@@ -18,6 +18,19 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<()> {
     let bytes = std::fs::read(&a.input).with_context(|| format!("reading {}", a.input.display()))?;
+    if let Ok(pre) = container::parse_preamble(&bytes, &Limits::default()) {
+        if (bytes.len() as u64) < pre.base_len {
+            anyhow::bail!(
+                "{} is truncated: {} of {} bytes, and its base layer needs the first {} (a .dms {}.{} file)",
+                a.input.display(),
+                bytes.len(),
+                pre.file_len,
+                pre.base_len,
+                pre.major,
+                pre.minor
+            );
+        }
+    }
     let (pre, base) = container::parse_head(&bytes, &Limits::default()).with_context(|| format!("reading {}", a.input.display()))?;
     let h = &base.header;
     let (n, f) = (h.vertices as usize, h.frames as usize);
@@ -39,6 +52,11 @@ pub fn run(a: Args) -> Result<()> {
         container::TransformSpec::Lifting { levels, staged: false } => format!("lifting ({levels} levels)"),
     };
     let coder = dms_core::coder_name(h.coder);
+    // A file shorter than its preamble says: the chunks wholly present, and their error.
+    let present = bytes.len() as u64;
+    let whole = base.chunks.iter().take_while(|c| c.offset + c.len as u64 <= present).count();
+    let kg_present = whole.checked_sub(1).and_then(|i| base.chunks.get(i)).map(|c| c.kg_after as f64);
+    let attributes = dms_core::attributes::of_base(&base).with_context(|| format!("reading the attributes of {}", a.input.display()))?;
     let kg = base.chunks.last().map_or(f64::NAN, |c| c.kg_after as f64);
     if a.json {
         let clusters: Vec<_> = base
@@ -60,6 +78,8 @@ pub fn run(a: Args) -> Result<()> {
             "connectivity_bits_per_triangle": 8.0 * base.connectivity.len() as f64 / (h.triangles.max(1) as f64),
             "transform": transform, "pca": if h.joint { "joint" } else { "axis" }, "coder": coder, "quant_bits": h.quant_bits, "levels": h.levels,
             "step": h.step, "clusters": clusters, "chunk_count": base.chunks.len(), "kg_full": kg, "fps": h.fps,
+            "attribute_bytes": base.attributes.len(), "attributes": attributes.as_ref().map(|a| attributes_json(a)),
+            "present_bytes": present, "truncated": present < pre.file_len, "chunks_present": whole, "kg_present": kg_present,
         });
         if a.chunks {
             v["chunks"] = base
@@ -72,6 +92,15 @@ pub fn run(a: Args) -> Result<()> {
         return Ok(());
     }
     say!("{}: .dms {}.{}", a.input.display(), pre.major, pre.minor);
+    if present < pre.file_len {
+        let kg = kg_present.map_or("the base layer alone".to_string(), |k| format!("KG {k:.5} %"));
+        say!(
+            "  TRUNCATED     {present} of {} bytes: the base layer and {whole} of {} chunks ({kg}); \
+             `dms decode --bytes {present}` decodes them. The figures below are the whole file's",
+            pre.file_len,
+            base.chunks.len()
+        );
+    }
     say!("  sequence      {n} vertices x {f} frames, {} triangles, {}", h.triangles, match h.fps {
         Some(r) => format!("{r} fps ({:.3} s)", f as f64 / r),
         None => "no frame rate recorded".to_string(),
@@ -79,6 +108,9 @@ pub fn run(a: Args) -> Result<()> {
     say!("  size          {} bytes = {:.4} bpfv (whole file)", pre.file_len, metrics::bpfv(pre.file_len, n, f));
     say!("  base layer    {} bytes: connectivity {} ({:.2} bits/triangle), rotations and means {frame_side}",
         pre.base_len, base.connectivity.len(), 8.0 * base.connectivity.len() as f64 / h.triangles.max(1) as f64);
+    if let Some(attrs) = &attributes {
+        say!("  attributes    {} bytes: {attrs}", base.attributes.len());
+    }
     let what = if base.keys.iter().any(Option::is_some) { "basis columns and prediction weights" } else { "basis columns" };
     say!("  side info     {side} bytes = {:.1} % of the file ({what} {columns} bytes, in the chunks)",
         100.0 * side as f64 / pre.file_len as f64);
@@ -101,4 +133,18 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     Ok(())
+}
+
+fn attributes_json(a: &dms_core::attributes::Attributes) -> serde_json::Value {
+    use dms_core::attributes::TexCoords;
+    let (uv, uv_count) = match &a.uv {
+        Some(TexCoords::PerVertex(v)) => (Some("per vertex"), v.len()),
+        Some(TexCoords::PerCorner { values, .. }) => (Some("per corner"), values.len()),
+        None => (None, 0),
+    };
+    serde_json::json!({
+        "uv": uv, "uv_count": uv_count,
+        "materials": a.materials.as_ref().map(|l| &l.names), "groups": a.groups.as_ref().map(|l| &l.names),
+        "material_libraries": a.material_libraries,
+    })
 }

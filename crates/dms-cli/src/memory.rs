@@ -57,4 +57,7 @@ impl FrameSource for Trimmed<'_> {
     fn frame_rate(&self) -> Option<f64> {
         self.0.frame_rate()
     }
+    fn attributes(&self) -> Option<&dms_core::attributes::Attributes> {
+        self.0.attributes()
+    }
 }

@@ -263,3 +263,69 @@ fn frame_rate_from_fps_to_info_and_outputs() {
     assert!(!out.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn uvs_and_materials_from_obj_to_info_obj_and_glb() {
+    let dir = tmp("attrs");
+    let frames = dir.join("in");
+    std::fs::create_dir_all(&frames).unwrap();
+    for f in 0..4 {
+        let z = f as f32 * 0.1;
+        let text = format!(
+            "mtllib quad.mtl\nv 0 0 {z}\nv 1 0 0\nv 1 1 {z}\nv 0 1 0\nv 2 0 {z}\nvt 0 0\nvt 0.5 0\nvt 0.5 1\nvt 0 1\nvt 1 0\n\
+             usemtl skin\nf 1/1 2/2 3/3 4/4\nusemtl cloth\nf 2/2 5/5 3/3\n"
+        );
+        std::fs::write(frames.join(format!("f{f}.obj")), text).unwrap();
+    }
+    let file = dir.join("q.dms");
+    ok(&dms(&["encode", s(&frames), "-o", s(&file), "-q"]));
+    let info = ok(&dms(&["info", s(&file)]));
+    assert!(info.contains("5 UVs per corner; materials \"skin\", \"cloth\"; mtllib quad.mtl"), "{info}");
+    let json = ok(&dms(&["info", s(&file), "--json"]));
+    assert!(json.contains("\"uv\": \"per corner\"") && json.contains("\"uv_count\": 5"), "{json}");
+    let out = dir.join("out");
+    ok(&dms(&["decode", s(&file), "-o", s(&out), "-q"]));
+    let obj = std::fs::read_to_string(out.join("frame_00001.obj")).unwrap();
+    assert!(obj.starts_with("mtllib quad.mtl\n") && obj.contains("vt 0.5 1\n") && obj.contains("usemtl cloth\n"), "{obj}");
+    assert!(obj.lines().filter(|l| l.starts_with("f ")).all(|l| l.split(' ').skip(1).all(|c| c.contains('/'))), "{obj}");
+    let glb = dir.join("q.glb");
+    ok(&dms(&["decode", s(&file), "-o", s(&glb), "-q"]));
+    let again = dir.join("again.dms");
+    ok(&dms(&["encode", s(&glb), "-o", s(&again), "-q"]));
+    let info = ok(&dms(&["info", s(&again)]));
+    assert!(info.contains("UVs per vertex (origin top-left); materials \"skin\", \"cloth\""), "{info}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn truncated_files_and_binary_obj_say_what_is_there_and_what_to_do() {
+    let dir = tmp("trunc");
+    let file = dir.join("c.dms");
+    ok(&dms(&["encode", "builtin:cylinder", "-o", s(&file), "-q"]));
+    let bytes = std::fs::read(&file).unwrap();
+    let half = dir.join("half.dms");
+    std::fs::write(&half, &bytes[..bytes.len() / 2]).unwrap();
+    let info = ok(&dms(&["info", s(&half)]));
+    assert!(info.contains(&format!("TRUNCATED     {} of {} bytes", bytes.len() / 2, bytes.len())) && info.contains("--bytes"), "{info}");
+    let json = ok(&dms(&["info", s(&half), "--json"]));
+    assert!(json.contains("\"truncated\": true"), "{json}");
+    let out = dir.join("out.pc2");
+    fails(&dms(&["decode", s(&half), "-o", s(&out)]), &format!("is truncated: {} of {} bytes", bytes.len() / 2, bytes.len()));
+    fails(&dms(&["decode", s(&half), "-o", s(&out)]), &format!("`--bytes {}` decodes what is there", bytes.len() / 2));
+    assert!(!out.exists());
+    ok(&dms(&["decode", s(&half), "-o", s(&out), "--bytes", &(bytes.len() / 2).to_string(), "-q"]));
+    std::fs::remove_file(&out).unwrap();
+    // Fewer bytes than the base layer: the base layer's size, not "1 more byte".
+    fails(&dms(&["decode", s(&file), "-o", s(&out), "--bytes", "100"]), "takes its first");
+    let stub = dir.join("stub.dms");
+    std::fs::write(&stub, &bytes[..100]).unwrap();
+    fails(&dms(&["info", s(&stub)]), "base layer needs the first");
+    fails(&dms(&["decode", s(&stub), "-o", s(&out)]), "nothing can be decoded");
+    assert!(!out.exists());
+    // A binary file named .obj is not "an OBJ file with 0 vertices".
+    let obj = dir.join("mesh.obj");
+    std::fs::write(&obj, [b'v', b' ', 0, 1, 2, 3]).unwrap();
+    fails(&dms(&["encode", s(&obj), "-o", s(&dir.join("m.dms"))]), "not an OBJ file: binary data");
+    assert!(!dir.join("m.dms").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

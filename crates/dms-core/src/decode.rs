@@ -12,6 +12,7 @@ use crate::pca::Rotation;
 use crate::side;
 use crate::speck::{self, PlaneStatus};
 use crate::transform::{group_bands, Spatial};
+use crate::attributes::{self, Attributes};
 use crate::{connectivity, pca, plain, predict};
 use nalgebra::DMatrix;
 use std::borrow::Cow;
@@ -195,6 +196,8 @@ impl ClusterState {
 pub(crate) struct Model {
     pub header: Header,
     pub faces: Vec<[u32; 3]>,
+    /// The ATTR section, aligned with `faces` (`None` in a file without one).
+    pub attributes: Option<Attributes>,
     pub clusters: Vec<ClusterState>,
     /// Shared with the encoder's per-cluster replays (built once per file, not per cluster).
     spatial: Arc<Spatial>,
@@ -207,8 +210,14 @@ impl Model {
         let h = &base.header;
         let n = h.vertices as usize;
         let faces = connectivity::decode(&base.connectivity, n, h.triangles as usize)?;
+        let attributes = match base.attributes.is_empty() {
+            true => None,
+            false => Some(attributes::decode(&base.attributes, n, &faces, container::PREAMBLE_LEN as u64)?),
+        };
         let spatial = Spatial::new(&h.transform, n, &faces).map_err(|e| FormatError::invalid(0, e.0))?;
-        Model::from_parts(h.clone(), faces, Arc::new(spatial), &base.clusters, &base.side, &base.keys, None)
+        let mut model = Model::from_parts(h.clone(), faces, Arc::new(spatial), &base.clusters, &base.side, &base.keys, None)?;
+        model.attributes = attributes;
+        Ok(model)
     }
 
     /// A model from its parts: the encoder replays one cluster at a time on the file's spatial
@@ -286,7 +295,7 @@ impl Model {
             let c: usize = cl.rec.components.iter().map(|&c| c as usize).sum();
             cl.prediction = Some(Pred { key: source, shape: (ck, c), weights: None });
         }
-        Ok(Model { header, faces, clusters, spatial, band_lens, weights })
+        Ok(Model { header, faces, attributes: None, clusters, spatial, band_lens, weights })
     }
 
     /// Applies one chunk whose checksum has been verified.

@@ -131,6 +131,35 @@ pub fn connectivity(data: &[u8]) {
     }
 }
 
+/// The ATTR decoder on raw bytes, for the triangles of [`attribute_seed`]'s mesh as the
+/// connectivity decoder gives them; what decodes must code again to the same attributes.
+pub fn attributes(data: &[u8]) {
+    static MESH: OnceLock<(usize, Vec<[u32; 3]>)> = OnceLock::new();
+    let (n, faces) = MESH.get_or_init(|| {
+        let seq = attribute_seed();
+        let conn = crate::connectivity::encode(seq.vertex_count(), seq.faces());
+        let faces = crate::connectivity::decode(&conn, seq.vertex_count(), seq.faces().len()).unwrap_or_default();
+        (seq.vertex_count(), faces)
+    });
+    if let Ok(a) = crate::attributes::decode(data, *n, faces, 0) {
+        let again = crate::attributes::encode(faces, &a, faces);
+        assert!(crate::attributes::decode(&again, *n, faces, 0).ok().as_ref() == Some(&a), "decoded attributes do not code again to themselves");
+    }
+}
+
+/// [`crate::synth::textured_cylinder`] (4 rings of 6, 12 frames) with one corner without a
+/// UV: the seed of the attribute paths (per-corner UVs with a seam and a gap, materials with
+/// faces before the first, a group, a library).
+pub fn attribute_seed() -> crate::Sequence {
+    use crate::attributes::{TexCoords, NONE};
+    let seq = crate::synth::textured_cylinder(4, 6, 12);
+    let mut a = seq.attributes().cloned().unwrap_or_default();
+    if let Some(TexCoords::PerCorner { corners, .. }) = &mut a.uv {
+        corners[1][2] = NONE;
+    }
+    seq.with_attributes(a)
+}
+
 /// The OBJ parser on raw text (one file: the positions and triangles it defines, then the
 /// sequence checks a one-frame input gets).
 pub fn obj(data: &[u8]) {
@@ -170,6 +199,8 @@ fn mutate(base: &mut BaseLayer, chunks: &mut [Vec<u8>], op: &[u8]) {
     };
     let h = &mut base.header;
     match what % 16 {
+        // Files with attributes: odd values damage those (seeds without keep their meaning).
+        0 if val & 1 == 1 && !base.attributes.is_empty() => flip(&mut base.attributes),
         0 => flip(&mut base.connectivity),
         1 => {
             let k = pos % base.side.len().max(1);
@@ -264,7 +295,7 @@ fn mutate(base: &mut BaseLayer, chunks: &mut [Vec<u8>], op: &[u8]) {
 /// waving grid of 20) encoded with every coder (speck, speck-adaptive, range), transform (lifting
 /// with 1 to 4 levels, SGWT, none) and chunk layout the encoder writes: one stream per cluster,
 /// band chunks, two streams, several clusters (fixed K, `max_cluster_len`), budget-cut files
-/// (bytes, KG, kept planes), per-axis and joint PCA. At q = 10 (a few hundred bytes to 3 KB, 8
+/// (bytes, KG, kept planes), per-axis and joint PCA, and a file with attributes (ATTR). At q = 10 (a few hundred bytes to 3 KB, 8
 /// to 12 levels) so that a fuzz input costs a fraction of a millisecond. `resealed_file` and
 /// `progressive` pick among them by their first byte; `raw_file`'s seed corpus is these files
 /// as written by `tests/fuzz_harness.rs` (`write_seeds`, ignored) to `fuzz/seeds/raw_file/`.
@@ -272,10 +303,11 @@ pub fn seed_files() -> Vec<(&'static str, Vec<u8>)> {
     use crate::config::{Budget, Components, SgwtConfig, Trajectories};
     let cylinder = twisting_cylinder(4, 6, 12);
     let grid = crate::synth::waving_grid(5, 5, 20);
+    let textured = attribute_seed();
     let base = EncoderConfig { quant_bits: 10, min_cluster_len: 4, ..Default::default() };
     let sgwt = Transform::Sgwt(SgwtConfig { scales: 2, k: 20.0, order: 12, dual_order: 24 });
     let (per_axis, joint) = (Some(Trajectories::PerAxis), Some(Trajectories::Joint));
-    let seeds: [(&str, &crate::sequence::Sequence, EncoderConfig); 16] = [
+    let seeds: [(&str, &crate::sequence::Sequence, EncoderConfig); 17] = [
         ("lifting-adaptive-joint", &cylinder, base.clone()),
         ("lifting-speck-peraxis-k2", &cylinder, EncoderConfig { coder: Coder::Speck, trajectories: per_axis, clusters: Clusters::Fixed(2), ..base.clone() }),
         ("lifting-range", &cylinder, EncoderConfig { coder: Coder::Range, ..base.clone() }),
@@ -292,6 +324,7 @@ pub fn seed_files() -> Vec<(&'static str, Vec<u8>)> {
         ("budget-kg-speck-k2", &cylinder, EncoderConfig { coder: Coder::Speck, budget: Some(Budget::Kg(1.0)), clusters: Clusters::Fixed(2), prediction: true, ..base.clone() }),
         ("planes4-speck", &grid, EncoderConfig { coder: Coder::Speck, planes: Some(4), ..base.clone() }),
         ("two-streams", &grid, base.clone()),
+        ("attributes", &textured, base.clone()),
     ];
     seeds
         .into_iter()
@@ -308,7 +341,8 @@ pub fn seed_files() -> Vec<(&'static str, Vec<u8>)> {
 
 /// The seed corpus of every target, as `(target, name, bytes)`: `raw_file` the [`seed_files`]
 /// themselves; `resealed_file` and `progressive` each seed unmutated and whole (its pick byte,
-/// then a few ranges); `connectivity` the seeds' two meshes coded; `obj` small OBJ texts.
+/// then a few ranges); `connectivity` the seeds' two meshes coded; `attributes` the ATTR
+/// payload of [`attribute_seed`]; `obj` small OBJ texts.
 /// `tests/fuzz_harness.rs` (`write_seeds`, ignored) writes them to `fuzz/seeds/TARGET/`.
 pub fn seed_inputs() -> Vec<(&'static str, String, Vec<u8>)> {
     let mut out = Vec::new();
@@ -337,6 +371,12 @@ pub fn seed_inputs() -> Vec<(&'static str, String, Vec<u8>)> {
             obj.push_str(&format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1));
         }
         out.push(("obj", format!("{name}.obj"), obj.into_bytes()));
+    }
+    let seq = attribute_seed();
+    let conn = crate::connectivity::encode(seq.vertex_count(), seq.faces());
+    let decoded = crate::connectivity::decode(&conn, seq.vertex_count(), seq.faces().len()).unwrap_or_default();
+    if let Some(a) = seq.attributes() {
+        out.push(("attributes", "grid".to_string(), crate::attributes::encode(seq.faces(), a, &decoded)));
     }
     let forms = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0.5\nvt 0 0\nvn 0 0 1\ng quad\nf 1/1/1 2/1/1 3/1/1 4/1/1\nf -4//1 -3//1 -1//1\nf 1/1 3/1 4/1\n";
     out.push(("obj", "forms.obj".to_string(), forms.as_bytes().to_vec()));

@@ -18,6 +18,7 @@ mod progressive;
 mod reconstruction;
 mod sequence;
 pub mod source;
+pub mod attributes;
 mod side;
 mod transform;
 pub mod container;

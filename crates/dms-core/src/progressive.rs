@@ -10,6 +10,7 @@
 
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
 
+use crate::attributes::Attributes;
 use crate::config::Limits;
 use crate::container::{self, BaseLayer, ChunkRecord, Preamble, PREAMBLE_LEN};
 use crate::decode::{ChunkProblem, Job, Model};
@@ -433,15 +434,37 @@ impl ProgressiveDecoder {
         }
     }
 
-    /// The current reconstruction as a [`Sequence`] (with the decoded connectivity).
+    /// The file's UVs, face labels and material libraries, aligned with
+    /// [`ProgressiveDecoder::faces`]; `None` before the base layer is in or in a file without
+    /// them.
+    ///
+    /// ```
+    /// use dms_core::{attributes::{Attributes, TexCoords}, synth, EncoderConfig, ProgressiveDecoder, Limits};
+    /// let seq = synth::twisting_cylinder(8, 6, 4);
+    /// let uv = (0..seq.vertex_count()).map(|i| [i as f32 / 48.0, 0.5]).collect();
+    /// let seq = seq.with_attributes(Attributes { uv: Some(TexCoords::PerVertex(uv)), ..Attributes::default() });
+    /// let file = dms_core::encode(&seq, &EncoderConfig::default()).unwrap();
+    /// let mut d = ProgressiveDecoder::new(Limits::default());
+    /// d.feed(0, &file).unwrap();
+    /// assert_eq!(d.attributes(), seq.attributes());
+    /// ```
+    pub fn attributes(&self) -> Option<&Attributes> {
+        match &self.state {
+            State::Ready(r) => r.model.attributes.as_ref(),
+            _ => None,
+        }
+    }
+
+    /// The current reconstruction as a [`Sequence`] (with the decoded connectivity and
+    /// attributes).
     pub fn sequence(&mut self) -> Option<Result<Sequence, Error>> {
         let n = self.info()?.vertices;
-        let faces = match &self.state {
-            State::Ready(r) => r.model.faces.clone(),
+        let (faces, attributes) = match &self.state {
+            State::Ready(r) => (r.model.faces.clone(), r.model.attributes.clone()),
             _ => return None,
         };
         let pos = self.frames()?.to_vec();
-        Some(Sequence::new(n, faces, pos).map_err(Error::from))
+        Some(Sequence::new(n, faces, pos).map(|s| s.with_attributes(attributes.unwrap_or_default())).map_err(Error::from))
     }
 }
 

@@ -2,6 +2,7 @@
 //! are read, so that a writer streams a long file's frames (PC2, MDD, OBJ) without its F x N
 //! positions in memory.
 
+use crate::attributes::Attributes;
 use crate::error::{InputError, InputErrorKind};
 use crate::progressive::ProgressiveDecoder;
 use crate::source::FrameSource;
@@ -29,6 +30,7 @@ pub struct Reconstruction<'d> {
     frames: usize,
     faces: Vec<[u32; 3]>,
     fps: Option<f64>,
+    attributes: Option<Attributes>,
 }
 
 impl<'d> Reconstruction<'d> {
@@ -37,7 +39,8 @@ impl<'d> Reconstruction<'d> {
         let info = decoder.info()?;
         let (vertices, frames, fps) = (info.vertices, info.frames, info.fps);
         let faces = decoder.faces()?.to_vec();
-        Some(Reconstruction { decoder: Mutex::new(decoder), vertices, frames, faces, fps })
+        let attributes = decoder.attributes().cloned();
+        Some(Reconstruction { decoder: Mutex::new(decoder), vertices, frames, faces, fps, attributes })
     }
 }
 
@@ -62,5 +65,8 @@ impl FrameSource for Reconstruction<'_> {
     }
     fn frame_rate(&self) -> Option<f64> {
         self.fps
+    }
+    fn attributes(&self) -> Option<&Attributes> {
+        self.attributes.as_ref()
     }
 }

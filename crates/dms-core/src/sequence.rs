@@ -8,6 +8,7 @@
 //!   Both counts are kept in [`Cleanup`] so tools can report them;
 //! - unreferenced vertices are kept: vertex numbering is never changed.
 
+use crate::attributes::Attributes;
 use crate::error::{InputError, InputErrorKind};
 
 /// Vertex positions of one frame.
@@ -24,6 +25,7 @@ pub struct Sequence {
     faces: Vec<[u32; 3]>,
     positions: Vec<[f32; 3]>,
     cleanup: Cleanup,
+    attributes: Option<Box<Attributes>>,
 }
 
 /// What validation removed from the connectivity.
@@ -43,6 +45,15 @@ impl Sequence {
         faces: Vec<[u32; 3]>,
         positions: Vec<[f32; 3]>,
     ) -> Result<Self, InputError> {
+        Sequence::validated(vertex_count, faces, positions).map(|(s, _)| s)
+    }
+
+    /// [`Sequence::new`], and the indices of the triangles that validation kept.
+    fn validated(
+        vertex_count: usize,
+        faces: Vec<[u32; 3]>,
+        positions: Vec<[f32; 3]>,
+    ) -> Result<(Self, Vec<usize>), InputError> {
         if vertex_count == 0 {
             return Err(InputErrorKind::NoVertices.into());
         }
@@ -66,8 +77,45 @@ impl Sequence {
                     .at_frame(k / vertex_count));
             }
         }
-        let (faces, cleanup) = clean_faces(vertex_count, faces)?;
-        Ok(Sequence { vertex_count, faces, positions, cleanup })
+        let (faces, cleanup, kept) = clean_faces(vertex_count, faces)?;
+        Ok((Sequence { vertex_count, faces, positions, cleanup, attributes: None }, kept))
+    }
+
+    /// [`Sequence::new`] for triangles that carry attributes (aligned with `faces` as given):
+    /// the attributes of the triangles validation removes go with them.
+    ///
+    /// # Errors
+    /// As [`Sequence::new`]; attributes that do not fit the mesh ([`Attributes::check`]).
+    pub fn with_face_attributes(
+        vertex_count: usize,
+        faces: Vec<[u32; 3]>,
+        positions: Vec<[f32; 3]>,
+        attributes: Attributes,
+    ) -> Result<Self, InputError> {
+        attributes.check(vertex_count, &faces).map_err(|e| InputError::new(InputErrorKind::Parse(e)))?;
+        let t = faces.len();
+        let (seq, kept) = Sequence::validated(vertex_count, faces, positions)?;
+        Ok(seq.with_attributes(if kept.len() == t { attributes } else { attributes.retain(&kept) }))
+    }
+
+    /// The same sequence with `attributes` (aligned with [`Sequence::faces`]; empty ones are
+    /// dropped).
+    ///
+    /// ```
+    /// use dms_core::{attributes::{Attributes, TexCoords}, synth};
+    /// let seq = synth::twisting_cylinder(8, 6, 2);
+    /// let uv = TexCoords::PerVertex(vec![[0.5, 0.5]; seq.vertex_count()]);
+    /// let seq = seq.with_attributes(Attributes { uv: Some(uv), ..Attributes::default() });
+    /// assert!(seq.attributes().is_some());
+    /// ```
+    pub fn with_attributes(mut self, attributes: Attributes) -> Self {
+        self.attributes = (!attributes.is_empty()).then(|| Box::new(attributes));
+        self
+    }
+
+    /// UVs, face labels and material libraries, aligned with [`Sequence::faces`].
+    pub fn attributes(&self) -> Option<&Attributes> {
+        self.attributes.as_deref()
     }
 
     /// Builds a sequence from one position vector per frame.
@@ -114,7 +162,7 @@ impl Sequence {
     /// # Errors
     /// As [`Sequence::new`].
     pub fn with_positions(&self, positions: Vec<[f32; 3]>) -> Result<Self, InputError> {
-        Sequence::new(self.vertex_count, self.faces.clone(), positions)
+        Ok(Sequence { attributes: self.attributes.clone(), ..Sequence::new(self.vertex_count, self.faces.clone(), positions)? })
     }
 
     /// Length of the diagonal of the bounding box of all frames.
@@ -160,8 +208,12 @@ impl Bounds {
     }
 }
 
-/// Checks indices, drops degenerate and duplicate triangles, keeps the original order otherwise.
-fn clean_faces(n: usize, faces: Vec<[u32; 3]>) -> Result<(Vec<[u32; 3]>, Cleanup), InputError> {
+/// The triangles kept, what was dropped, and the indices of those kept.
+type Cleaned = (Vec<[u32; 3]>, Cleanup, Vec<usize>);
+
+/// Checks indices, drops degenerate and duplicate triangles, keeps the original order
+/// otherwise; also returns the indices of the triangles kept.
+fn clean_faces(n: usize, faces: Vec<[u32; 3]>) -> Result<Cleaned, InputError> {
     let mut cleanup = Cleanup::default();
     for (i, f) in faces.iter().enumerate() {
         if let Some(&bad) = f.iter().find(|&&v| v as usize >= n) {
@@ -170,7 +222,8 @@ fn clean_faces(n: usize, faces: Vec<[u32; 3]>) -> Result<(Vec<[u32; 3]>, Cleanup
     }
     let mut seen = std::collections::HashSet::with_capacity(faces.len());
     let mut out = Vec::with_capacity(faces.len());
-    for f in faces {
+    let mut kept = Vec::new();
+    for (t, f) in faces.into_iter().enumerate() {
         if f[0] == f[1] || f[1] == f[2] || f[0] == f[2] {
             cleanup.degenerate_faces += 1;
             continue;
@@ -180,8 +233,9 @@ fn clean_faces(n: usize, faces: Vec<[u32; 3]>) -> Result<(Vec<[u32; 3]>, Cleanup
             continue;
         }
         out.push(f);
+        kept.push(t);
     }
-    Ok((out, cleanup))
+    Ok((out, cleanup, kept))
 }
 
 /// The rotation of a triangle that starts at its smallest index (orientation kept).

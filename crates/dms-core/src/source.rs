@@ -6,6 +6,7 @@
 //! the longest cluster, not by F. An in-memory [`Sequence`] is a source that lends its frames
 //! without copying them.
 
+use crate::attributes::Attributes;
 use crate::error::{InputError, InputErrorKind};
 use crate::sequence::{Cleanup, Sequence};
 use std::borrow::Cow;
@@ -48,6 +49,11 @@ pub trait FrameSource: Sync {
     fn frame_rate(&self) -> Option<f64> {
         None
     }
+    /// UVs, face labels and material libraries, aligned with [`FrameSource::faces`]; `None`
+    /// where the input has none (the encoder stores them in the file's ATTR section).
+    fn attributes(&self) -> Option<&Attributes> {
+        None
+    }
 }
 
 impl FrameSource for Sequence {
@@ -67,6 +73,9 @@ impl FrameSource for Sequence {
     }
     fn cleanup(&self) -> Cleanup {
         Sequence::cleanup(self)
+    }
+    fn attributes(&self) -> Option<&Attributes> {
+        Sequence::attributes(self)
     }
 }
 
@@ -100,6 +109,9 @@ impl FrameSource for WithFrameRate<'_> {
     fn frame_rate(&self) -> Option<f64> {
         Some(self.1)
     }
+    fn attributes(&self) -> Option<&Attributes> {
+        self.0.attributes()
+    }
 }
 
 /// An error unless `frames` lies within `0..count` (and is not reversed).
@@ -125,7 +137,12 @@ pub(crate) fn check_range(frames: &Range<usize>, count: usize) -> Result<(), Inp
 /// ```
 pub fn to_sequence(src: &dyn FrameSource) -> Result<Sequence, InputError> {
     let positions = src.read(0..src.frame_count())?.into_owned();
-    Sequence::new(src.vertex_count(), src.faces().to_vec(), positions)
+    let seq = Sequence::new(src.vertex_count(), src.faces().to_vec(), positions)?;
+    // The faces are validated already, so the cleanup kept them all, in order.
+    Ok(match src.attributes() {
+        Some(a) => seq.with_attributes(a.clone()),
+        None => seq,
+    })
 }
 
 /// The frames of a source seen in blocks of at most `block` frames, in order (`visit` gets each

@@ -41,6 +41,46 @@ pub fn twisting_cylinder(rings: usize, segments: usize, frames: usize) -> Sequen
     Sequence::new(rings * segments, faces, pos).unwrap_or_else(|e| unreachable!("synthetic cylinder: {e}"))
 }
 
+/// [`twisting_cylinder`] with attributes, for the paths that carry them: UVs per corner that
+/// wrap around it (u = segment / segments, v = ring / (rings - 1)), so the faces that close the
+/// tube give its first segment's vertices a second UV (u = 1: a seam); materials `skin` and
+/// `cloth` on the middle and last thirds of the faces (the first third has none); one group
+/// `body`; the material library `cylinder.mtl`.
+///
+/// ```
+/// use dms_core::{attributes::TexCoords, synth};
+/// let seq = synth::textured_cylinder(5, 8, 3);
+/// let Some(TexCoords::PerCorner { values, .. }) = &seq.attributes().unwrap().uv else { panic!() };
+/// assert_eq!(values.len(), 5 * 8 + 5); // one more UV per ring, at the seam
+/// ```
+pub fn textured_cylinder(rings: usize, segments: usize, frames: usize) -> Sequence {
+    use crate::attributes::{Attributes, Labels, TexCoords, NONE};
+    let seq = twisting_cylinder(rings, segments, frames);
+    let (rings, segments) = (rings.max(2), segments.max(3));
+    let n = (rings * segments) as u32;
+    let uv = |ring: usize, u: f32| [u, ring as f32 / (rings - 1) as f32];
+    let mut values: Vec<[f32; 2]> = (0..rings * segments).map(|v| uv(v / segments, (v % segments) as f32 / segments as f32)).collect();
+    values.extend((0..rings).map(|ring| uv(ring, 1.0)));
+    let last = segments as u32 - 1;
+    let corners = seq
+        .faces()
+        .iter()
+        .map(|f| {
+            let closes = f.iter().any(|&v| v % segments as u32 == last);
+            f.map(|v| if closes && v % segments as u32 == 0 { n + v / segments as u32 } else { v })
+        })
+        .collect();
+    let t = seq.faces().len();
+    let materials = Labels { names: vec!["skin".into(), "cloth".into()], faces: (0..t).map(|k| [NONE, 0, 1][k * 3 / t]).collect() };
+    seq.with_attributes(Attributes {
+        uv: Some(TexCoords::PerCorner { values, corners }),
+        materials: Some(materials),
+        groups: Some(Labels { names: vec!["body".into()], faces: vec![0; t] }),
+        material_libraries: vec!["cylinder.mtl".into()],
+        ..Attributes::default()
+    })
+}
+
 /// The triangles of an open tube of `rings` rings of `segments` vertices, ring-major.
 fn tube_faces(rings: usize, segments: usize) -> Vec<[u32; 3]> {
     let mut faces = Vec::with_capacity(2 * (rings - 1) * segments);

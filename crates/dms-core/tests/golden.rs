@@ -24,7 +24,37 @@ fn fixtures() -> Vec<(&'static str, EncoderConfig)> {
         ("cylinder-2.2-bands.dms", EncoderConfig { clusters: dms_core::Clusters::Fixed(2), min_cluster_len: 4, band_chunks: true, ..Default::default() }),
         // Written by 2.4: clusters predicted from a key cluster (CLUP).
         ("cylinder-2.4-predicted.dms", EncoderConfig { clusters: dms_core::Clusters::Fixed(3), min_cluster_len: 4, prediction: true, ..Default::default() }),
+        // Written by 2.5: UVs per corner, materials, a group and a library (ATTR), of
+        // `textured`; `.expected.obj` is its decoded frame 0 as `write_obj_sequence` wrote it.
+        ("cylinder-2.5-attributes.dms", EncoderConfig::default()),
     ]
+}
+
+/// The fixtures' cylinder with attributes: UVs wrapping around it (the seam column has two),
+/// two materials (the first faces have none) and a group, and a material library.
+fn textured(seq: dms_core::Sequence) -> dms_core::Sequence {
+    use dms_core::attributes::{Attributes, Labels, TexCoords, NONE};
+    let n = seq.vertex_count() as u32;
+    let mut values: Vec<[f32; 2]> = (0..n).map(|v| [(v % 8) as f32 / 8.0, (v / 8) as f32 / 9.0]).collect();
+    values.extend((0..10).map(|r| [1.0, r as f32 / 9.0]));
+    let corners = seq
+        .faces()
+        .iter()
+        .map(|f| {
+            let wraps = f.iter().any(|&v| v % 8 == 7);
+            f.map(|v| if wraps && v % 8 == 0 { n + v / 8 } else { v })
+        })
+        .collect();
+    let t = seq.faces().len();
+    let materials = Labels { names: vec!["skin".into(), "cloth".into()], faces: (0..t).map(|k| [NONE, 0, 1][k * 3 / t]).collect() };
+    let groups = Labels { names: vec!["body".into()], faces: vec![0; t] };
+    seq.with_attributes(Attributes {
+        uv: Some(TexCoords::PerCorner { values, corners }),
+        materials: Some(materials),
+        groups: Some(groups),
+        material_libraries: vec!["cylinder.mtl".into()],
+        uv_origin: Default::default(),
+    })
 }
 
 /// Writes fixtures that do not exist yet (never overwrites): `cargo test --release --test golden -- --ignored`.
@@ -37,10 +67,17 @@ fn add_missing_fixtures() {
         if path.exists() {
             continue;
         }
-        let bytes = encode(&seq, &cfg).unwrap();
+        let input = if name.contains("attributes") { textured(seq.clone()) } else { seq.clone() };
+        let bytes = encode(&input, &cfg).unwrap();
         std::fs::write(&path, &bytes).unwrap();
         let dec = decode(&bytes, &Limits::default()).unwrap();
         io::write_pc2(&path.with_extension("expected.pc2"), &dec).unwrap();
+        if dec.attributes().is_some() {
+            let dir = path.with_extension("out");
+            io::write_obj_sequence(&dir, &dec.with_positions(dec.frame(0).to_vec()).unwrap()).unwrap();
+            std::fs::rename(dir.join("frame_00001.obj"), path.with_extension("expected.obj")).unwrap();
+            std::fs::remove_dir_all(&dir).unwrap();
+        }
     }
     io::write_obj_sequence(&data("cylinder-faces"), &synth::twisting_cylinder(8, 10, 1)).ok();
 }
@@ -66,6 +103,16 @@ fn v2_fixtures_decode_to_their_recorded_output() {
         // Tolerance, not bits: matrix products may use FMA on some CPUs.
         let worst = dec.positions().iter().zip(want.positions()).flat_map(|(a, b)| (0..3).map(move |k| (a[k] - b[k]).abs())).fold(0.0f32, f32::max);
         assert!(worst < 1e-5, "{name}: decoded output moved by {worst}");
+        // Attributes are lossless: frame 0 as OBJ, but for its positions, is what was recorded.
+        if dec.attributes().is_some() {
+            let dir = std::env::temp_dir().join(format!("dms-golden-{}", std::process::id()));
+            io::write_obj_sequence(&dir, &dec.with_positions(dec.frame(0).to_vec()).unwrap()).unwrap();
+            let not_v = |t: String| t.lines().filter(|l| !l.starts_with("v ")).map(str::to_string).collect::<Vec<_>>();
+            let got = not_v(std::fs::read_to_string(dir.join("frame_00001.obj")).unwrap());
+            let want = not_v(std::fs::read_to_string(data(name).with_extension("expected.obj")).unwrap());
+            std::fs::remove_dir_all(&dir).unwrap();
+            assert!(got.len() > 200 && got == want, "{name}: attributes differ from the recorded OBJ");
+        }
     }
 }
 
@@ -79,7 +126,7 @@ fn fixtures_cover_every_coder_and_transform() {
         dms_core::container::parse_head(&bytes, &Limits::default()).unwrap().1.header
     };
     let got: Vec<u8> = fixtures().iter().map(|(name, _)| header(name).coder).collect();
-    assert_eq!(got, [2, 2, 3, 2, 0, 3, 3, 3]);
+    assert_eq!(got, [2, 2, 3, 2, 0, 3, 3, 3, 3]);
     let staged: Vec<Option<bool>> = fixtures()
         .iter()
         .map(|(name, _)| match header(name).transform {
@@ -87,15 +134,18 @@ fn fixtures_cover_every_coder_and_transform() {
             _ => None,
         })
         .collect();
-    assert_eq!(staged, [Some(false), Some(false), Some(false), None, Some(false), Some(true), Some(true), Some(true)]);
-    // Only the 2.4 file has predicted clusters (and says 2.4); every other one is laid out as
-    // its version wrote it.
+    assert_eq!(staged, [Some(false), Some(false), Some(false), None, Some(false), Some(true), Some(true), Some(true), Some(true)]);
+    // Only the 2.4 file has predicted clusters (and says 2.4), only the 2.5 file attributes;
+    // every other one is laid out as its version wrote it.
     for (name, _) in fixtures() {
         let bytes = std::fs::read(data(name)).unwrap();
         let (pre, base) = dms_core::container::parse_head(&bytes, &Limits::default()).unwrap();
+        assert_eq!(base.attributes.is_empty(), !name.contains("2.5"), "{name}");
         let keys = base.keys;
         if name.contains("2.4") {
             assert_eq!((pre.minor, keys), (4, vec![None, Some(0), Some(0)]), "{name}");
+        } else if name.contains("2.5") {
+            assert_eq!((pre.minor, keys), (5, vec![]), "{name}");
         } else {
             assert!(pre.minor < 4 && keys.is_empty(), "{name}");
         }

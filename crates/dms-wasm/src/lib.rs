@@ -22,6 +22,8 @@ pub struct Decoder {
     events: Vec<i32>,
     error: String,
     faces: Vec<u32>,
+    /// The mesh with one UV per vertex (`Attributes::uv_vertices`), for files with UVs.
+    uv: Option<dms_core::attributes::UvVertices>,
     /// One frame's positions, for [`dms_frame`].
     frame: Vec<[f32; 3]>,
 }
@@ -60,6 +62,7 @@ pub extern "C" fn dms_new() -> *mut Decoder {
         events: Vec::new(),
         error: String::new(),
         faces: Vec::new(),
+        uv: None,
         frame: Vec::new(),
     }))
 }
@@ -109,7 +112,16 @@ pub unsafe extern "C" fn dms_feed(d: *mut Decoder, offset: f64, ptr: *const u8, 
                 });
             }
             if d.dec.info().is_some() && d.faces.is_empty() {
-                d.faces = d.dec.faces().unwrap_or_default().iter().flatten().copied().collect();
+                let faces = d.dec.faces().unwrap_or_default();
+                d.faces = faces.iter().flatten().copied().collect();
+                let n = d.dec.info().map_or(0, |i| i.vertices);
+                // One convention for JavaScript: the origin at the image's bottom-left (OBJ's,
+                // and three.js's with its default flipY); glTF's UVs are turned over.
+                d.uv = d.dec.attributes().and_then(|a| {
+                    let mut u = a.uv_vertices(n, faces)?;
+                    u.uv.iter_mut().for_each(|uv| *uv = a.uv_origin.convert(*uv, dms_core::attributes::UvOrigin::BottomLeft));
+                    Some(u)
+                });
             }
             d.events.len() as i32
         }
@@ -299,6 +311,48 @@ pub unsafe extern "C" fn dms_faces(d: *mut Decoder) -> *const u32 {
     }
 }
 
+/// The vertices of the textured mesh (the decoded vertices, then copies where a vertex has
+/// several UVs): 0 for a file without UVs, NaN before the base layer. [`dms_uv_source`],
+/// [`dms_uvs`] and [`dms_uv_faces`] describe it.
+///
+/// # Safety
+/// `d` from [`dms_new`].
+#[no_mangle]
+pub unsafe extern "C" fn dms_uv_count(d: *mut Decoder) -> f64 {
+    match dec(d) {
+        Some(d) if d.dec.info().is_some() => d.uv.as_ref().map_or(0.0, |u| u.source.len() as f64),
+        _ => f64::NAN,
+    }
+}
+
+/// The decoded vertex of each textured vertex: [`dms_uv_count`] u32 (the first N are 0..N).
+///
+/// # Safety
+/// `d` from [`dms_new`].
+#[no_mangle]
+pub unsafe extern "C" fn dms_uv_source(d: *mut Decoder) -> *const u32 {
+    dec(d).and_then(|d| d.uv.as_ref()).map_or(std::ptr::null(), |u| u.source.as_ptr())
+}
+
+/// Each textured vertex's UV: [`dms_uv_count`] * 2 f32, with (0, 0) at the image's
+/// bottom-left (OBJ's convention; a glTF file's UVs are turned over: v to 1 - v).
+///
+/// # Safety
+/// `d` from [`dms_new`].
+#[no_mangle]
+pub unsafe extern "C" fn dms_uvs(d: *mut Decoder) -> *const f32 {
+    dec(d).and_then(|d| d.uv.as_ref()).map_or(std::ptr::null(), |u| u.uv.as_ptr().cast())
+}
+
+/// The triangles on the textured vertices: `triangles * 3` u32, in [`dms_faces`]' order.
+///
+/// # Safety
+/// `d` from [`dms_new`].
+#[no_mangle]
+pub unsafe extern "C" fn dms_uv_faces(d: *mut Decoder) -> *const u32 {
+    dec(d).and_then(|d| d.uv.as_ref()).map_or(std::ptr::null(), |u| u.faces.as_ptr().cast())
+}
+
 /// The last error message (UTF-8), [`dms_error_len`] bytes.
 ///
 /// # Safety
@@ -442,6 +496,46 @@ mod tests {
             let got = std::slice::from_raw_parts(dms_frames(d).cast::<[f32; 3]>(), n * info.frames);
             let exp = full.window(frames.clone()).unwrap().unwrap();
             assert!(got[frames.start * n..frames.end * n] == exp[..], "the cluster decodes as in the full file");
+            dms_drop(d);
+        }
+    }
+
+    /// A file with per-corner UVs: the textured mesh the exports give is the decoder's split.
+    #[test]
+    fn uv_exports_give_the_split_mesh() {
+        use dms_core::attributes::{Attributes, TexCoords};
+        let seq = dms_core::synth::twisting_cylinder(6, 4, 3);
+        let n = seq.vertex_count() as u32;
+        let corners = seq.faces().iter().enumerate().map(|(t, f)| if t == 0 { [n, f[1], f[2]] } else { *f }).collect();
+        let values = (0..=n).map(|i| [i as f32 / 32.0, 0.25]).collect();
+        let seq = seq.with_attributes(Attributes { uv: Some(TexCoords::PerCorner { values, corners }), ..Attributes::default() });
+        let file = dms_core::encode(&seq, &dms_core::EncoderConfig::default()).unwrap();
+        let mut native = ProgressiveDecoder::new(Limits::default());
+        native.feed(0, &file).unwrap();
+        let want = native.attributes().unwrap().uv_vertices(n as usize, native.faces().unwrap()).unwrap();
+        unsafe {
+            let d = dms_new();
+            assert!(dms_uv_count(d).is_nan());
+            let p = dms_alloc(file.len());
+            std::ptr::copy_nonoverlapping(file.as_ptr(), p, file.len());
+            assert!(dms_feed(d, 0.0, p, file.len()) > 0);
+            dms_free(p, file.len());
+            let count = dms_uv_count(d) as usize;
+            assert_eq!(count, want.source.len());
+            assert!(count > n as usize, "a vertex was split");
+            assert_eq!(std::slice::from_raw_parts(dms_uv_source(d), count), want.source.as_slice());
+            assert_eq!(std::slice::from_raw_parts(dms_uvs(d).cast::<[f32; 2]>(), count), want.uv.as_slice());
+            assert_eq!(std::slice::from_raw_parts(dms_uv_faces(d).cast::<[u32; 3]>(), want.faces.len()), want.faces.as_slice());
+            dms_drop(d);
+            // Without UVs: 0, and null pointers.
+            let plain = dms_core::encode(&dms_core::synth::twisting_cylinder(6, 4, 3), &dms_core::EncoderConfig::default()).unwrap();
+            let d = dms_new();
+            let p = dms_alloc(plain.len());
+            std::ptr::copy_nonoverlapping(plain.as_ptr(), p, plain.len());
+            assert!(dms_feed(d, 0.0, p, plain.len()) > 0);
+            dms_free(p, plain.len());
+            assert_eq!(dms_uv_count(d), 0.0);
+            assert!(dms_uvs(d).is_null());
             dms_drop(d);
         }
     }

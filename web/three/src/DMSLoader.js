@@ -14,7 +14,9 @@
 // crates/dms-wasm) says which ranges it wants, and the loader fetches and feeds them.
 //
 // The geometry holds one frame: Decoder.frame(t) synthesizes it (vertices x 3 floats), then the
-// vertex normals and the bounding sphere are recomputed. The player advances with the clock on
+// vertex normals and the bounding sphere are recomputed. A file with UVs gets a `uv` attribute,
+// so a material's `map` textures it (the vertices that have several UVs, at seams, are copied:
+// the first `vertices` are the decoded ones, in order). The player advances with the clock on
 // player.update(): call it in the render loop before renderer.render (as AnimationMixer's
 // update). The mesh's onBeforeRender calls it too, but three uploads attributes before it calls
 // onBeforeRender, so without the explicit call the frame drawn is one render late.
@@ -152,6 +154,7 @@ export class DMSPlayer extends EventTarget {
     this.info = null;
     this.mesh = null;
     this.dec = null;
+    this.uvSource = null; // with UVs: the decoded vertex of each geometry vertex, if any is copied
     this.abort = new AbortController();
     this.clock = { frame: 0, t: 0 };
     this.frame = 0;
@@ -214,6 +217,9 @@ export class DMSPlayer extends EventTarget {
     const g = this.mesh.geometry;
     const pos = g.getAttribute('position');
     pos.array.set(p);
+    // With UVs, the vertices after the decoded ones are copies of seam vertices.
+    const src = this.uvSource;
+    for (let i = p.length / 3; src && i < src.length; i++) pos.array.set(p.subarray(3 * src[i], 3 * src[i] + 3), 3 * i);
     pos.needsUpdate = true;
     g.computeVertexNormals();
     g.computeBoundingSphere();
@@ -301,12 +307,18 @@ export class DMSPlayer extends EventTarget {
     this.status = 'streaming';
   }
 
+  // The mesh: on the decoded vertices, or for a file with UVs on the textured ones (the
+  // decoded vertices, then copies of the vertices that have several UVs) with a `uv` attribute
+  // (origin at the image's bottom-left: three's convention with a texture's default flipY).
   makeMesh() {
     const g = new BufferGeometry();
-    const pos = new BufferAttribute(new Float32Array(this.info.vertices * 3), 3);
+    const uv = this.dec.uvMesh ? this.dec.uvMesh() : null;
+    this.uvSource = uv && uv.source.length > this.info.vertices ? uv.source : null;
+    const pos = new BufferAttribute(new Float32Array((uv ? uv.source.length : this.info.vertices) * 3), 3);
     pos.setUsage(DynamicDrawUsage);
     g.setAttribute('position', pos);
-    g.setIndex(new BufferAttribute(this.dec.faces(), 1));
+    if (uv) g.setAttribute('uv', new BufferAttribute(uv.uv, 2));
+    g.setIndex(new BufferAttribute(uv ? uv.faces : this.dec.faces(), 1));
     const mesh = new Mesh(g, new MeshStandardMaterial({ color: 0xe69e59, roughness: 0.6, side: DoubleSide }));
     mesh.name = this.url;
     mesh.player = this;

@@ -1,4 +1,4 @@
-//! The `.dms` container, version 2.4 (`MAJOR`.`MINOR`; byte layout: `docs/format.md`).
+//! The `.dms` container, version 2.5 (`MAJOR`.`MINOR`; byte layout: `docs/format.md`).
 //!
 //! A file is a fixed 32-byte preamble, a base layer of tagged sections (header, connectivity,
 //! cluster table, side info, chunk index) and then the chunks: byte-aligned, individually
@@ -20,7 +20,9 @@ pub const MAGIC: [u8; 4] = [0x89, b'D', b'M', b'S'];
 pub const MAJOR: u16 = 2;
 /// 2.3: the optional RATE section (frames per second); 2.2 files are 2.3 files without it.
 /// 2.4: predicted clusters (the CLUP section in place of CLUS); files without any are 2.3 files.
-pub const MINOR: u16 = 4;
+/// 2.5: the optional ATTR section (UVs, face labels: `attributes`); readers before it skip it
+/// and decode the positions as before.
+pub const MINOR: u16 = 5;
 pub const PREAMBLE_LEN: usize = 32;
 pub const CHUNK_RECORD_LEN: usize = 28;
 pub const CLUSTER_RECORD_LEN: usize = 16;
@@ -32,6 +34,7 @@ pub(crate) const TAG_CLUP: [u8; 4] = *b"CLUP";
 pub(crate) const TAG_SIDE: [u8; 4] = *b"SIDE";
 pub(crate) const TAG_INDX: [u8; 4] = *b"INDX";
 pub(crate) const TAG_RATE: [u8; 4] = *b"RATE";
+pub(crate) const TAG_ATTR: [u8; 4] = *b"ATTR";
 
 /// The frame rates a RATE section may hold (frames per second).
 pub const FPS_RANGE: std::ops::RangeInclusive<f64> = 0.001..=1000.0;
@@ -131,6 +134,9 @@ pub struct BaseLayer {
     /// One side-info blob per cluster.
     pub side: Vec<Vec<u8>>,
     pub chunks: Vec<ChunkRecord>,
+    /// The ATTR section's payload (format 2.5, coded by `attributes`); empty when the file has
+    /// none.
+    pub attributes: Vec<u8>,
 }
 
 /// CRC-32 (IEEE 802.3), the checksum of every chunk and of the base layer.

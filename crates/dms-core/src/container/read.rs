@@ -142,6 +142,7 @@ pub fn parse_base(pre: &Preamble, base: &[u8], limits: &Limits) -> Result<BaseLa
     let mut side = None;
     let mut chunks = None;
     let mut fps = None;
+    let mut attributes = Vec::new();
     while c.remaining() > 0 {
         let tag = c.array::<4>()?;
         let len = c.u32()? as usize;
@@ -151,6 +152,7 @@ pub fn parse_base(pre: &Preamble, base: &[u8], limits: &Limits) -> Result<BaseLa
         match tag {
             TAG_HEAD => header = Some(head(&mut s, limits)?),
             TAG_CONN => connectivity = Some(s.take(len)?.to_vec()),
+            TAG_ATTR => attributes = s.take(len)?.to_vec(),
             TAG_RATE => {
                 let f = s.f64()?;
                 if !FPS_RANGE.contains(&f) {
@@ -193,6 +195,7 @@ pub fn parse_base(pre: &Preamble, base: &[u8], limits: &Limits) -> Result<BaseLa
         keys,
         side: side.ok_or_else(|| missing("SIDE"))?,
         chunks: chunks.ok_or_else(|| missing("INDX"))?,
+        attributes,
     })
 }
 

@@ -63,6 +63,9 @@ pub fn write_base(base: &BaseLayer, chunks: &[(u32, u32)]) -> Vec<u8> {
         section(&mut body, TAG_RATE, &fps.to_le_bytes());
     }
     section(&mut body, TAG_CONN, &base.connectivity);
+    if !base.attributes.is_empty() {
+        section(&mut body, TAG_ATTR, &base.attributes);
+    }
     // A file with a predicted cluster has CLUP instead of CLUS (2.3 readers then refuse it).
     let predicted = base.keys.iter().any(Option::is_some);
     let mut clus = Vec::with_capacity(base.clusters.len() * CLUSTER_RECORD_LEN);
@@ -104,8 +107,10 @@ pub fn write_base(base: &BaseLayer, chunks: &[(u32, u32)]) -> Vec<u8> {
     let mut out = Vec::with_capacity(base_len as usize);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&MAJOR.to_le_bytes());
-    // Without a predicted cluster the file is exactly a 2.3 file, and says so.
-    out.extend_from_slice(&(if predicted { MINOR } else { 3 }).to_le_bytes());
+    // The lowest version that has what the file uses: without attributes or a predicted
+    // cluster it is exactly a 2.3 file, and says so.
+    let minor = if !base.attributes.is_empty() { MINOR } else if predicted { 4 } else { 3 };
+    out.extend_from_slice(&minor.to_le_bytes());
     out.extend_from_slice(&base_len.to_le_bytes());
     out.extend_from_slice(&file_len.to_le_bytes());
     out.extend_from_slice(&crc32(&body).to_le_bytes());

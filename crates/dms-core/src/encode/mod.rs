@@ -31,6 +31,7 @@ use crate::error::{ConfigError, Error, InputError, InputErrorKind};
 use crate::sequence::{Bounds, Sequence};
 use crate::source::{self, FrameSource};
 use crate::transform::{sgwt_lambda_max, Spatial};
+use crate::attributes;
 use crate::connectivity;
 use analysis::Analyses;
 use build::{Design, Truth};
@@ -230,6 +231,8 @@ struct Context<'a> {
     spatial: Arc<Spatial>,
     weights: Vec<f32>,
     connectivity: Vec<u8>,
+    /// The ATTR section (empty without attributes).
+    attributes: Vec<u8>,
     /// Joint PCA of the three axes (`pca::group_rows`).
     joint: bool,
     /// q in use: `cfg.quant_bits`, raised by [`encode_source`] for a budget it cannot use.
@@ -247,6 +250,16 @@ struct Context<'a> {
     /// Clusters of at least this many coefficients (N x c) are coded as two streams.
     two_streams: usize,
     rate: RateControl,
+}
+
+/// The source's attributes coded for the decoder's triangle order (which is the order that
+/// `connectivity`, the coded triangles, decodes to), checked against the mesh first.
+fn attribute_section(src: &dyn FrameSource, connectivity: &[u8]) -> Result<Vec<u8>, Error> {
+    let Some(a) = src.attributes().filter(|a| !a.is_empty()) else { return Ok(Vec::new()) };
+    let (n, faces) = (src.vertex_count(), src.faces());
+    a.check(n, faces).map_err(|e| InputError::new(InputErrorKind::Parse(format!("attributes: {e}"))))?;
+    let decoded = connectivity::decode(connectivity, n, faces.len())?;
+    Ok(attributes::encode(faces, a, &decoded))
 }
 
 /// What one pass over the frames gives.
@@ -288,6 +301,8 @@ impl Scan {
 impl<'a> Context<'a> {
     fn new(src: &'a dyn FrameSource, cfg: &'a EncoderConfig, store: Store<'a>) -> Result<Self, Error> {
         let n = src.vertex_count();
+        let connectivity = connectivity::encode(n, src.faces());
+        let attributes = attribute_section(src, &connectivity)?;
         let spec = match cfg.transform {
             Transform::None => TransformSpec::None,
             Transform::Sgwt(s) => TransformSpec::Sgwt {
@@ -311,7 +326,8 @@ impl<'a> Context<'a> {
             spatial: Arc::new(spatial),
             spec,
             weights,
-            connectivity: connectivity::encode(n, src.faces()),
+            connectivity,
+            attributes,
             joint: cfg.trajectories.unwrap_or_else(|| cfg.transform.default_trajectories()) == Trajectories::Joint,
             quant_bits: cfg.quant_bits,
             analysed: Mutex::default(),
@@ -563,7 +579,15 @@ fn build_all(
             }
         }
     }
-    let base = BaseLayer { header, connectivity: ctx.connectivity.clone(), clusters: records, keys, side: sides, chunks: index_records };
+    let base = BaseLayer {
+        header,
+        connectivity: ctx.connectivity.clone(),
+        clusters: records,
+        keys,
+        side: sides,
+        chunks: index_records,
+        attributes: ctx.attributes.clone(),
+    };
     Ok(Built { base, chunks, planes, err0, err_after, truth, analysed })
 }
 

@@ -6,16 +6,23 @@
 //!   the sequence's vertex numbering *is* the file's (tobj and most loaders renumber by first
 //!   use and drop unused vertices, which would break per-vertex correspondence between frames).
 //!   Numbers after the third (a `w`, or `r g b` colours) are ignored.
-//! - `f c1 c2 c3 ...`: a polygon. A corner is `i`, `i/t`, `i//n` or `i/t/n`; only `i` is used.
+//! - `f c1 c2 c3 ...`: a polygon. A corner is `i`, `i/t`, `i//n` or `i/t/n`; `n` is not used.
 //!   `i` counts from 1; a negative `i` counts back from the last vertex defined so far (`-1` is
 //!   that vertex). A positive `i` may point past the vertices read so far (some exporters write
-//!   faces first): it is checked against the file's final vertex count.
+//!   faces first): it is checked against the file's final vertex count. `t` works the same way
+//!   for `vt` lines.
 //! - A polygon with k ≥ 3 corners becomes k − 2 triangles, a fan around its first corner:
 //!   (c1, c2, c3), (c1, c3, c4), ... This is exact for convex polygons, which is what exporters
 //!   write for quads and pentagons (walking-cat); the orientation of the polygon is kept.
-//! - Everything else is ignored: `vt`, `vn`, `vp`, `o`, `g`, `s`, `usemtl`, `mtllib`, `l`, `p`
-//!   and any other statement, `#` comments (also after the corners of an `f` line), blank lines.
-//!   Lines may end in `\r\n`; a UTF-8 byte-order mark is skipped.
+//! - In the file that gives the connectivity (frame 0, or the `--faces` file of a point cache),
+//!   the attributes ([`crate::attributes`]): `vt u [v [w]]` texture coordinates (`w` ignored,
+//!   `v` 0 when absent) with the corners' `t`, `usemtl NAME` and `g NAMES` (the label of the
+//!   faces that follow; a line's words after the statement are its name), and `mtllib` lines
+//!   (kept as written). Per-vertex normals are not kept: writers recompute them from the
+//!   decoded positions where a format needs them.
+//! - Everything else is ignored: `vn`, `vp`, `o`, `s`, `l`, `p` and any other statement, `#`
+//!   comments (also after the corners of an `f` line), blank lines. Lines may end in `\r\n`; a
+//!   UTF-8 byte-order mark is skipped.
 //!
 //! # Numbers
 //! Coordinates go through the standard library's `f32` parser: correctly rounded (every decimal
@@ -39,13 +46,18 @@
 //!
 //! # Writing
 //! [`write_obj_sequence`] writes `frame_00001.obj`, `frame_00002.obj`, ... (1-based, at least
-//! five digits) with `v` lines in shortest round-trip form and 1-based `f` lines.
+//! five digits) with `v` lines in shortest round-trip form and 1-based `f` lines; with the
+//! source's attributes, `mtllib` lines first, `vt` lines (shortest round-trip form) after the
+//! vertices, `f v/t` corners, and `g` / `usemtl` where a face's label changes. The `.mtl` files
+//! and their textures are not in a `.dms` file: they are looked up beside the frames, as the
+//! `mtllib` lines say.
 
 use std::fs::File;
 use std::io::{self, Read, Write};
 use std::path::{Path, PathBuf};
 
 use super::atomic::{self, with_path};
+use crate::attributes::{Attributes, Labels, TexCoords, UvOrigin, NONE};
 use crate::error::{InputError, InputErrorKind};
 use crate::source::FrameSource;
 use crate::sequence::{Sequence, MAX_VERTICES};
@@ -53,11 +65,21 @@ use crate::sequence::{Sequence, MAX_VERTICES};
 /// The file that marks a directory as written by [`write_obj_sequence`].
 pub const OUTPUT_MARKER: &str = ".dms-obj-sequence";
 
-/// One OBJ file: positions in file order and fan-triangulated faces (0-based, not yet cleaned).
+/// One OBJ file: positions in file order, fan-triangulated faces (0-based, not yet cleaned)
+/// and their attributes.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct ObjMesh {
     pub positions: Vec<[f32; 3]>,
     pub triangles: Vec<[u32; 3]>,
+    pub attributes: Attributes,
+}
+
+impl ObjMesh {
+    /// The mesh validated as a sequence of `n`-vertex frames: its `positions`, frame-major
+    /// (one frame as read, more where the caller appended them).
+    pub fn into_sequence(self, n: usize) -> Result<Sequence, InputError> {
+        Sequence::with_face_attributes(n, self.triangles, self.positions, self.attributes)
+    }
 }
 
 /// Reads one OBJ file (its connectivity, for a point cache, or a one-frame input).
@@ -68,12 +90,14 @@ pub(crate) fn read_obj_mesh(path: &Path) -> Result<ObjMesh, InputError> {
 }
 
 fn parse_mesh(bytes: &[u8]) -> Result<ObjMesh, InputError> {
-    let mut mesh = ObjMesh { positions: Vec::new(), triangles: Vec::new() };
-    parse(bytes, &mut mesh.positions, Faces::Collect(&mut mesh.triangles))?;
-    if mesh.positions.is_empty() {
+    let mut positions = Vec::new();
+    let mut collected = Collected::default();
+    parse(bytes, &mut positions, Faces::Collect(&mut collected))?;
+    if positions.is_empty() {
         return Err(InputError::new(InputErrorKind::NoVertices));
     }
-    Ok(mesh)
+    let triangles = std::mem::take(&mut collected.triangles);
+    Ok(ObjMesh { positions, triangles, attributes: collected.attributes()? })
 }
 
 /// One OBJ file's bytes as a one-frame sequence (what [`read_obj_sequence`] does with a single
@@ -81,7 +105,8 @@ fn parse_mesh(bytes: &[u8]) -> Result<ObjMesh, InputError> {
 #[cfg(feature = "fuzzing")]
 pub(crate) fn parse_one(bytes: &[u8]) -> Result<Sequence, InputError> {
     let mesh = parse_mesh(bytes)?;
-    Sequence::new(mesh.positions.len(), mesh.triangles, mesh.positions)
+    let n = mesh.positions.len();
+    mesh.into_sequence(n)
 }
 
 /// Reads one frame per OBJ file, in the order given. Frame 0 defines N and the faces; the other
@@ -98,11 +123,10 @@ fn read_with_threads(paths: &[PathBuf], threads: usize) -> Result<Sequence, Inpu
     let Some(first) = paths.first() else {
         return Err(InputError::new(InputErrorKind::NoFrames));
     };
-    let frame0 = read_obj_mesh(first).map_err(|e| e.at_frame(0))?;
+    let mut frame0 = read_obj_mesh(first).map_err(|e| e.at_frame(0))?;
     let n = frame0.positions.len();
-    let mut positions = frame0.positions;
-    read_frames_on(&paths[1..], 1, n, &frame0.triangles, threads, &mut positions)?;
-    Sequence::new(n, frame0.triangles, positions).map_err(|e| {
+    read_frames_on(&paths[1..], 1, n, &frame0.triangles, threads, &mut frame0.positions)?;
+    frame0.into_sequence(n).map_err(|e| {
         let frame = e.location.frame.unwrap_or(0);
         match paths.get(frame) {
             Some(p) if e.location.file.is_none() => e.in_file(p).at_frame(frame),
@@ -162,6 +186,7 @@ pub struct ObjFrames {
     /// Frame 0's triangles validated ([`Sequence::new`]'s rules).
     faces: Vec<[u32; 3]>,
     cleanup: crate::sequence::Cleanup,
+    attributes: Option<Attributes>,
 }
 
 impl ObjFrames {
@@ -176,8 +201,9 @@ impl ObjFrames {
         let frame0 = read_obj_mesh(first).map_err(|e| e.at_frame(0))?;
         let n = frame0.positions.len();
         let reference = frame0.triangles.clone();
-        let seq = Sequence::new(n, frame0.triangles, frame0.positions).map_err(|e| e.in_file(first).at_frame(0))?;
-        Ok(ObjFrames { paths, n, reference, faces: seq.faces().to_vec(), cleanup: seq.cleanup() })
+        let seq = frame0.into_sequence(n).map_err(|e| e.in_file(first).at_frame(0))?;
+        let attributes = seq.attributes().cloned();
+        Ok(ObjFrames { paths, n, reference, faces: seq.faces().to_vec(), cleanup: seq.cleanup(), attributes })
     }
 }
 
@@ -199,6 +225,9 @@ impl crate::source::FrameSource for ObjFrames {
     }
     fn cleanup(&self) -> crate::sequence::Cleanup {
         self.cleanup
+    }
+    fn attributes(&self) -> Option<&Attributes> {
+        self.attributes.as_ref()
     }
 }
 
@@ -226,10 +255,63 @@ fn read_into(path: &Path, buf: &mut Vec<u8>) -> Result<(), InputError> {
 
 /// What the parser does with the triangles of a file.
 enum Faces<'a> {
-    /// Keep them (frame 0, or a single file).
-    Collect(&'a mut Vec<[u32; 3]>),
+    /// Keep them, with their attributes (frame 0, or a single file).
+    Collect(&'a mut Collected),
     /// Check them against frame 0's triangles and vertex count.
     Compare { reference: &'a [[u32; 3]], vertices: usize },
+}
+
+/// What the file giving the connectivity holds besides positions.
+#[derive(Default)]
+struct Collected {
+    triangles: Vec<[u32; 3]>,
+    uv_values: Vec<[f32; 2]>,
+    /// Per triangle, its corners' `vt` (0-based) or [`NONE`].
+    uv_corners: Vec<[u32; 3]>,
+    /// The largest positive `vt` index used (1-based) and its line, checked at the end.
+    max_uv: Option<(u64, usize)>,
+    materials: LabelRun,
+    groups: LabelRun,
+    libraries: Vec<String>,
+}
+
+/// A face label as statements set it: the names seen, the current one, one per triangle.
+#[derive(Default)]
+struct LabelRun {
+    names: Vec<String>,
+    index: std::collections::HashMap<String, u32>,
+    current: Option<u32>,
+    faces: Vec<u32>,
+}
+
+impl LabelRun {
+    fn set(&mut self, name: &str) {
+        let next = self.names.len() as u32;
+        let i = *self.index.entry(name.to_string()).or_insert(next);
+        if i == next {
+            self.names.push(name.to_string());
+        }
+        self.current = Some(i);
+    }
+    fn labels(self) -> Option<Labels> {
+        (!self.names.is_empty()).then_some(Labels { names: self.names, faces: self.faces })
+    }
+}
+
+impl Collected {
+    fn attributes(self) -> Result<Attributes, InputError> {
+        if let Some((t, line)) = self.max_uv.filter(|&(t, _)| t > self.uv_values.len() as u64) {
+            let msg = format!("texture coordinate {t} used, but the file has {} `vt` lines", self.uv_values.len());
+            return Err(InputError::new(parse_kind(msg)).at_line(line));
+        }
+        let uv = self
+            .uv_corners
+            .iter()
+            .flatten()
+            .any(|&t| t != NONE)
+            .then_some(TexCoords::PerCorner { values: self.uv_values, corners: self.uv_corners });
+        Ok(Attributes { uv, uv_origin: UvOrigin::BottomLeft, materials: self.materials.labels(), groups: self.groups.labels(), material_libraries: self.libraries })
+    }
 }
 
 /// Where the largest vertex index of a file was used, to check it once the count is known.
@@ -241,6 +323,11 @@ struct MaxIndex {
 
 /// Parses one file's text, appending its vertices to `positions`. Errors carry the line only.
 fn parse(bytes: &[u8], positions: &mut Vec<[f32; 3]>, mut faces: Faces<'_>) -> Result<(), InputError> {
+    // OBJ is text: a NUL byte means another kind of file (a binary mesh, a cache, an image),
+    // which would otherwise read as an OBJ file without vertices.
+    if let Some(at) = bytes.iter().position(|&b| b == 0) {
+        return Err(InputError::new(parse_kind(format!("not an OBJ file: binary data (a zero byte at offset {at})"))));
+    }
     // One UTF-8 check for the whole file is much cheaper than one per number; invalid bytes
     // (in comments, say) become U+FFFD without moving any line.
     let text = match std::str::from_utf8(bytes) {
@@ -275,21 +362,57 @@ fn parse(bytes: &[u8], positions: &mut Vec<[f32; 3]>, mut faces: Faces<'_>) -> R
                 }
                 positions.push(p);
             }
+            Some("vt") => {
+                if let Faces::Collect(c) = &mut faces {
+                    let mut uv = [0f32; 2];
+                    for (k, x) in uv.iter_mut().enumerate() {
+                        match cur.token().filter(|t| !t.starts_with('#')) {
+                            Some(tok) => *x = tok.parse().map_err(|_| at(parse_kind(format!("bad number {tok:?}"))))?,
+                            None if k == 0 => return Err(at(parse_kind("a `vt` line needs a coordinate".into()))),
+                            None => break,
+                        }
+                    }
+                    if !uv.iter().all(|x| x.is_finite()) {
+                        return Err(at(parse_kind(format!("texture coordinate {} is not finite", c.uv_values.len() + 1))));
+                    }
+                    c.uv_values.push(uv);
+                }
+            }
+            Some(statement @ ("usemtl" | "g" | "mtllib")) => {
+                if let Faces::Collect(c) = &mut faces {
+                    let name = cur.rest();
+                    match statement {
+                        "usemtl" => c.materials.set(name),
+                        "g" => c.groups.set(name),
+                        _ => c.libraries.push(name.to_string()),
+                    }
+                }
+            }
             Some("f") => {
                 let defined = positions.len() - base;
                 let mut corners = 0usize;
                 let (mut c0, mut prev) = (0u32, 0u32);
+                let (mut t0, mut tprev) = (NONE, NONE);
                 while let Some(tok) = cur.token().filter(|t| !t.starts_with('#')) {
                     let v = corner_vertex(tok, defined, triangles).map_err(at)?;
+                    let uv = match &mut faces {
+                        Faces::Collect(c) => corner_uv(tok, c, line_no).map_err(at)?,
+                        Faces::Compare { .. } => NONE,
+                    };
                     corners += 1;
                     if corners == 1 {
-                        c0 = v;
+                        (c0, t0) = (v, uv);
                     } else if corners > 2 {
                         let t = [c0, prev, v];
                         let face = triangles;
                         triangles += 1;
                         match &mut faces {
-                            Faces::Collect(out) => {
+                            Faces::Collect(c) => {
+                                c.uv_corners.push([t0, tprev, uv]);
+                                for l in [&mut c.materials, &mut c.groups] {
+                                    l.faces.push(l.current.unwrap_or(NONE));
+                                }
+                                let out = &mut c.triangles;
                                 out.push(t);
                                 let top = t[0].max(t[1]).max(t[2]);
                                 if max_index.as_ref().filter(|m| m.index >= top).is_none() {
@@ -303,7 +426,7 @@ fn parse(bytes: &[u8], positions: &mut Vec<[f32; 3]>, mut faces: Faces<'_>) -> R
                             }
                         }
                     }
-                    prev = v;
+                    (prev, tprev) = (v, uv);
                 }
                 if corners < 3 {
                     return Err(at(InputErrorKind::TooFewCorners { corners }));
@@ -362,6 +485,26 @@ fn corner_vertex(tok: &str, defined: usize, face: usize) -> Result<u32, InputErr
     u32::try_from(zero_based).map_err(|_| out_of_range)
 }
 
+/// The 0-based `vt` of a corner token (`i/t`, `i/t/n`), or [`NONE`] if it has none; a positive
+/// index past the `vt` lines read so far is recorded for the check at the end of the file.
+fn corner_uv(tok: &str, c: &mut Collected, line: usize) -> Result<u32, InputErrorKind> {
+    let Some(t) = tok.split('/').nth(1).filter(|t| !t.is_empty()) else { return Ok(NONE) };
+    let written = parse_index(t.as_bytes()).ok_or_else(|| parse_kind(format!("bad texture coordinate index {tok:?}")))?;
+    let defined = c.uv_values.len() as u64;
+    let bad = || parse_kind(format!("texture coordinate index {written} in {tok:?} with {defined} `vt` lines so far"));
+    let zero_based = match written {
+        0 => return Err(bad()),
+        w if w > 0 => {
+            if c.max_uv.is_none_or(|(m, _)| m < w as u64) {
+                c.max_uv = Some((w as u64, line));
+            }
+            w as u64 - 1
+        }
+        w => defined.checked_sub(w.unsigned_abs()).ok_or_else(bad)?,
+    };
+    u32::try_from(zero_based).ok().filter(|&t| t != NONE).ok_or_else(bad)
+}
+
 /// A decimal integer with an optional sign; `None` if malformed or beyond `i64`.
 fn parse_index(s: &[u8]) -> Option<i64> {
     let (neg, digits) = match s.first()? {
@@ -409,6 +552,17 @@ impl<'a> Cursor<'a> {
         (self.pos > start).then(|| self.text.get(start..self.pos).unwrap_or("\u{fffd}"))
     }
 
+    /// The rest of the current line, without surrounding blanks (the `\n` is left to
+    /// `next_line`).
+    fn rest(&mut self) -> &'a str {
+        let b = self.text.as_bytes();
+        let start = self.pos;
+        while self.pos < b.len() && b[self.pos] != b'\n' {
+            self.pos += 1;
+        }
+        self.text.get(start..self.pos).unwrap_or_default().trim()
+    }
+
     /// Moves past the end of the current line; `false` once the text is exhausted.
     fn next_line(&mut self) -> bool {
         let rest = self.text.as_bytes().get(self.pos..).unwrap_or_default();
@@ -438,11 +592,13 @@ impl<'a> Cursor<'a> {
 pub fn write_obj_sequence(dir: &Path, seq: &dyn FrameSource) -> io::Result<()> {
     check_replaceable(dir)?;
     let n = seq.vertex_count();
+    // Everything but the `v` lines is the same in every frame: made once.
+    let (head, tail) = frame_text(seq.faces(), seq.attributes());
     atomic::replace_dir(dir, |tmp| {
         super::for_each_block(seq, |first, frames| {
             for (k, frame) in frames.chunks_exact(n.max(1)).enumerate() {
                 let path = tmp.join(frame_file_name(first + k));
-                write_frame(&path, frame, seq.faces()).map_err(|e| with_path(e, &path))?;
+                write_frame(&path, &head, frame, &tail).map_err(|e| with_path(e, &path))?;
             }
             Ok(())
         })?;
@@ -457,17 +613,66 @@ fn frame_file_name(frame: usize) -> String {
     format!("frame_{:05}.obj", frame + 1)
 }
 
-fn write_frame(path: &Path, positions: &[[f32; 3]], faces: &[[u32; 3]]) -> io::Result<()> {
+/// What a frame's file holds before its `v` lines (`mtllib`) and after them (`vt` lines, then
+/// the faces with their `usemtl` and `g` statements where the label changes).
+fn frame_text(faces: &[[u32; 3]], attrs: Option<&Attributes>) -> (String, String) {
+    use std::fmt::Write as _;
+    let (mut head, mut tail) = (String::new(), String::new());
+    let none = Attributes::default();
+    let a = attrs.unwrap_or(&none);
+    for lib in &a.material_libraries {
+        let _ = writeln!(head, "mtllib {lib}");
+    }
+    let (values, corners): (&[[f32; 2]], Option<&[[u32; 3]]>) = match &a.uv {
+        Some(TexCoords::PerVertex(v)) => (v, None),
+        Some(TexCoords::PerCorner { values, corners }) => (values, Some(corners)),
+        None => (&[], None),
+    };
+    // `{}` on f32 prints the shortest decimal that parses back to the same bits. OBJ's origin
+    // is the image's bottom-left: glTF's UVs are turned over.
+    for &uv in values {
+        let uv = a.uv_origin.convert(uv, UvOrigin::BottomLeft);
+        let _ = writeln!(tail, "vt {} {}", uv[0], uv[1]);
+    }
+    let (mut material, mut group) = (NONE, NONE);
+    for (t, f) in faces.iter().enumerate() {
+        for (label, now, statement) in [(&a.groups, &mut group, "g"), (&a.materials, &mut material, "usemtl")] {
+            let Some(l) = label else { continue };
+            let this = l.faces.get(t).copied().unwrap_or(NONE);
+            if this != *now {
+                *now = this;
+                let name = l.names.get(this as usize).map_or("", String::as_str);
+                let _ = writeln!(tail, "{statement} {name}");
+            }
+        }
+        tail.push('f');
+        for j in 0..3 {
+            let v = u64::from(f[j]) + 1;
+            let uv = match (corners, a.uv.is_some()) {
+                (Some(c), _) => c.get(t).map_or(NONE, |c| c[j]),
+                (None, true) => f[j],
+                (None, false) => NONE,
+            };
+            let _ = match uv {
+                NONE => write!(tail, " {v}"),
+                uv => write!(tail, " {v}/{}", u64::from(uv) + 1),
+            };
+        }
+        tail.push('\n');
+    }
+    (head, tail)
+}
+
+fn write_frame(path: &Path, head: &str, positions: &[[f32; 3]], tail: &str) -> io::Result<()> {
     let file = File::create_new(path)?;
     let mut w = io::BufWriter::with_capacity(1 << 16, file);
+    w.write_all(head.as_bytes())?;
     // `{}` on f32 prints the shortest decimal that parses back to the same bits (and never an
     // exponent), which is what makes the round trip exact.
     for p in positions {
         writeln!(w, "v {} {} {}", p[0], p[1], p[2])?;
     }
-    for t in faces {
-        writeln!(w, "f {} {} {}", u64::from(t[0]) + 1, u64::from(t[1]) + 1, u64::from(t[2]) + 1)?;
-    }
+    w.write_all(tail.as_bytes())?;
     w.into_inner().map_err(io::IntoInnerError::into_error)?.sync_all()
 }
 
@@ -605,11 +810,17 @@ mod tests {
     #[test]
     fn syntax_that_is_accepted() {
         let text = "\u{feff}# comment\r\nmtllib m.mtl\r\no obj\r\ng grp\r\ns 1\r\nusemtl red\r\n\r\n\
-                    v 1 2 3\r\nv 4 5 6 1.0\r\n  v\t7 8 9 0.5 0.5 0.5\r\nvt 0.5 0.5\r\nvn 0 0 1\r\n\
-                    v -1e-3 +2.5 .5\r\nf 1/1/1 2/2/2 3/3/3 # tail\r\nf 2//1 -1//1 -2//1\r\nl 1 2\r\np 1\r\n";
+                    v 1 2 3\r\nv 4 5 6 1.0\r\n  v\t7 8 9 0.5 0.5 0.5\r\nvt 0.5 0.5\r\nvt 1 0 0\r\nvt 0.25\r\nvn 0 0 1\r\n\
+                    v -1e-3 +2.5 .5\r\nf 1/1/1 2/2/2 3/-1/3 # tail\r\nf 2//1 -1//1 -2//1\r\nl 1 2\r\np 1\r\n";
         let s = read_one(text).unwrap();
         assert_eq!(s.positions(), &[[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0], [-1e-3, 2.5, 0.5]]);
         assert_eq!(s.faces(), &[[0, 1, 2], [1, 3, 2]]);
+        let a = s.attributes().unwrap();
+        let uv = TexCoords::PerCorner { values: vec![[0.5, 0.5], [1.0, 0.0], [0.25, 0.0]], corners: vec![[0, 1, 2], [NONE; 3]] };
+        assert_eq!(a.uv, Some(uv));
+        assert_eq!(a.material_libraries, ["m.mtl"]);
+        assert_eq!(a.materials, Some(Labels { names: vec!["red".into()], faces: vec![0, 0] }));
+        assert_eq!(a.groups, Some(Labels { names: vec!["grp".into()], faces: vec![0, 0] }));
     }
 
     #[test]

@@ -16,7 +16,7 @@ use std::io::{self, Read, Write};
 use std::path::Path;
 
 use super::atomic;
-use super::obj::read_obj_mesh;
+use super::obj::{read_obj_mesh, ObjMesh};
 use crate::error::{InputError, InputErrorKind};
 use crate::source::FrameSource;
 use crate::sequence::{Sequence, MAX_VERTICES};
@@ -39,7 +39,7 @@ pub fn read_pc2(path: &Path, faces_obj: &Path) -> Result<Sequence, InputError> {
     if points != mesh.positions.len() {
         return Err(points_mismatch(points, faces_obj, mesh.positions.len()).in_file(path));
     }
-    Sequence::new(points, mesh.triangles, positions).map_err(|e| if e.location.file.is_none() { e.in_file(path) } else { e })
+    ObjMesh { positions, ..mesh }.into_sequence(points).map_err(|e| if e.location.file.is_none() { e.in_file(path) } else { e })
 }
 
 /// A point cache read by seek, a block of frames at a time ([`FrameSource`]): the header and
@@ -53,6 +53,8 @@ pub struct Pc2Frames {
     samples: usize,
     faces: Vec<[u32; 3]>,
     cleanup: crate::sequence::Cleanup,
+    /// The attributes of the faces' OBJ file.
+    attributes: Option<crate::attributes::Attributes>,
     /// Where the first sample starts, and the byte order (MDD caches are read by this too).
     data_start: u64,
     big_endian: bool,
@@ -84,10 +86,10 @@ impl Pc2Frames {
             return Err(points_mismatch(points, faces_obj, mesh.positions.len()).in_file(path));
         }
         // The faces' own positions only serve validation of the connectivity.
-        let seq = Sequence::new(points, mesh.triangles, mesh.positions).map_err(|e| e.in_file(faces_obj))?;
-        let (faces, cleanup) = (seq.faces().to_vec(), seq.cleanup());
+        let seq = mesh.into_sequence(points).map_err(|e| e.in_file(faces_obj))?;
+        let (faces, cleanup, attributes) = (seq.faces().to_vec(), seq.cleanup(), seq.attributes().cloned());
         let file = std::sync::Mutex::new(file);
-        Ok(Pc2Frames { file, path: path.to_path_buf(), points, samples, faces, cleanup, data_start, big_endian, fps })
+        Ok(Pc2Frames { file, path: path.to_path_buf(), points, samples, faces, cleanup, attributes, data_start, big_endian, fps })
     }
 }
 
@@ -124,6 +126,9 @@ impl crate::source::FrameSource for Pc2Frames {
             }
         }
         Ok(std::borrow::Cow::Owned(out))
+    }
+    fn attributes(&self) -> Option<&crate::attributes::Attributes> {
+        self.attributes.as_ref()
     }
     fn cleanup(&self) -> crate::sequence::Cleanup {
         self.cleanup

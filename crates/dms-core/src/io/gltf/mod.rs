@@ -41,6 +41,7 @@ use std::borrow::Cow;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
+use crate::attributes::{Attributes, Labels, TexCoords, UvOrigin};
 use crate::error::{InputError, InputErrorKind};
 use crate::sequence::{Cleanup, Sequence};
 use crate::source::FrameSource;
@@ -104,6 +105,8 @@ pub struct GltfFrames {
     path: PathBuf,
     faces: Vec<[u32; 3]>,
     cleanup: Cleanup,
+    /// `TEXCOORD_0` and the primitive's material name.
+    attributes: Option<Attributes>,
     base: Vec<[f32; 3]>,
     targets: Vec<Vec<[f32; 3]>>,
     skin: Option<anim::Skin>,
@@ -136,40 +139,58 @@ impl GltfFrames {
 
         let mesh = choose(doc.meshes(), "mesh", opts.mesh.as_deref(), |m| m.name(), |m| describe_mesh(m))?;
         let prims: Vec<_> = mesh.primitives().collect();
-        let prim = match opts.primitive {
-            Some(k) => prims.get(k).ok_or_else(|| {
+        // Primitives on the same vertices (one per material, as exporters and `write_glb`
+        // write them) are one mesh: their triangles are read together.
+        let shared = |p: &gltf::Primitive| {
+            let acc = |s: gltf::Semantic| p.get(&s).map(|a| a.index());
+            let targets: Vec<_> = p.morph_targets().map(|t| t.positions().map(|a| a.index())).collect();
+            (acc(gltf::Semantic::Positions), acc(gltf::Semantic::TexCoords(0)), targets, p.mode())
+        };
+        let chosen: Vec<&gltf::Primitive> = match opts.primitive {
+            Some(k) => vec![prims.get(k).ok_or_else(|| {
                 bad(format!("mesh {} has no primitive {k}; it has {}", mesh_label(&mesh), list_primitives(&prims)))
-            })?,
-            None if prims.len() == 1 => &prims[0],
+            })?],
+            None if prims.iter().all(|p| shared(p) == shared(&prims[0])) => prims.iter().collect(),
             None => {
                 return Err(bad(format!(
-                    "mesh {} has {} primitives; choose one with --primitive: {}",
+                    "mesh {} has {} primitives on different vertices; choose one with --primitive: {}",
                     mesh_label(&mesh),
                     prims.len(),
                     list_primitives(&prims)
                 )))
             }
         };
-        let where_ = format!("mesh {} primitive {}", mesh_label(&mesh), prim.index());
+        let prim = chosen[0];
+        let where_ = match chosen.len() {
+            1 => format!("mesh {} primitive {}", mesh_label(&mesh), prim.index()),
+            k => format!("mesh {} primitives 0-{}", mesh_label(&mesh), k - 1),
+        };
         if prim.mode() != gltf::mesh::Mode::Triangles {
             return Err(bad(format!("{where_} draws {:?}, not triangles", prim.mode())));
         }
         let pos = prim.get(&gltf::Semantic::Positions).ok_or_else(|| bad(format!("{where_} has no POSITION")))?;
         let base = vec3s(&read_accessor(&pos, &buffers, &format!("{where_} POSITION"))?, &where_)?;
         let n = base.len();
-        let faces = match prim.indices() {
-            Some(acc) => {
-                let (_, idx) = read_accessor(&acc, &buffers, &format!("{where_} indices"))?;
-                if idx.len() % 3 != 0 {
-                    return Err(bad(format!("{where_}: {} indices is not a whole number of triangles", idx.len())));
+        let mut faces: Vec<[u32; 3]> = Vec::new();
+        let mut face_counts = Vec::with_capacity(chosen.len());
+        for p in &chosen {
+            let at = faces.len();
+            match p.indices() {
+                Some(acc) => {
+                    let (_, idx) = read_accessor(&acc, &buffers, &format!("{where_} indices"))?;
+                    if idx.len() % 3 != 0 {
+                        return Err(bad(format!("{where_}: {} indices is not a whole number of triangles", idx.len())));
+                    }
+                    faces.extend(idx.chunks_exact(3).map(|t| [t[0] as u32, t[1] as u32, t[2] as u32]));
                 }
-                idx.chunks_exact(3).map(|t| [t[0] as u32, t[1] as u32, t[2] as u32]).collect()
+                None if n % 3 == 0 => faces.extend((0..n as u32 / 3).map(|t| [3 * t, 3 * t + 1, 3 * t + 2])),
+                None => return Err(bad(format!("{where_}: no indices and {n} vertices, not a whole number of triangles"))),
             }
-            None if n % 3 == 0 => (0..n as u32 / 3).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect(),
-            None => return Err(bad(format!("{where_}: no indices and {n} vertices, not a whole number of triangles"))),
-        };
-        let seq = Sequence::new(n, faces, base.clone())?;
-        let (faces, cleanup) = (seq.faces().to_vec(), seq.cleanup());
+            face_counts.push(faces.len() - at);
+        }
+        let attributes = primitive_attributes(&chosen, &face_counts, &buffers, &where_, n)?;
+        let seq = Sequence::with_face_attributes(n, faces, base.clone(), attributes)?;
+        let (faces, cleanup, attributes) = (seq.faces().to_vec(), seq.cleanup(), seq.attributes().cloned());
 
         let mut targets = Vec::new();
         for (t, target) in prim.morph_targets().enumerate() {
@@ -224,6 +245,7 @@ impl GltfFrames {
             path: path.to_path_buf(),
             faces,
             cleanup,
+            attributes,
             base,
             targets,
             skin,
@@ -295,6 +317,9 @@ impl FrameSource for GltfFrames {
     }
     fn cleanup(&self) -> Cleanup {
         self.cleanup
+    }
+    fn attributes(&self) -> Option<&Attributes> {
+        self.attributes.as_ref()
     }
     fn frame_rate(&self) -> Option<f64> {
         self.fps
@@ -463,6 +488,52 @@ fn describe_animation(a: &gltf::Animation) -> String {
 }
 
 /// Flat triples as points.
+/// The primitives' `TEXCOORD_0` (per vertex, shared by them) and their materials' names (or
+/// `material N`), as attributes of their triangles (`faces[k]` of primitive k, in order;
+/// before validation).
+fn primitive_attributes(
+    prims: &[&gltf::Primitive],
+    faces: &[usize],
+    buffers: &Buffers,
+    where_: &str,
+    n: usize,
+) -> Result<Attributes, InputError> {
+    let uv = match prims.first().and_then(|p| p.get(&gltf::Semantic::TexCoords(0))) {
+        Some(acc) => {
+            let what = format!("{where_} TEXCOORD_0");
+            let (dims, v) = read_accessor(&acc, buffers, &what)?;
+            if dims != 2 || v.len() != 2 * n {
+                return Err(bad(format!("{what}: {} values of {dims} components for {n} vertices", v.len() / dims.max(1))));
+            }
+            let uv: Vec<[f32; 2]> = v.chunks_exact(2).map(|c| [c[0] as f32, c[1] as f32]).collect();
+            if let Some(i) = uv.iter().position(|c| !c.iter().all(|x| x.is_finite())) {
+                return Err(bad(format!("{what}: element {i} is not finite")));
+            }
+            Some(TexCoords::PerVertex(uv))
+        }
+        None => None,
+    };
+    let materials = prims.iter().any(|p| p.material().index().is_some()).then(|| {
+        let mut l = Labels { names: Vec::new(), faces: Vec::new() };
+        for (p, &count) in prims.iter().zip(faces) {
+            let m = p.material();
+            let label = m.index().map_or(crate::attributes::NONE, |i| {
+                let name = m.name().map_or_else(|| format!("material {i}"), str::to_string);
+                match l.names.iter().position(|x| *x == name) {
+                    Some(k) => k as u32,
+                    None => {
+                        l.names.push(name);
+                        l.names.len() as u32 - 1
+                    }
+                }
+            });
+            l.faces.extend(std::iter::repeat_n(label, count));
+        }
+        l
+    });
+    Ok(Attributes { uv, materials, uv_origin: UvOrigin::TopLeft, ..Attributes::default() })
+}
+
 fn vec3s((dims, v): &(usize, Vec<f64>), what: &str) -> Result<Vec<[f32; 3]>, InputError> {
     if *dims != 3 {
         return Err(bad(format!("{what}: {dims} components per element, expected 3")));

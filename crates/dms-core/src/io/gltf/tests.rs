@@ -410,3 +410,62 @@ fn sparse_weights_above_the_dense_limit_read_back() {
     let got = src.read(2000..2001).unwrap();
     assert_eq!(got[0], [2000., 0., 0.]);
 }
+
+#[test]
+fn glb_output_keeps_uvs_and_materials_and_has_normals() {
+    use crate::attributes::{Labels, TexCoords, NONE};
+    let t = TempDir::new("gltf-attrs");
+    // UVs that wrap around a cylinder (on a binary grid, so that turning v over for glTF,
+    // 1 - v, is exact both ways), two materials and faces without one.
+    let seq = crate::synth::textured_cylinder(5, 8, 5);
+    let n = seq.vertex_count() as u32;
+    let p = t.path().join("uv.glb");
+    write_glb(&p, &seq, Some(30.0)).unwrap();
+
+    let bytes = std::fs::read(&p).unwrap();
+    let g = gltf::Gltf::from_slice(&bytes).unwrap();
+    let blob = g.blob.as_deref().unwrap();
+    let prims: Vec<_> = g.meshes().next().unwrap().primitives().collect();
+    assert_eq!(prims.iter().map(|p| p.material().name()).collect::<Vec<_>>(), [None, Some("skin"), Some("cloth")]);
+    let reader = prims[0].reader(|_| Some(blob));
+    let normals: Vec<[f32; 3]> = reader.read_normals().unwrap().collect();
+    // One vertex per (vertex, UV) pair the corners use.
+    let Some(TexCoords::PerCorner { corners, .. }) = &seq.attributes().unwrap().uv else { unreachable!() };
+    let pairs: std::collections::HashSet<(u32, u32)> = seq.faces().iter().zip(corners).flat_map(|(f, c)| (0..3).map(|j| (f[j], c[j]))).collect();
+    let used: std::collections::HashSet<u32> = seq.faces().iter().flatten().copied().collect();
+    assert!(pairs.len() > used.len());
+    assert_eq!(normals.len(), n as usize + pairs.len() - used.len(), "seam vertices are copied");
+    assert!(normals.iter().all(|v| ((v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) - 1.0).abs() < 1e-5));
+    assert!(reader.read_morph_targets().all(|(p, nrm, _)| p.is_some() && nrm.is_some()));
+
+    // dms reads the primitives as one mesh: every triangle has its corners' positions, UVs and
+    // material as written.
+    let src = GltfFrames::open(&p, &GltfOptions::default()).unwrap();
+    let back = crate::source::to_sequence(&src).unwrap();
+    let key = |s: &Sequence| {
+        let a = s.attributes().unwrap();
+        let m = a.materials.as_ref().unwrap();
+        let mut out: Vec<_> = s
+            .faces()
+            .iter()
+            .enumerate()
+            .map(|(t, f)| {
+                let uv = |j: usize| {
+                    let uv = match a.uv.as_ref().unwrap() {
+                        TexCoords::PerVertex(v) => v[f[j] as usize],
+                        TexCoords::PerCorner { values, corners } => values[corners[t][j] as usize],
+                    };
+                    a.uv_origin.convert(uv, crate::attributes::UvOrigin::BottomLeft)
+                };
+                let corners: Vec<_> = (0..3).map(|j| (s.frame(0)[f[j] as usize].map(f32::to_bits), uv(j).map(f32::to_bits))).collect();
+                let label = m.faces[t];
+                (corners, if label == NONE { "-".to_string() } else { m.names[label as usize].clone() })
+            })
+            .collect();
+        out.sort();
+        out
+    };
+    assert_eq!(key(&back), key(&seq));
+    assert_eq!(back.attributes().unwrap().uv_origin, crate::attributes::UvOrigin::TopLeft);
+    assert_eq!(back.frame_count(), 5);
+}

@@ -1,5 +1,12 @@
 //! A sequence as a binary glTF: frame 0 is the mesh, every later frame a morph target (its
 //! displacement from frame 0), played by a weights animation with one key per frame.
+//!
+//! With the sequence's attributes: UVs as `TEXCOORD_0`, one primitive per material (sharing
+//! the vertex accessors and targets), each with a material of that name. glTF has UVs per
+//! vertex only: per-corner UVs (OBJ) split the vertices where a vertex has several, the first
+//! N vertices staying the sequence's own in order and the copies coming after them. Normals
+//! (`NORMAL`, and per target the change of normal) are computed from each frame's positions:
+//! area-weighted face normals summed at the vertices.
 
 use std::borrow::Cow;
 use std::collections::BTreeMap;
@@ -9,6 +16,7 @@ use std::path::Path;
 use gltf::json;
 use json::validation::{Checked::Valid, USize64};
 
+use crate::attributes::{Attributes, UvOrigin, NONE};
 use crate::sequence::Sequence;
 
 /// Up to this many weight values (frames x targets) the weights track is dense; above, it is
@@ -18,9 +26,9 @@ const DENSE_WEIGHTS: usize = 1 << 22;
 /// Writes `seq` as a `.glb` file, atomically (a complete file appears or nothing changes):
 /// one mesh whose rest pose is frame 0, F - 1 morph targets (frame k minus frame 0) and, for
 /// F > 1, an animation of the mesh's weights with frame k at time k / `fps` (30 fps when
-/// `None`), linear between keys. Vertex order and triangles are the sequence's. Positions
-/// come back as frame 0 + 1.0 x (frame k - frame 0) in f32, within a few units in the last
-/// place of frame k.
+/// `None`), linear between keys. Vertex order and triangles are the sequence's (module docs for
+/// per-corner UVs). Positions come back as frame 0 + 1.0 x (frame k - frame 0) in f32, within
+/// a few units in the last place of frame k.
 ///
 /// # Errors
 /// I/O errors naming the path; `InvalidInput` for a file over the 4 GiB a GLB can hold or a
@@ -40,7 +48,7 @@ pub fn write_glb(path: &Path, seq: &Sequence, fps: Option<f64>) -> io::Result<()
     if !(fps.is_finite() && fps > 0.0) {
         return Err(io::Error::new(io::ErrorKind::InvalidInput, format!("frame rate {fps}: expected > 0")));
     }
-    let (n, f) = (seq.vertex_count(), seq.frame_count());
+    let f = seq.frame_count();
     let mut bin: Vec<u8> = Vec::new();
     let mut root = json::Root::default();
     root.asset.generator = Some(format!("dms {}", env!("CARGO_PKG_VERSION")));
@@ -65,34 +73,58 @@ pub fn write_glb(path: &Path, seq: &Sequence, fps: Option<f64>) -> io::Result<()
     };
     use json::accessor::{ComponentType as C, Type as T};
 
-    let frame0 = seq.frame(0);
+    let split = Split::of(seq);
+    let gather = |frame: &[[f32; 3]]| -> Vec<[f32; 3]> { split.source.iter().map(|&v| frame[v as usize]).collect() };
+    let frame0 = gather(seq.frame(0));
+    let normals0 = vertex_normals(&frame0, &split.faces);
+    let nv = split.source.len();
     let v = view(&mut root, &mut bin, &f32_bytes(frame0.iter().flatten()), Some(json::buffer::Target::ArrayBuffer));
-    let positions = root.push(with_bounds(accessor_template(Some(v), n, C::F32, T::Vec3), bounds(frame0)));
-    let indices: Vec<u8> = seq.faces().iter().flatten().flat_map(|i| i.to_le_bytes()).collect();
-    let v = view(&mut root, &mut bin, &indices, Some(json::buffer::Target::ElementArrayBuffer));
-    let indices = root.push(accessor_template(Some(v), 3 * seq.faces().len(), C::U32, T::Scalar));
+    let positions = root.push(with_bounds(accessor_template(Some(v), nv, C::F32, T::Vec3), bounds(&frame0)));
+    let v = view(&mut root, &mut bin, &f32_bytes(normals0.iter().flatten()), Some(json::buffer::Target::ArrayBuffer));
+    let normals = root.push(accessor_template(Some(v), nv, C::F32, T::Vec3));
+    let mut attributes = BTreeMap::from([
+        (Valid(json::mesh::Semantic::Positions), positions),
+        (Valid(json::mesh::Semantic::Normals), normals),
+    ]);
+    if let Some(uv) = &split.uv {
+        let v = view(&mut root, &mut bin, &f32_bytes(uv.iter().flatten()), Some(json::buffer::Target::ArrayBuffer));
+        attributes.insert(Valid(json::mesh::Semantic::TexCoords(0)), root.push(accessor_template(Some(v), nv, C::F32, T::Vec2)));
+    }
 
     let mut targets = Vec::with_capacity(f.saturating_sub(1));
     for k in 1..f {
-        let d: Vec<[f32; 3]> = seq.frame(k).iter().zip(frame0).map(|(p, q)| [p[0] - q[0], p[1] - q[1], p[2] - q[2]]).collect();
+        let frame = gather(seq.frame(k));
+        let d: Vec<[f32; 3]> = frame.iter().zip(&frame0).map(|(p, q)| [p[0] - q[0], p[1] - q[1], p[2] - q[2]]).collect();
         let v = view(&mut root, &mut bin, &f32_bytes(d.iter().flatten()), Some(json::buffer::Target::ArrayBuffer));
-        let a = root.push(with_bounds(accessor_template(Some(v), n, C::F32, T::Vec3), bounds(&d)));
-        targets.push(json::mesh::MorphTarget { positions: Some(a), normals: None, tangents: None });
+        let a = root.push(with_bounds(accessor_template(Some(v), nv, C::F32, T::Vec3), bounds(&d)));
+        let dn: Vec<[f32; 3]> =
+            vertex_normals(&frame, &split.faces).iter().zip(&normals0).map(|(p, q)| [p[0] - q[0], p[1] - q[1], p[2] - q[2]]).collect();
+        let v = view(&mut root, &mut bin, &f32_bytes(dn.iter().flatten()), Some(json::buffer::Target::ArrayBuffer));
+        let n = root.push(accessor_template(Some(v), nv, C::F32, T::Vec3));
+        targets.push(json::mesh::MorphTarget { positions: Some(a), normals: Some(n), tangents: None });
     }
-    let primitive = json::mesh::Primitive {
-        attributes: BTreeMap::from([(Valid(json::mesh::Semantic::Positions), positions)]),
-        extensions: None,
-        extras: Default::default(),
-        indices: Some(indices),
-        material: None,
-        mode: Valid(json::mesh::Mode::Triangles),
-        targets: (!targets.is_empty()).then_some(targets),
-    };
+    // One primitive per material (faces without one, or a file without materials: one more).
+    let mut primitives = Vec::new();
+    for (label, faces) in split.by_material(seq.attributes()) {
+        let indices: Vec<u8> = faces.iter().flatten().flat_map(|i| i.to_le_bytes()).collect();
+        let v = view(&mut root, &mut bin, &indices, Some(json::buffer::Target::ElementArrayBuffer));
+        let indices = root.push(accessor_template(Some(v), 3 * faces.len(), C::U32, T::Scalar));
+        let material = label.map(|name| root.push(json::Material { name: Some(name.to_string()), ..Default::default() }));
+        primitives.push(json::mesh::Primitive {
+            attributes: attributes.clone(),
+            extensions: None,
+            extras: Default::default(),
+            indices: Some(indices),
+            material,
+            mode: Valid(json::mesh::Mode::Triangles),
+            targets: (!targets.is_empty()).then(|| targets.clone()),
+        });
+    }
     let mesh = root.push(json::Mesh {
         extensions: None,
         extras: Default::default(),
         name: Some("dms".into()),
-        primitives: vec![primitive],
+        primitives,
         weights: (f > 1).then(|| vec![0.0; f - 1]),
     });
     let node = root.push(json::Node { mesh: Some(mesh), name: Some("dms".into()), ..Default::default() });
@@ -189,6 +221,66 @@ pub fn write_glb(path: &Path, seq: &Sequence, fps: Option<f64>) -> io::Result<()
         let bytes = glb.to_vec().map_err(io::Error::other)?;
         w.write_all(&bytes)
     })
+}
+
+/// The glTF vertices of a sequence: each one's sequence vertex, its UV, and the triangles on
+/// them (module docs).
+struct Split {
+    source: Vec<u32>,
+    uv: Option<Vec<[f32; 2]>>,
+    faces: Vec<[u32; 3]>,
+}
+
+impl Split {
+    fn of(seq: &Sequence) -> Split {
+        let faces = seq.faces();
+        let attrs = seq.attributes();
+        match attrs.and_then(|a| a.uv_vertices(seq.vertex_count(), faces)) {
+            Some(v) => {
+                // glTF's UV origin is the image's top-left: OBJ's UVs are turned over.
+                let origin = attrs.map_or(UvOrigin::TopLeft, |a| a.uv_origin);
+                let uv = v.uv.iter().map(|&uv| origin.convert(uv, UvOrigin::TopLeft)).collect();
+                Split { source: v.source, uv: Some(uv), faces: v.faces }
+            }
+            None => Split { source: (0..seq.vertex_count() as u32).collect(), uv: None, faces: faces.to_vec() },
+        }
+    }
+
+    /// The triangles grouped by material name, in the order of first use (`None`: no material).
+    fn by_material<'a>(&self, attrs: Option<&'a Attributes>) -> Vec<(Option<&'a str>, Vec<[u32; 3]>)> {
+        let Some(m) = attrs.and_then(|a| a.materials.as_ref()) else { return vec![(None, self.faces.clone())] };
+        let mut groups: Vec<(u32, Vec<[u32; 3]>)> = Vec::new();
+        for (t, f) in self.faces.iter().enumerate() {
+            let l = m.faces.get(t).copied().unwrap_or(NONE);
+            match groups.iter_mut().find(|(g, _)| *g == l) {
+                Some((_, fs)) => fs.push(*f),
+                None => groups.push((l, vec![*f])),
+            }
+        }
+        groups.into_iter().map(|(l, fs)| (m.names.get(l as usize).map(String::as_str), fs)).collect()
+    }
+}
+
+/// Unit vertex normals: the sum of the adjacent faces' cross products (area-weighted), or
+/// (0, 0, 1) where that is zero (a vertex no face uses).
+fn vertex_normals(p: &[[f32; 3]], faces: &[[u32; 3]]) -> Vec<[f32; 3]> {
+    let mut n = vec![[0f64; 3]; p.len()];
+    for f in faces {
+        let [a, b, c] = f.map(|v| p[v as usize].map(f64::from));
+        let (u, w) = ([b[0] - a[0], b[1] - a[1], b[2] - a[2]], [c[0] - a[0], c[1] - a[1], c[2] - a[2]]);
+        let x = [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]];
+        for &v in f {
+            for k in 0..3 {
+                n[v as usize][k] += x[k];
+            }
+        }
+    }
+    n.iter()
+        .map(|v| {
+            let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            if len > 0.0 { v.map(|x| (x / len) as f32) } else { [0.0, 0.0, 1.0] }
+        })
+        .collect()
 }
 
 fn accessor_template(
