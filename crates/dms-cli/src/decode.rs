@@ -10,7 +10,8 @@ pub struct Args {
     /// The .dms file.
     pub input: PathBuf,
     /// A folder for OBJ frames (a path without an extension), a .pc2 or .mdd point cache, or a
-    /// .glb glTF (frames as morph targets). Its folder must exist.
+    /// .glb glTF (frames as morph targets). Its folder must exist; an existing output is
+    /// replaced, atomically (an OBJ folder only if dms wrote it).
     #[arg(short, long)]
     pub output: PathBuf,
     /// Decode only the first B bytes of the file (as an interrupted download would).
@@ -45,6 +46,11 @@ pub fn run(a: Args) -> Result<()> {
         let cut = bytes.len().min(usize::try_from(b).unwrap_or(usize::MAX));
         ProgressiveDecoder::of_prefix(&bytes[..cut], &limits)
     } else if let Some(levels) = a.planes {
+        if let Ok((_, base)) = dms_core::container::parse_head(&bytes, &limits) {
+            if levels > base.header.levels {
+                progress.step(format!("--planes {levels}: the file has {} levels; decoding all of them", base.header.levels));
+            }
+        }
         decode_levels(&bytes, levels, &limits)
     } else {
         ProgressiveDecoder::of_file(&bytes, &limits)

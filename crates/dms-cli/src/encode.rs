@@ -128,6 +128,10 @@ pub struct Args {
     /// No progress messages.
     #[arg(short, long)]
     pub quiet: bool,
+    /// Print the result on stdout as JSON (output, bytes, bpfv, kg, seconds, vertices,
+    /// frames, triangles, fps, levels), for scripts.
+    #[arg(long)]
+    pub json: bool,
 }
 
 pub fn run(a: Args) -> Result<()> {
@@ -170,12 +174,26 @@ pub fn run(a: Args) -> Result<()> {
     // Each cluster's chunks go to a scratch file as it is built, so that memory does not grow
     // with the frame count; the file is streamed from there.
     let scratch = output::scratch_for(&a.output)?;
-    let done = output::with_spinner(a.quiet, "encoding", || {
+    let reading = crate::memory::Trimmed::new(src);
+    let bar = output::Bar::new(&progress, "encoding", 2 * src.frame_count() as u64, "frame reads");
+    let started = std::time::Instant::now();
+    let done = output::with_bar(&bar, &reading.frames_read, || {
         output::write_atomic(&a.output, |out| {
-            dms_core::encode_to(&crate::memory::Trimmed(src), &cfg, out, Some(&scratch)).with_context(|| format!("encoding {}", a.input))
+            dms_core::encode_to(&reading, &cfg, out, Some(&scratch)).with_context(|| format!("encoding {}", a.input))
         })
     })?;
     let rate = metrics::bpfv(done.bytes, src.vertex_count(), src.frame_count());
     progress.step(format!("wrote {} ({} bytes, {rate:.3} bpfv, KG {:.4} %)", a.output.display(), done.bytes, done.kg));
+    if let Some(p) = a.planes.filter(|&p| p > done.levels) {
+        progress.step(format!("--planes {p}: the stream has {} levels, all of them kept", done.levels));
+    }
+    if a.json {
+        let v = serde_json::json!({
+            "output": a.output, "bytes": done.bytes, "bpfv": rate, "kg": done.kg, "seconds": started.elapsed().as_secs_f64(),
+            "vertices": src.vertex_count(), "frames": src.frame_count(), "triangles": src.faces().len(), "fps": src.frame_rate(),
+            "levels": done.levels,
+        });
+        say!("{v}");
+    }
     Ok(())
 }

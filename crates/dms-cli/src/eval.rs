@@ -36,6 +36,9 @@ pub struct Args {
     /// file) of each transform, with the paper's Table 2 points for its sequences, to this SVG.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// No progress on stderr (the table or the JSON still print).
+    #[arg(short, long)]
+    pub quiet: bool,
 }
 
 /// The seed paper's Table 2 (KG % at bpfv) for a sequence it reports, recognised by N and F.
@@ -128,24 +131,32 @@ pub fn run(a: Args) -> Result<()> {
     let mut rows = Vec::new();
     let speck = if base.coder.is_embedded() { base.coder } else { Coder::Speck };
     let label = format!("{}/{transform}", if speck == Coder::Speck { "speck" } else { "speck-a" });
+    // Every configuration first (bad --range-bits before any work), then the encodes.
+    let mut jobs: Vec<(EncoderConfig, String, String)> = Vec::new();
     for &sm in &a.planes {
-        let cfg = EncoderConfig { coder: speck, planes: Some(sm), ..base.clone() };
-        rows.push(run_one(&seq, &cfg, label.clone(), format!("sm={sm}"))?);
+        jobs.push((EncoderConfig { coder: speck, planes: Some(sm), ..base.clone() }, label.clone(), format!("sm={sm}")));
     }
     for &r in &a.bpfv {
-        let cfg = EncoderConfig { coder: speck, planes: None, budget: Some(dms_core::Budget::Bpfv(r)), ..base.clone() };
-        rows.push(run_one(&seq, &cfg, label.clone(), format!("R={r}"))?);
+        jobs.push((EncoderConfig { coder: speck, planes: None, budget: Some(dms_core::Budget::Bpfv(r)), ..base.clone() }, label.clone(), format!("R={r}")));
     }
     for &e in &a.kg {
-        let cfg = EncoderConfig { coder: speck, planes: None, budget: Some(dms_core::Budget::Kg(e)), ..base.clone() };
-        rows.push(run_one(&seq, &cfg, label.clone(), format!("KG<={e}"))?);
+        jobs.push((EncoderConfig { coder: speck, planes: None, budget: Some(dms_core::Budget::Kg(e)), ..base.clone() }, label.clone(), format!("KG<={e}")));
     }
     for q in a.range_bits.iter().filter(|q| q.as_str() != "none") {
         let q: u8 = q.parse().with_context(|| format!("--range-bits {q:?}: expected numbers or none"))?;
-        let cfg = EncoderConfig { coder: Coder::Range, quant_bits: q, planes: None, ..base.clone() };
-        rows.push(run_one(&seq, &cfg, format!("range/{transform}"), format!("q={q}"))?);
+        jobs.push((EncoderConfig { coder: Coder::Range, quant_bits: q, planes: None, ..base.clone() }, format!("range/{transform}"), format!("q={q}")));
     }
+    let progress = crate::output::Progress::new(a.quiet);
+    let bar = crate::output::Bar::new(&progress, "evaluating", jobs.len() as u64, "encodes and decodes");
+    for (cfg, mode, setting) in jobs {
+        rows.push(run_one(&seq, &cfg, mode, setting)?);
+        bar.set(rows.len() as u64);
+    }
+    bar.finish();
     plot(&a, &seq, &base)?;
+    if let Some(path) = &a.plot {
+        progress.step(format!("wrote the plot to {}", path.display()));
+    }
     let raw = seq.positions().len() * 12;
     if a.json {
         let v: Vec<_> = rows

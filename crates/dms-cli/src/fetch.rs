@@ -191,6 +191,8 @@ pub fn run(a: Args) -> Result<()> {
     let plan = plan(&info, a.order, selection(&a), a.frames.clone());
     let mut report = Report::new(a.report, &info, original.as_ref(), start);
     report.row(&mut s, "base layer");
+    let wanted_bytes: u64 = info.base_len + plan.iter().flat_map(|st| &st.chunks).filter_map(|&i| info.chunks.get(i)).map(|c| u64::from(c.len)).sum::<u64>();
+    let bar = output::Bar::new(&progress, "fetching", wanted_bytes, "bytes");
     for step in &plan {
         let ranges = coalesce(step.chunks.iter().filter_map(|&i| info.chunks.get(i)).map(chunk_range));
         loop {
@@ -200,6 +202,7 @@ pub fn run(a: Args) -> Result<()> {
             }
             for p in src.fetch(&missing).map_err(http_error)? {
                 s.feed(&p)?;
+                bar.set(s.have.total());
             }
         }
         if let Some(log) = &mut s.log {
@@ -208,6 +211,7 @@ pub fn run(a: Args) -> Result<()> {
         report.row(&mut s, &step.label);
     }
 
+    bar.finish();
     let wanted: Vec<usize> = plan.iter().flat_map(|st| st.chunks.iter().copied()).collect();
     let missing = wanted.iter().filter(|&&i| !s.applied.get(i).copied().unwrap_or(false)).count();
     if missing > 0 {

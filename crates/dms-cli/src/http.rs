@@ -213,6 +213,9 @@ impl Source {
     }
 
     fn backoff(&mut self, tries: &mut u32, why: &str) -> Result<(), HttpError> {
+        // Errors already name the URL; the message names it once.
+        let prefix = format!("{}: ", self.url);
+        let why = why.strip_prefix(&prefix).unwrap_or(why);
         *tries += 1;
         if *tries >= self.retry.attempts.max(1) {
             return Err(HttpError::Transient(format!("{}: {why} (gave up after {} tries)", self.url, *tries)));

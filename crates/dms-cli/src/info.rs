@@ -78,7 +78,7 @@ pub fn run(a: Args) -> Result<()> {
             "connectivity_bits_per_triangle": 8.0 * base.connectivity.len() as f64 / (h.triangles.max(1) as f64),
             "transform": transform, "pca": if h.joint { "joint" } else { "axis" }, "coder": coder, "quant_bits": h.quant_bits, "levels": h.levels,
             "step": h.step, "clusters": clusters, "chunk_count": base.chunks.len(), "kg_full": kg, "fps": h.fps,
-            "attribute_bytes": base.attributes.len(), "attributes": attributes.as_ref().map(|a| attributes_json(a)),
+            "attribute_bytes": base.attributes.len(), "attributes": attributes.as_ref().map(attributes_json),
             "present_bytes": present, "truncated": present < pre.file_len, "chunks_present": whole, "kg_present": kg_present,
         });
         if a.chunks {

@@ -31,17 +31,28 @@ pub fn return_large_blocks() {
 /// the encoder reads a cluster's frames when it starts the cluster. With it, the default
 /// encode of `builtin:wander:3030x10000` peaked at 89 MB against 74 MB at 400 frames (122 -
 /// 127 MB without, at the same wall time; `scripts/scale.sh`, 2026-12-22).
-pub struct Trimmed<'a>(pub &'a dyn FrameSource);
+pub struct Trimmed<'a> {
+    pub src: &'a dyn FrameSource,
+    /// Frames read so far (the encode's progress: it reads every frame once to scan the
+    /// sequence and once more to build its cluster, more under a budget's search).
+    pub frames_read: std::sync::atomic::AtomicU64,
+}
+
+impl<'a> Trimmed<'a> {
+    pub fn new(src: &'a dyn FrameSource) -> Self {
+        Trimmed { src, frames_read: Default::default() }
+    }
+}
 
 impl FrameSource for Trimmed<'_> {
     fn vertex_count(&self) -> usize {
-        self.0.vertex_count()
+        self.src.vertex_count()
     }
     fn frame_count(&self) -> usize {
-        self.0.frame_count()
+        self.src.frame_count()
     }
     fn faces(&self) -> &[[u32; 3]] {
-        self.0.faces()
+        self.src.faces()
     }
     fn read(&self, frames: Range<usize>) -> Result<Cow<'_, [[f32; 3]]>, InputError> {
         #[cfg(all(target_os = "linux", target_env = "gnu"))]
@@ -49,15 +60,16 @@ impl FrameSource for Trimmed<'_> {
         unsafe {
             libc::malloc_trim(0);
         }
-        self.0.read(frames)
+        self.frames_read.fetch_add(frames.len() as u64, std::sync::atomic::Ordering::Relaxed);
+        self.src.read(frames)
     }
     fn cleanup(&self) -> Cleanup {
-        self.0.cleanup()
+        self.src.cleanup()
     }
     fn frame_rate(&self) -> Option<f64> {
-        self.0.frame_rate()
+        self.src.frame_rate()
     }
     fn attributes(&self) -> Option<&dms_core::attributes::Attributes> {
-        self.0.attributes()
+        self.src.attributes()
     }
 }

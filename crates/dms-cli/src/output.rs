@@ -87,36 +87,93 @@ pub fn scratch_for(output: &Path) -> Result<std::fs::File> {
     tempfile::tempfile_in(folder_of(output)).with_context(|| format!("creating a scratch file in {}", folder_of(output).display()))
 }
 
-/// Runs `work` while a spinner with the elapsed time ticks on stderr (only when stderr is a
-/// terminal and not `quiet`): the encoder is one call, so there is no percentage to show.
-pub fn with_spinner<T>(quiet: bool, label: &str, work: impl FnOnce() -> T) -> T {
-    use std::io::IsTerminal;
-    if quiet || !std::io::stderr().is_terminal() {
-        return work();
-    }
-    let done = std::sync::atomic::AtomicBool::new(false);
-    let start = std::time::Instant::now();
-    std::thread::scope(|s| {
+/// Runs `work` while `bar` follows `done` (a count `work` raises from its threads), every
+/// 100 ms, then finishes the bar.
+pub fn with_bar<T>(bar: &Bar, done: &std::sync::atomic::AtomicU64, work: impl FnOnce() -> T) -> T {
+    use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
+    let finished = AtomicBool::new(false);
+    let out = std::thread::scope(|s| {
         s.spawn(|| {
-            let frames = ['|', '/', '-', '\\'];
-            let mut i = 0;
-            while !done.load(std::sync::atomic::Ordering::Relaxed) {
-                eprint!("\r{} {label} {:.1}s ", frames[i % 4], start.elapsed().as_secs_f64());
-                i += 1;
-                std::thread::sleep(std::time::Duration::from_millis(120));
+            while !finished.load(Relaxed) {
+                bar.set(done.load(Relaxed));
+                std::thread::sleep(std::time::Duration::from_millis(100));
             }
-            eprint!("\r{}\r", " ".repeat(label.len() + 16));
         });
         let out = work();
-        done.store(true, std::sync::atomic::Ordering::Relaxed);
+        finished.store(true, Relaxed);
         out
-    })
+    });
+    bar.finish();
+    out
+}
+
+/// A long job's progress on stderr: a bar with the elapsed time and an estimate of the time
+/// left when stderr is a terminal (indicatif), a plain line at every tenth otherwise (logs,
+/// CI), nothing with `--quiet`. The total may be raised as the job learns it (an encode under
+/// a budget reads some frames more than once).
+pub struct Bar {
+    bar: Option<indicatif::ProgressBar>,
+    plain: Option<Plain>,
+}
+
+struct Plain {
+    label: String,
+    unit: &'static str,
+    start: std::time::Instant,
+    total: std::sync::atomic::AtomicU64,
+    /// The last tenth printed.
+    tenth: std::sync::atomic::AtomicU64,
+}
+
+impl Bar {
+    /// A bar for `total` units of work (`unit`: what they are, for the plain lines).
+    pub fn new(progress: &Progress, label: &str, total: u64, unit: &'static str) -> Bar {
+        use std::io::IsTerminal;
+        if progress.quiet {
+            return Bar { bar: None, plain: None };
+        }
+        if std::io::stderr().is_terminal() {
+            let style = indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {percent:>3}% {elapsed_precise} (about {eta} left)")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> ");
+            let bar = indicatif::ProgressBar::new(total.max(1)).with_style(style).with_message(label.to_string());
+            return Bar { bar: Some(bar), plain: None };
+        }
+        let total = std::sync::atomic::AtomicU64::new(total.max(1));
+        let plain = Plain { label: label.to_string(), unit, start: progress.start, total, tenth: Default::default() };
+        Bar { bar: None, plain: Some(plain) }
+    }
+
+    /// `done` units of the total are done (a total below it is raised to it).
+    pub fn set(&self, done: u64) {
+        use std::sync::atomic::Ordering::Relaxed;
+        if let Some(b) = &self.bar {
+            if done > b.length().unwrap_or(0) {
+                b.set_length(done);
+            }
+            b.set_position(done);
+        }
+        if let Some(p) = &self.plain {
+            let total = p.total.fetch_max(done, Relaxed).max(done);
+            let tenth = 10 * done / total;
+            if tenth > p.tenth.fetch_max(tenth, Relaxed) && tenth < 10 {
+                eprintln!("[{:>7.2}s] {}: {} % ({done} of {total} {})", p.start.elapsed().as_secs_f64(), p.label, 10 * tenth, p.unit);
+            }
+        }
+    }
+
+    /// Ends the bar (it disappears from a terminal; the caller's next line says what was done).
+    pub fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
 }
 
 /// Progress messages on stderr (silenced by --quiet), with the time since start.
 pub struct Progress {
-    quiet: bool,
-    start: std::time::Instant,
+    pub quiet: bool,
+    pub start: std::time::Instant,
 }
 
 impl Progress {

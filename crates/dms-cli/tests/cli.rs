@@ -329,3 +329,41 @@ fn truncated_files_and_binary_obj_say_what_is_there_and_what_to_do() {
     assert!(!dir.join("m.dms").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn progress_in_plain_lines_off_a_terminal_none_when_quiet_and_json_for_scripts() {
+    let dir = tmp("progress");
+    let out = dir.join("w.dms");
+    let o = dms(&["encode", "builtin:wander:300x600", "-o", s(&out), "--json"]);
+    let result: serde_json::Value = serde_json::from_str(ok(&o).trim()).expect("one JSON object on stdout");
+    assert_eq!(result["bytes"].as_u64(), Some(std::fs::metadata(&out).unwrap().len()));
+    assert_eq!((result["frames"].as_u64(), result["vertices"].as_u64()), (Some(600), Some(289)), "wander rounds N to a tube of 17 x 17");
+    assert!(result["kg"].as_f64().unwrap() < 0.1 && result["seconds"].as_f64().unwrap() > 0.0, "{result}");
+    // stderr is a pipe here: progress as plain lines, with what they count.
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("encoding: ") && err.contains("frame reads"), "{err}");
+    assert!(!err.contains('\r') && !err.contains('\x1b'), "no terminal control off a terminal: {err:?}");
+    let quiet = dms(&["encode", "builtin:cylinder", "-o", s(&out), "-q"]);
+    assert!(quiet.status.success() && quiet.stderr.is_empty(), "{}", String::from_utf8_lossy(&quiet.stderr));
+    let plot = dir.join("rd.svg");
+    let o = dms(&["eval", "builtin:cylinder", "--planes", "2,4", "--bpfv", "1", "--kg", "1", "--range-bits", "none", "--plot", s(&plot)]);
+    ok(&o);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains(&format!("wrote the plot to {}", plot.display())) && err.contains("evaluating: "), "{err}");
+    assert!(plot.is_file());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn planes_above_the_stream_are_named_not_silent() {
+    let dir = tmp("planes");
+    let file = dir.join("p.dms");
+    let o = dms(&["encode", "builtin:cylinder", "--planes", "99", "-o", s(&file)]);
+    ok(&o);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--planes 99: the stream has") && err.contains("levels, all of them kept"), "{err}");
+    let o = dms(&["decode", s(&file), "--planes", "60", "-o", s(&dir.join("p.pc2"))]);
+    ok(&o);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--planes 60: the file has"), "{}", String::from_utf8_lossy(&o.stderr));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -250,7 +250,9 @@ fn transient_503s_are_retried_with_backoff() {
     let s = TestServer::start(file().to_vec(), Behaviour { fail_first: 100, ..Default::default() });
     let r = dms(&["fetch", &s.url, "--retries", "2", "--backoff-ms", "1"]);
     assert_eq!(r.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&r.stderr).contains("gave up after 2 tries"));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(err.contains("gave up after 2 tries"), "{err}");
+    assert_eq!(err.matches(s.url.as_str()).count(), 1, "the URL once: {err}");
 }
 
 #[test]

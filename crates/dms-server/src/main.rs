@@ -87,6 +87,9 @@ fn main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,tower_http=warn".into()))
         .with_writer(std::io::stderr)
+        // Colours only for a terminal that has not asked for none: a log written to a file or
+        // a pipe stays plain text.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()) && std::env::var_os("NO_COLOR").is_none())
         .init();
     let config = Config {
         max_age: args.max_age,

@@ -210,14 +210,15 @@ impl Drop for KillOnDrop {
     }
 }
 
-/// The binary: `dms-server --root DIR --listen 127.0.0.1:0` serves, and exits 0 on SIGTERM.
+/// The binary: `dms-server --root DIR --listen 127.0.0.1:0` serves, and exits 0 on SIGTERM; its
+/// log, written to a pipe, has no terminal colour codes.
 #[test]
 fn binary_serves_and_exits_on_sigterm() {
     let dir = root();
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dms-server"))
         .args(["--root", dir.path().to_str().unwrap(), "--listen", "127.0.0.1:0", "--grace", "2"])
         .env("RUST_LOG", "info")
-        .env("NO_COLOR", "1")
+        .env_remove("NO_COLOR")
         .stderr(std::process::Stdio::piped())
         .stdout(std::process::Stdio::piped())
         .spawn()
@@ -225,8 +226,10 @@ fn binary_serves_and_exits_on_sigterm() {
     let out = child.stderr.take().unwrap();
     let mut child = KillOnDrop(child);
     let mut lines = std::io::BufReader::new(out).lines();
+    let mut log = Vec::new();
     let addr = loop {
         let line = lines.next().expect("server printed its address").unwrap();
+        log.push(line.clone());
         if let Some(i) = line.find("http://") {
             break line[i + 7..].split_whitespace().next().unwrap().to_owned();
         }
@@ -248,4 +251,7 @@ fn binary_serves_and_exits_on_sigterm() {
         assert!(t0.elapsed() < Duration::from_secs(10), "server did not stop on SIGTERM");
         std::thread::sleep(Duration::from_millis(50));
     }
+    log.extend(lines.map_while(Result::ok));
+    assert!(log.len() >= 2, "{log:?}");
+    assert!(log.iter().all(|l| !l.contains('\x1b')), "colour codes in a piped log: {log:?}");
 }

@@ -85,6 +85,8 @@ pub struct Encoded {
     /// The KG error (percent) the file's index records for the whole file (NaN for a file
     /// without chunks).
     pub kg: f64,
+    /// The stream's bit-plane levels (what `planes` counts; a `planes` above it kept them all).
+    pub levels: u8,
 }
 
 /// [`encode_source`] into `out`, with memory that does not grow with the frame count: each

@@ -43,7 +43,7 @@ impl Candidate {
             out.write_all(&store.bytes(c)?).map_err(Error::Output)?;
         }
         out.flush().map_err(Error::Output)?;
-        Ok(Encoded { bytes: self.len, kg: self.kg })
+        Ok(Encoded { bytes: self.len, kg: self.kg, levels: base.header.levels })
     }
 }
 
