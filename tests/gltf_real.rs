@@ -82,12 +82,40 @@ fn horse_through_the_codec_and_back_to_glb() {
     assert!(worst <= tol, "{worst} > {tol}");
 }
 
+/// The Draco-compressed animals (KHR_draco_mesh_compression): decoded, their morph targets on
+/// the decoded points (edges keep their lengths to within the animation's stretch, which a
+/// wrong point order would not), through the codec with their UVs, and back out as glb.
 #[test]
-fn draco_compressed_animals_are_refused_by_name() {
-    for name in ["Flamingo", "Parrot"] {
+fn draco_compressed_animals_through_the_codec_and_back_to_glb() {
+    // (name, vertices, frames, triangles) as the files hold them: 24 fps keyframes.
+    for (name, counts) in [("Flamingo", (715, 34, 542)), ("Parrot", (1045, 29, 626))] {
         let Some(path) = animal(name) else { return };
-        let e = GltfFrames::open(&path, &GltfOptions::default()).err().expect("Draco is not decoded");
-        let msg = e.to_string();
-        assert!(msg.contains("KHR_draco_mesh_compression") && msg.contains(&format!("{name}.glb")), "{msg}");
+        let src = GltfFrames::open(&path, &GltfOptions::default()).unwrap();
+        assert_eq!((src.vertex_count(), src.frame_count(), src.faces().len(), src.frame_rate()), (counts.0, counts.1, counts.2, Some(24.0)), "{name}");
+        let seq = source::to_sequence(&src).unwrap();
+        let edge = |f: usize, t: &[u32; 3], j: usize| {
+            let (a, b) = (seq.frame(f)[t[j] as usize], seq.frame(f)[t[(j + 1) % 3] as usize]);
+            (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f32>().sqrt()
+        };
+        let mut ratios: Vec<f32> =
+            seq.faces().iter().flat_map(|t| (0..3).map(move |j| (t, j))).map(|(t, j)| edge(counts.1 / 2, t, j) / edge(0, t, j).max(1e-12)).collect();
+        ratios.sort_by(f32::total_cmp);
+        let median = ratios[ratios.len() / 2];
+        assert!((median - 1.0).abs() < 0.02, "{name}: median edge stretch {median}");
+        let bytes = encode_source(&src, &EncoderConfig::default()).unwrap();
+        let dec = decode(&bytes, &Limits::default()).unwrap();
+        let kg = distortion(&seq, dec.positions()).kg;
+        eprintln!("{name}: {} bytes, KG {kg:.5} %", bytes.len());
+        assert!(kg < 0.05, "{name}: KG {kg} %");
+        assert_eq!(dec.attributes().map(|a| &a.uv), src.attributes().map(|a| &a.uv), "{name}: UVs bit-exact");
+        let out = std::env::temp_dir().join(format!("dms-gltf-real-{name}-{}.glb", std::process::id()));
+        write_glb(&out, &dec, src.frame_rate()).unwrap();
+        let back = GltfFrames::open(&out, &GltfOptions::default()).unwrap();
+        std::fs::remove_file(&out).unwrap();
+        assert_eq!((back.frame_count(), back.frame_rate()), (counts.1, Some(24.0)));
+        assert_eq!(back.attributes().map(|a| &a.uv), src.attributes().map(|a| &a.uv), "{name}: UVs through glb");
+        let again = source::to_sequence(&back).unwrap();
+        let worst = again.positions().iter().zip(dec.positions()).flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs())).fold(0.0f32, f32::max);
+        assert!(worst <= 1e-5 * dec.bbox_diagonal() as f32, "{name}: glb positions moved by {worst}");
     }
 }

@@ -41,7 +41,7 @@ impl Buffers {
     }
 
     /// The bytes of a buffer view, checked against its buffer.
-    fn view<'a>(&'a self, view: &gltf::buffer::View, what: &str) -> Result<&'a [u8], InputError> {
+    pub(crate) fn view<'a>(&'a self, view: &gltf::buffer::View, what: &str) -> Result<&'a [u8], InputError> {
         let buffer = self.0.get(view.buffer().index()).map(Vec::as_slice).unwrap_or_default();
         view.offset()
             .checked_add(view.length())

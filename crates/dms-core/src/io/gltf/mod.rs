@@ -30,11 +30,12 @@
 //! allocated for frames. Frames are evaluated when they are read, so memory holds the
 //! primitive, its targets and the animation's keyframes, not F frames.
 //!
-//! Not read: Draco-compressed primitives (`KHR_draco_mesh_compression`, refused with a message
-//! that names it) and other required extensions (refused by the `gltf` crate's validation).
+//! Draco-compressed primitives (`KHR_draco_mesh_compression`) are decoded (`draco.rs`). Not
+//! read: other required extensions (refused by the `gltf` crate's validation).
 
 mod accessor;
 mod anim;
+mod draco;
 mod write;
 
 use std::borrow::Cow;
@@ -125,7 +126,8 @@ impl GltfFrames {
     /// # Errors
     /// [`InputError`] naming the file: not glTF, invalid, a buffer missing or short, an
     /// accessor out of its buffer, no such mesh, primitive or animation (with the list of what
-    /// the file has), a primitive that is not triangles or is Draco-compressed, a bad keyframe
+    /// the file has), a primitive that is not triangles, Draco data that does not decode, a
+    /// required extension other than Draco, a bad keyframe
     /// track (named by animation and channel), or more than [`MAX_FRAMES`] frames.
     pub fn open(path: &Path, opts: &GltfOptions) -> Result<GltfFrames, InputError> {
         Self::open_inner(path, opts).map_err(|e| if e.location.file.is_none() { e.in_file(path) } else { e })
@@ -168,14 +170,25 @@ impl GltfFrames {
         if prim.mode() != gltf::mesh::Mode::Triangles {
             return Err(bad(format!("{where_} draws {:?}, not triangles", prim.mode())));
         }
-        let pos = prim.get(&gltf::Semantic::Positions).ok_or_else(|| bad(format!("{where_} has no POSITION")))?;
-        let base = vec3s(&read_accessor(&pos, &buffers, &format!("{where_} POSITION"))?, &where_)?;
+        let mut draco = draco::decode(doc, prim, &buffers, &where_)?;
+        if draco.is_some() && chosen.len() > 1 {
+            return Err(bad(format!("{where_}: Draco-compressed primitives are read one at a time; choose one with --primitive")));
+        }
+        let base = match &mut draco {
+            Some(d) => std::mem::take(&mut d.positions),
+            None => {
+                let pos = prim.get(&gltf::Semantic::Positions).ok_or_else(|| bad(format!("{where_} has no POSITION")))?;
+                vec3s(&read_accessor(&pos, &buffers, &format!("{where_} POSITION"))?, &where_)?
+            }
+        };
         let n = base.len();
         let mut faces: Vec<[u32; 3]> = Vec::new();
         let mut face_counts = Vec::with_capacity(chosen.len());
         for p in &chosen {
             let at = faces.len();
-            match p.indices() {
+            match (&mut draco, p.indices()) {
+                (Some(d), _) => faces.append(&mut d.faces),
+                (None, indices) => match indices {
                 Some(acc) => {
                     let (_, idx) = read_accessor(&acc, &buffers, &format!("{where_} indices"))?;
                     if idx.len() % 3 != 0 {
@@ -185,10 +198,12 @@ impl GltfFrames {
                 }
                 None if n % 3 == 0 => faces.extend((0..n as u32 / 3).map(|t| [3 * t, 3 * t + 1, 3 * t + 2])),
                 None => return Err(bad(format!("{where_}: no indices and {n} vertices, not a whole number of triangles"))),
+                },
             }
             face_counts.push(faces.len() - at);
         }
-        let attributes = primitive_attributes(&chosen, &face_counts, &buffers, &where_, n)?;
+        let draco_uv = draco.and_then(|d| d.uv);
+        let attributes = primitive_attributes(&chosen, &face_counts, &buffers, &where_, n, draco_uv)?;
         let seq = Sequence::with_face_attributes(n, faces, base.clone(), attributes)?;
         let (faces, cleanup, attributes) = (seq.faces().to_vec(), seq.cleanup(), seq.attributes().cloned());
 
@@ -326,8 +341,8 @@ impl FrameSource for GltfFrames {
     }
 }
 
-/// The document, validated, with the GLB's binary chunk; a Draco-compressed file gets its own
-/// message.
+/// The document, validated (with the accessors Draco holds and the Draco extension excused),
+/// with the GLB's binary chunk.
 fn parse(bytes: &[u8]) -> Result<(gltf::Document, Option<Vec<u8>>), InputError> {
     let raw = gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| {
         bad(match e {
@@ -336,9 +351,6 @@ fn parse(bytes: &[u8]) -> Result<(gltf::Document, Option<Vec<u8>>), InputError> 
             e => format!("not a valid glTF file: {e}"),
         })
     })?;
-    if raw.document.extensions_required().any(|x| x == "KHR_draco_mesh_compression") {
-        return Err(draco("its meshes"));
-    }
     let root = raw.document.into_json();
     // gltf-json 1.4's validation indexes the accessors by a primitive's POSITION unchecked
     // (mesh.rs, primitive_validate_hook), and does not check animation channels' targets (whose
@@ -360,24 +372,29 @@ fn parse(bytes: &[u8]) -> Result<(gltf::Document, Option<Vec<u8>>), InputError> 
             }
         }
     }
-    let document = gltf::Document::from_json(root).map_err(|e| {
-        bad(match e {
-            gltf::Error::Validation(errs) => format!(
-                "invalid glTF: {}",
-                errs.iter().take(5).map(|(path, err)| format!("{}: {err}", path.as_str())).collect::<Vec<_>>().join("; ")
-            ),
-            e => format!("not a valid glTF file: {e}"),
-        })
-    })?;
-    Ok((document, raw.blob))
+    // The gltf crate's validation, but for what Draco accounts for: the extension itself, which
+    // it does not know, and the accessors whose data is in a primitive's Draco bitstream.
+    let draco_data = draco::accessors(&root);
+    let mut errors = Vec::new();
+    gltf::json::validation::Validate::validate(&root, &root, gltf::json::Path::new, &mut |path, error| {
+        let path = path().as_str().to_string();
+        let drawn_by_draco = draco_data.iter().any(|k| path == format!("accessors[{k}].bufferView"))
+            && matches!(error, gltf::json::validation::Error::Missing);
+        let draco_required = root
+            .extensions_required
+            .iter()
+            .enumerate()
+            .any(|(i, x)| x == draco::EXTENSION && path.starts_with(&format!("extensionsRequired[{i}]")));
+        if !(drawn_by_draco || draco_required) {
+            errors.push(format!("{path}: {error}"));
+        }
+    });
+    if !errors.is_empty() {
+        return Err(bad(format!("invalid glTF: {}", errors.iter().take(5).cloned().collect::<Vec<_>>().join("; "))));
+    }
+    Ok((gltf::Document::from_json_without_validation(root), raw.blob))
 }
 
-fn draco(what: &str) -> InputError {
-    bad(format!(
-        "{what} use Draco compression (KHR_draco_mesh_compression), which dms does not decode; \
-         export the file without Draco compression (Blender: uncheck Compression) and try again"
-    ))
-}
 
 /// The frame times and rate for keyframe times `keys` (sorted, deduplicated).
 fn frame_times(keys: &[f64], fps: Option<f64>) -> Result<(Vec<f64>, Option<f64>), InputError> {
@@ -497,8 +514,10 @@ fn primitive_attributes(
     buffers: &Buffers,
     where_: &str,
     n: usize,
+    draco_uv: Option<Vec<[f32; 2]>>,
 ) -> Result<Attributes, InputError> {
     let uv = match prims.first().and_then(|p| p.get(&gltf::Semantic::TexCoords(0))) {
+        _ if draco_uv.is_some() => draco_uv.map(TexCoords::PerVertex),
         Some(acc) => {
             let what = format!("{where_} TEXCOORD_0");
             let (dims, v) = read_accessor(&acc, buffers, &what)?;

@@ -292,17 +292,27 @@ fn no_animation_is_the_rest_pose_and_uneven_keys_resample_at_30_fps() {
 }
 
 #[test]
-fn not_gltf_and_draco_are_named() {
+fn not_gltf_bad_draco_data_and_unknown_extensions_are_named() {
     let t = TempDir::new("gltf-bad");
     let p = write(&t, "x.glb", b"solid cube\n");
     let e = GltfFrames::open(&p, &GltfOptions::default()).err().unwrap().to_string();
     assert!(e.contains("x.glb") && e.contains("not a"), "{e}");
+    // Draco required but no primitive uses it: read as usual.
     let (d, mut rest) = morph_doc();
     rest["extensionsUsed"] = json!(["KHR_draco_mesh_compression"]);
     rest["extensionsRequired"] = json!(["KHR_draco_mesh_compression"]);
-    let p = write(&t, "draco.glb", &d.glb(rest));
+    let p = write(&t, "draco-unused.glb", &d.glb(rest.clone()));
+    assert!(GltfFrames::open(&p, &GltfOptions::default()).is_ok());
+    // A primitive whose Draco bitstream is not one (buffer view 0 holds floats).
+    rest["meshes"][0]["primitives"][0]["extensions"] = json!({"KHR_draco_mesh_compression": {"bufferView": 0, "attributes": {"POSITION": 0}}});
+    let p = write(&t, "draco.glb", &d.glb(rest.clone()));
     let e = GltfFrames::open(&p, &GltfOptions::default()).err().unwrap().to_string();
-    assert!(e.contains("Draco") && e.contains("KHR_draco_mesh_compression"), "{e}");
+    assert!(e.contains("KHR_draco_mesh_compression") && e.contains("does not decode"), "{e}");
+    // Another required extension dms does not know: refused by name.
+    rest["extensionsRequired"] = json!(["KHR_draco_mesh_compression", "EXT_unknown"]);
+    let p = write(&t, "other.glb", &d.glb(rest));
+    let e = GltfFrames::open(&p, &GltfOptions::default()).err().unwrap().to_string();
+    assert!(e.contains("extensionsRequired[1]") && !e.contains("extensionsRequired[0]"), "{e}");
 }
 
 /// Hostile bytes: every byte of a small GLB changed in three ways, and every prefix, must give
@@ -413,7 +423,7 @@ fn sparse_weights_above_the_dense_limit_read_back() {
 
 #[test]
 fn glb_output_keeps_uvs_and_materials_and_has_normals() {
-    use crate::attributes::{Labels, TexCoords, NONE};
+    use crate::attributes::{TexCoords, NONE};
     let t = TempDir::new("gltf-attrs");
     // UVs that wrap around a cylinder (on a binary grid, so that turning v over for glTF,
     // 1 - v, is exact both ways), two materials and faces without one.
