@@ -9,8 +9,9 @@ use std::path::PathBuf;
 pub struct Args {
     /// The .dms file.
     pub input: PathBuf,
-    /// A folder for OBJ frames (a path without an extension), a .pc2 or .mdd point cache, or a
-    /// .glb glTF (frames as morph targets). Its folder must exist; an existing output is
+    /// A folder for OBJ frames (a path without an extension), a .pc2 or .mdd point cache, a
+    /// .glb glTF (frames as morph targets) or a .usda USD mesh (time-sampled points). Its
+    /// folder must exist; an existing output is
     /// replaced, atomically (an OBJ folder only if dms wrote it).
     #[arg(short, long)]
     pub output: PathBuf,
@@ -79,6 +80,7 @@ pub fn write_sequence(out: &std::path::Path, seq: &dyn FrameSource, fps: Option<
             dms_core::io::gltf::write_glb(out, &whole, fps)
         }
         O::ObjFolder => dms_core::io::write_obj_sequence(out, seq),
+        O::Usda => return crate::usd::write_usda(out, seq, fps).with_context(|| format!("writing {}", out.display())),
     }
     .with_context(|| format!("writing {}", out.display()))
 }

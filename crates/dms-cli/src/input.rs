@@ -96,6 +96,15 @@ pub fn open(input: &str, args: &InputArgs) -> Result<Box<dyn FrameSource>> {
             _ => bail!("unknown built-in sequence {name:?} (expected cylinder, grid, wander or wander:NxF)"),
         });
     }
+    if crate::usd::is_usd(input) {
+        if let Some(flag) = [(args.faces.is_some(), "--faces"), (args.primitive.is_some(), "--primitive"), (args.animation.is_some(), "--animation")]
+            .into_iter()
+            .find_map(|(set, flag)| set.then_some(flag))
+        {
+            bail!("{flag} does not apply to a USD input (--mesh chooses its mesh)");
+        }
+        return Ok(Box::new(crate::usd::read(input, args.mesh.as_deref())?));
+    }
     // An input error names its file already ("reading X: X: ..." said it twice).
     dms_core::io::open_input_with(input, &args.options()).map_err(|e| {
         if e.location.file.is_some() {

@@ -15,6 +15,7 @@ mod info;
 mod input;
 mod memory;
 mod plot;
+mod usd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

@@ -164,9 +164,9 @@ fn outputs_are_checked_before_the_work() {
     ok(&dms(&["encode", "builtin:grid", "-o", s(&file), "--quiet"]));
     fails(&dms(&["decode", s(&file), "-o", s(&d.join("nodir").join("x.pc2"))]), "does not exist");
     fails(&dms(&["decode", s(&file), "-o", s(&d.join("nodir").join("frames"))]), "does not exist");
-    for name in ["out.obj", "out.gltf", "out.usda", "out.txt"] {
+    for name in ["out.obj", "out.gltf", "out.usdc", "out.txt"] {
         let out = d.join(name);
-        fails(&dms(&["decode", s(&file), "-o", s(&out)]), ".pc2, .mdd, .glb, or a folder");
+        fails(&dms(&["decode", s(&file), "-o", s(&out)]), ".pc2, .mdd, .glb, .usda, or a folder");
         assert!(!out.exists(), "{name} was created");
         // dms fetch refuses it before the first request (nothing listens on port 9).
         fails(&dms(&["fetch", "http://127.0.0.1:9/x.dms", "-o", s(&out)]), "does not write");
@@ -334,10 +334,11 @@ fn truncated_files_and_binary_obj_say_what_is_there_and_what_to_do() {
 fn progress_in_plain_lines_off_a_terminal_none_when_quiet_and_json_for_scripts() {
     let dir = tmp("progress");
     let out = dir.join("w.dms");
-    let o = dms(&["encode", "builtin:wander:300x600", "-o", s(&out), "--json"]);
+    // Long enough (a few seconds) for the progress to be sampled several times.
+    let o = dms(&["encode", "builtin:wander:2000x3000", "-o", s(&out), "--json"]);
     let result: serde_json::Value = serde_json::from_str(ok(&o).trim()).expect("one JSON object on stdout");
     assert_eq!(result["bytes"].as_u64(), Some(std::fs::metadata(&out).unwrap().len()));
-    assert_eq!((result["frames"].as_u64(), result["vertices"].as_u64()), (Some(600), Some(289)), "wander rounds N to a tube of 17 x 17");
+    assert_eq!((result["frames"].as_u64(), result["vertices"].as_u64()), (Some(3000), Some(1980)), "wander rounds N to a whole tube");
     assert!(result["kg"].as_f64().unwrap() < 0.1 && result["seconds"].as_f64().unwrap() > 0.0, "{result}");
     // stderr is a pipe here: progress as plain lines, with what they count.
     let err = String::from_utf8_lossy(&o.stderr);
@@ -365,5 +366,56 @@ fn planes_above_the_stream_are_named_not_silent() {
     let o = dms(&["decode", s(&file), "--planes", "60", "-o", s(&dir.join("p.pc2"))]);
     ok(&o);
     assert!(String::from_utf8_lossy(&o.stderr).contains("--planes 60: the file has"), "{}", String::from_utf8_lossy(&o.stderr));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The fixtures of `scripts/usd_fixtures.py` (Pixar's usd-core): a 5 x 4 grid of quads, 12
+/// time samples at 24 fps, face-varying UVs with a seam, and a second, static mesh.
+fn usd_fixture(ext: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/usd").join(format!("wave.{ext}"))
+}
+
+#[test]
+fn usd_in_every_encoding_and_usda_out() {
+    let dir = tmp("usd");
+    let mut objs = Vec::new();
+    for ext in ["usda", "usdc", "usdz"] {
+        let file = dir.join(format!("wave-{ext}.dms"));
+        let o = dms(&["encode", s(&usd_fixture(ext)), "-o", s(&file)]);
+        ok(&o);
+        assert!(String::from_utf8_lossy(&o.stderr).contains("20 vertices, 12 frames at 24 fps, 24 triangles"), "{ext}: {}", String::from_utf8_lossy(&o.stderr));
+        let info = ok(&dms(&["info", s(&file)]));
+        assert!(info.contains("UVs per corner"), "{info}");
+        let out = dir.join(format!("obj-{ext}"));
+        ok(&dms(&["decode", s(&file), "-o", s(&out), "-q"]));
+        objs.push(std::fs::read_to_string(out.join("frame_00001.obj")).unwrap());
+    }
+    let not_v = |t: &str| t.lines().filter(|l| !l.starts_with("v ")).map(str::to_string).collect::<Vec<_>>();
+    assert!(objs.iter().all(|o| not_v(o) == not_v(&objs[0])), "the three encodings give the same mesh and UVs");
+    // Out as .usda and in again: the same frames, rate and UVs.
+    let file = dir.join("wave-usda.dms");
+    let usda = dir.join("back.usda");
+    ok(&dms(&["decode", s(&file), "-o", s(&usda), "-q"]));
+    let text = std::fs::read_to_string(&usda).unwrap();
+    assert!(text.starts_with("#usda 1.0") && text.contains("timeCodesPerSecond = 24") && text.contains("interpolation = \"faceVarying\""), "{text:.400}");
+    let again = dir.join("again.dms");
+    let o = dms(&["encode", s(&usda), "-o", s(&again)]);
+    ok(&o);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("20 vertices, 12 frames at 24 fps"), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.join("obj-again");
+    ok(&dms(&["decode", s(&again), "-o", s(&out), "-q"]));
+    let vt = |t: &str| {
+        let mut v: Vec<String> = t.lines().filter(|l| l.starts_with("vt ")).map(str::to_string).collect();
+        v.sort();
+        v
+    };
+    assert_eq!(vt(&std::fs::read_to_string(out.join("frame_00001.obj")).unwrap()), vt(&objs[0]), "UVs bit-exact through .usda");
+    // Choosing the mesh: by name, and an unknown one lists what the file has.
+    let ground = dir.join("ground.dms");
+    ok(&dms(&["encode", s(&usd_fixture("usda")), "--mesh", "Ground", "-o", s(&ground), "-q"]));
+    assert!(ok(&dms(&["info", s(&ground)])).contains("3 vertices x 1 frames"));
+    fails(&dms(&["encode", s(&usd_fixture("usdc")), "--mesh", "Sky", "-o", s(&dir.join("x.dms"))]), "0: /World/Wave (12 samples), 1: /World/Ground (0 samples)");
+    fails(&dms(&["encode", s(&usd_fixture("usdc")), "--animation", "0", "-o", s(&dir.join("x.dms"))]), "--animation does not apply to a USD input");
+    assert!(!dir.join("x.dms").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -26,6 +26,7 @@ pub struct Sequence {
     positions: Vec<[f32; 3]>,
     cleanup: Cleanup,
     attributes: Option<Box<Attributes>>,
+    fps: Option<f64>,
 }
 
 /// What validation removed from the connectivity.
@@ -78,7 +79,7 @@ impl Sequence {
             }
         }
         let (faces, cleanup, kept) = clean_faces(vertex_count, faces)?;
-        Ok((Sequence { vertex_count, faces, positions, cleanup, attributes: None }, kept))
+        Ok((Sequence { vertex_count, faces, positions, cleanup, attributes: None, fps: None }, kept))
     }
 
     /// [`Sequence::new`] for triangles that carry attributes (aligned with `faces` as given):
@@ -116,6 +117,23 @@ impl Sequence {
     /// UVs, face labels and material libraries, aligned with [`Sequence::faces`].
     pub fn attributes(&self) -> Option<&Attributes> {
         self.attributes.as_deref()
+    }
+
+    /// The same sequence with a frame rate (frames per second; `None`: unknown).
+    ///
+    /// ```
+    /// use dms_core::{synth, FrameSource};
+    /// let seq = synth::twisting_cylinder(8, 6, 2).with_frame_rate(Some(24.0));
+    /// assert_eq!(seq.frame_rate(), Some(24.0));
+    /// ```
+    pub fn with_frame_rate(mut self, fps: Option<f64>) -> Self {
+        self.fps = fps;
+        self
+    }
+
+    /// Frames per second, where the input said.
+    pub fn frame_rate(&self) -> Option<f64> {
+        self.fps
     }
 
     /// Builds a sequence from one position vector per frame.
@@ -162,7 +180,7 @@ impl Sequence {
     /// # Errors
     /// As [`Sequence::new`].
     pub fn with_positions(&self, positions: Vec<[f32; 3]>) -> Result<Self, InputError> {
-        Ok(Sequence { attributes: self.attributes.clone(), ..Sequence::new(self.vertex_count, self.faces.clone(), positions)? })
+        Ok(Sequence { attributes: self.attributes.clone(), fps: self.fps, ..Sequence::new(self.vertex_count, self.faces.clone(), positions)? })
     }
 
     /// Length of the diagonal of the bounding box of all frames.

@@ -77,6 +77,9 @@ impl FrameSource for Sequence {
     fn attributes(&self) -> Option<&Attributes> {
         Sequence::attributes(self)
     }
+    fn frame_rate(&self) -> Option<f64> {
+        Sequence::frame_rate(self)
+    }
 }
 
 /// A source with its frame rate set (or replaced): `dms encode --fps` for OBJ folders and
@@ -139,6 +142,7 @@ pub fn to_sequence(src: &dyn FrameSource) -> Result<Sequence, InputError> {
     let positions = src.read(0..src.frame_count())?.into_owned();
     let seq = Sequence::new(src.vertex_count(), src.faces().to_vec(), positions)?;
     // The faces are validated already, so the cleanup kept them all, in order.
+    let seq = seq.with_frame_rate(src.frame_rate());
     Ok(match src.attributes() {
         Some(a) => seq.with_attributes(a.clone()),
         None => seq,

@@ -91,7 +91,9 @@ pub fn open_mdd(path: &Path, faces_obj: &Path) -> Result<Pc2Frames, InputError> 
 /// let dir = std::env::temp_dir().join(format!("dms-doc-read-mdd-{}", std::process::id()));
 /// io::write_mdd(&dir.join("c.mdd"), &seq, None).unwrap();
 /// io::write_obj_sequence(&dir.join("obj"), &seq).unwrap();
-/// assert_eq!(io::read_mdd(&dir.join("c.mdd"), &dir.join("obj/frame_00001.obj")).unwrap(), seq);
+/// let back = io::read_mdd(&dir.join("c.mdd"), &dir.join("obj/frame_00001.obj")).unwrap();
+/// // The same frames, and the rate of the frame times written (30 fps without one).
+/// assert_eq!(back, seq.clone().with_frame_rate(Some(30.0)));
 /// # std::fs::remove_dir_all(&dir).unwrap();
 /// ```
 pub fn read_mdd(path: &Path, faces_obj: &Path) -> Result<Sequence, InputError> {
