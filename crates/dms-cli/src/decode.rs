@@ -10,7 +10,7 @@ pub struct Args {
     /// The .dms file.
     pub input: PathBuf,
     /// A folder for OBJ frames (a path without an extension), a .pc2 or .mdd point cache, a
-    /// .glb glTF (frames as morph targets) or a .usda USD mesh (time-sampled points). Its
+    /// .glb or .gltf glTF (frames as morph targets) or a .usda USD mesh (time-sampled points). Its
     /// folder must exist; an existing output is
     /// replaced, atomically (an OBJ folder only if dms wrote it).
     #[arg(short, long)]
@@ -75,9 +75,12 @@ pub fn write_sequence(out: &std::path::Path, seq: &dyn FrameSource, fps: Option<
     match O::of(out)? {
         O::Pc2 => dms_core::io::write_pc2(out, seq),
         O::Mdd => dms_core::io::write_mdd(out, seq, fps),
-        O::Glb => {
+        O::Glb | O::Gltf => {
             let whole = dms_core::source::to_sequence(seq).with_context(|| format!("decoding for {}", out.display()))?;
-            dms_core::io::gltf::write_glb(out, &whole, fps)
+            match O::of(out)? {
+                O::Glb => dms_core::io::gltf::write_glb(out, &whole, fps),
+                _ => dms_core::io::gltf::write_gltf(out, &whole, fps),
+            }
         }
         O::ObjFolder => dms_core::io::write_obj_sequence(out, seq),
         O::Usda => return crate::usd::write_usda(out, seq, fps).with_context(|| format!("writing {}", out.display())),

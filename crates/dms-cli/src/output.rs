@@ -11,11 +11,12 @@ pub enum SequenceOutput {
     Pc2,
     Mdd,
     Glb,
+    Gltf,
     Usda,
 }
 
 /// The extensions `-o` knows, as the error lists them.
-const KNOWN: &str = ".pc2, .mdd, .glb, .usda, or a folder (a path without an extension) for OBJ frames";
+const KNOWN: &str = ".pc2, .mdd, .glb, .gltf, .usda, or a folder (a path without an extension) for OBJ frames";
 
 impl SequenceOutput {
     /// The kind of output `path` names, checked with [`check_parent`]; an extension dms does
@@ -30,6 +31,7 @@ impl SequenceOutput {
             "pc2" => SequenceOutput::Pc2,
             "mdd" => SequenceOutput::Mdd,
             "glb" => SequenceOutput::Glb,
+            "gltf" => SequenceOutput::Gltf,
             "usda" => SequenceOutput::Usda,
             other => bail!("-o {}: dms does not write .{other} files; it writes {KNOWN}", path.display()),
         })

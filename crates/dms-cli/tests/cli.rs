@@ -164,9 +164,9 @@ fn outputs_are_checked_before_the_work() {
     ok(&dms(&["encode", "builtin:grid", "-o", s(&file), "--quiet"]));
     fails(&dms(&["decode", s(&file), "-o", s(&d.join("nodir").join("x.pc2"))]), "does not exist");
     fails(&dms(&["decode", s(&file), "-o", s(&d.join("nodir").join("frames"))]), "does not exist");
-    for name in ["out.obj", "out.gltf", "out.usdc", "out.txt"] {
+    for name in ["out.obj", "out.fbx", "out.usdc", "out.txt"] {
         let out = d.join(name);
-        fails(&dms(&["decode", s(&file), "-o", s(&out)]), ".pc2, .mdd, .glb, .usda, or a folder");
+        fails(&dms(&["decode", s(&file), "-o", s(&out)]), ".pc2, .mdd, .glb, .gltf, .usda, or a folder");
         assert!(!out.exists(), "{name} was created");
         // dms fetch refuses it before the first request (nothing listens on port 9).
         fails(&dms(&["fetch", "http://127.0.0.1:9/x.dms", "-o", s(&out)]), "does not write");
@@ -288,12 +288,15 @@ fn uvs_and_materials_from_obj_to_info_obj_and_glb() {
     let obj = std::fs::read_to_string(out.join("frame_00001.obj")).unwrap();
     assert!(obj.starts_with("mtllib quad.mtl\n") && obj.contains("vt 0.5 1\n") && obj.contains("usemtl cloth\n"), "{obj}");
     assert!(obj.lines().filter(|l| l.starts_with("f ")).all(|l| l.split(' ').skip(1).all(|c| c.contains('/'))), "{obj}");
-    let glb = dir.join("q.glb");
-    ok(&dms(&["decode", s(&file), "-o", s(&glb), "-q"]));
-    let again = dir.join("again.dms");
-    ok(&dms(&["encode", s(&glb), "-o", s(&again), "-q"]));
-    let info = ok(&dms(&["info", s(&again)]));
-    assert!(info.contains("UVs per vertex (origin top-left); materials \"skin\", \"cloth\""), "{info}");
+    for ext in ["glb", "gltf"] {
+        let gl = dir.join(format!("q.{ext}"));
+        ok(&dms(&["decode", s(&file), "-o", s(&gl), "-q"]));
+        let again = dir.join(format!("again-{ext}.dms"));
+        ok(&dms(&["encode", s(&gl), "-o", s(&again), "-q"]));
+        let info = ok(&dms(&["info", s(&again)]));
+        assert!(info.contains("UVs per vertex (origin top-left); materials \"skin\", \"cloth\""), "{ext}: {info}");
+    }
+    assert!(std::fs::read_to_string(dir.join("q.gltf")).unwrap().contains("\"uri\": \"data:application/octet-stream;base64,"));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -50,7 +50,7 @@ use crate::source::FrameSource;
 use accessor::{read_accessor, Buffers};
 use anim::{Animation, Scene};
 
-pub use write::write_glb;
+pub use write::{write_glb, write_gltf};
 
 /// The most frames a glTF animation may be sampled into (about 9 hours at 30 fps).
 ///

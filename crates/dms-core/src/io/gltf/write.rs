@@ -44,6 +44,52 @@ const DENSE_WEIGHTS: usize = 1 << 22;
 /// # std::fs::remove_file(&path).unwrap();
 /// ```
 pub fn write_glb(path: &Path, seq: &Sequence, fps: Option<f64>) -> io::Result<()> {
+    let (root, bin) = document(seq, fps)?;
+    let mut text = json::serialize::to_vec(&root).map_err(io::Error::other)?;
+    while text.len() % 4 != 0 {
+        text.push(b' ');
+    }
+    let length = 12 + 8 + text.len() + 8 + bin.len();
+    let length = u32::try_from(length)
+        .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, format!("{length} bytes: more than a GLB file can hold (4 GiB)")))?;
+    let glb = gltf::binary::Glb {
+        header: gltf::binary::Header { magic: *b"glTF", version: 2, length },
+        json: Cow::Owned(text),
+        bin: Some(Cow::Owned(bin)),
+    };
+    super::super::atomic::write_file(path, |w| {
+        let bytes = glb.to_vec().map_err(io::Error::other)?;
+        w.write_all(&bytes)
+    })
+}
+
+/// [`write_glb`]'s document as a `.gltf` text file: the same JSON, its buffer embedded as a
+/// base64 `data:` URI (one file, a third larger than the `.glb`), written atomically.
+///
+/// # Errors
+/// As [`write_glb`].
+///
+/// ```
+/// use dms_core::{io::gltf::{write_gltf, GltfFrames}, synth, FrameSource};
+/// let seq = synth::twisting_cylinder(8, 6, 4);
+/// let path = std::env::temp_dir().join(format!("dms-doc-write-{}.gltf", std::process::id()));
+/// write_gltf(&path, &seq, Some(25.0)).unwrap();
+/// let back = GltfFrames::open(&path, &Default::default()).unwrap();
+/// assert_eq!((back.frame_count(), back.frame_rate()), (4, Some(25.0)));
+/// # std::fs::remove_file(&path).unwrap();
+/// ```
+pub fn write_gltf(path: &Path, seq: &Sequence, fps: Option<f64>) -> io::Result<()> {
+    use base64::Engine as _;
+    let (mut root, bin) = document(seq, fps)?;
+    if let Some(b) = root.buffers.first_mut() {
+        b.uri = Some(format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(&bin)));
+    }
+    let text = json::serialize::to_vec_pretty(&root).map_err(io::Error::other)?;
+    super::super::atomic::write_file(path, |w| w.write_all(&text))
+}
+
+/// The glTF document of `seq` (module docs) and its binary buffer (buffer 0, without a URI).
+fn document(seq: &Sequence, fps: Option<f64>) -> io::Result<(json::Root, Vec<u8>)> {
     let fps = fps.unwrap_or(super::DEFAULT_FPS);
     if !(fps.is_finite() && fps > 0.0) {
         return Err(io::Error::new(io::ErrorKind::InvalidInput, format!("frame rate {fps}: expected > 0")));
@@ -204,23 +250,7 @@ pub fn write_glb(path: &Path, seq: &Sequence, fps: Option<f64>) -> io::Result<()
         bin.push(0);
     }
     root.push(json::Buffer { byte_length: USize64::from(bin.len()), extensions: None, extras: Default::default(), name: None, uri: None });
-
-    let mut text = json::serialize::to_vec(&root).map_err(io::Error::other)?;
-    while text.len() % 4 != 0 {
-        text.push(b' ');
-    }
-    let length = 12 + 8 + text.len() + 8 + bin.len();
-    let length = u32::try_from(length)
-        .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, format!("{length} bytes: more than a GLB file can hold (4 GiB)")))?;
-    let glb = gltf::binary::Glb {
-        header: gltf::binary::Header { magic: *b"glTF", version: 2, length },
-        json: Cow::Owned(text),
-        bin: Some(Cow::Owned(bin)),
-    };
-    super::super::atomic::write_file(path, |w| {
-        let bytes = glb.to_vec().map_err(io::Error::other)?;
-        w.write_all(&bytes)
-    })
+    Ok((root, bin))
 }
 
 /// The glTF vertices of a sequence: each one's sequence vertex, its UV, and the triangles on
