@@ -6,8 +6,9 @@
 
 wave.usda / wave.usdc / wave.usdz: one UsdGeomMesh /World/Wave, a 5 x 4 grid of quads whose
 `points` are time-sampled at time codes 1..12 (timeCodesPerSecond 24), with face-varying
-`primvars:st` (the right half of the grid has its own UVs: a seam) and a second, static mesh
-/World/Ground (so that a reader must choose). The points are a travelling wave, rounded to
+`primvars:st` (the right half of the grid has its own UVs: a seam), two GeomSubsets of family
+materialBind (`Skin`: the first row of quads, `Cloth`: the last; the middle row has none), and a
+second, static mesh /World/Ground (so that a reader must choose). The points are a travelling wave, rounded to
 f32 by USD itself.
 """
 import math
@@ -47,6 +48,9 @@ def build(path):
         points.Set(Vt.Vec3fArray(pts), Usd.TimeCode(f))
     primvar = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.faceVarying)
     primvar.Set(Vt.Vec2fArray(st))
+    quads = (W - 1) * (H - 1)
+    UsdGeom.Subset.CreateGeomSubset(mesh, "Skin", UsdGeom.Tokens.face, list(range(W - 1)), "materialBind")
+    UsdGeom.Subset.CreateGeomSubset(mesh, "Cloth", UsdGeom.Tokens.face, list(range(quads - (W - 1), quads)), "materialBind")
     ground = UsdGeom.Mesh.Define(stage, "/World/Ground")
     ground.CreateFaceVertexCountsAttr([3])
     ground.CreateFaceVertexIndicesAttr([0, 1, 2])

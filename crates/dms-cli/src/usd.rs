@@ -2,7 +2,8 @@
 //! `points` are time-sampled, one frame per time sample in time order (a mesh without samples
 //! is one frame), at the stage's `timeCodesPerSecond`. Polygons become fans, as OBJ's do;
 //! `primvars:st` (face-varying, optionally indexed, or per vertex) becomes the UVs, whose
-//! origin is USD's, the image's bottom-left. The mesh is the file's only `Mesh` prim, or the one
+//! origin is USD's, the image's bottom-left; the mesh's `GeomSubset`s of family
+//! `materialBind` (faces) become its materials, named after the subsets. The mesh is the file's only `Mesh` prim, or the one
 //! `--mesh` names (a prim path, a name, or an index among them); a choice that matches nothing,
 //! or a file with several animated meshes and no choice, lists the meshes the file has.
 //!
@@ -10,11 +11,12 @@
 //! point cache is one prim's samples.
 //!
 //! Output ([`write_usda`]): one `Mesh` prim `/Sequence` (its triangles, `points` sampled at time
-//! codes 0..F at the file's rate, `primvars:st` face-varying and indexed, or per vertex),
-//! written as `.usda` text.
+//! codes 0..F at the file's rate, `primvars:st` face-varying and indexed, or per vertex, and a
+//! `materialBind` `GeomSubset` per material, named after it where the name is a valid prim
+//! name, else made one), written as `.usda` text.
 
 use anyhow::{bail, Context, Result};
-use dms_core::attributes::{Attributes, TexCoords, UvOrigin};
+use dms_core::attributes::{Attributes, Labels, TexCoords, UvOrigin, NONE};
 use dms_core::{Sequence, MAX_VERTICES};
 use openusd::{sdf, usd};
 use std::path::Path;
@@ -77,6 +79,7 @@ pub fn read(path: &str, mesh: Option<&str>) -> Result<Sequence> {
     // Fans over the polygons, with each corner's face-vertex number (for face-varying UVs).
     let mut faces = Vec::new();
     let mut corners = Vec::new();
+    let mut polygon_of = Vec::new();
     let mut k = 0usize;
     for (f, &c) in counts.iter().enumerate() {
         let c = usize::try_from(c).ok().filter(|&c| c >= 3).with_context(|| format!("{at}: face {f} has {c} vertices"))?;
@@ -88,6 +91,7 @@ pub fn read(path: &str, mesh: Option<&str>) -> Result<Sequence> {
         for j in 1..c - 1 {
             faces.push([v(fv[0])?, v(fv[j])?, v(fv[j + 1])?]);
             corners.push([fv[0], fv[j], fv[j + 1]]);
+            polygon_of.push(f);
         }
         k += c;
     }
@@ -102,7 +106,8 @@ pub fn read(path: &str, mesh: Option<&str>) -> Result<Sequence> {
         }
         positions.extend(p);
     }
-    let attributes = Attributes { uv: uvs(&prim, &at, n, k, &corners)?, uv_origin: UvOrigin::BottomLeft, ..Attributes::default() };
+    let materials = material_subsets(&prim, &at, counts.len(), &polygon_of)?;
+    let attributes = Attributes { uv: uvs(&prim, &at, n, k, &corners)?, uv_origin: UvOrigin::BottomLeft, materials, ..Attributes::default() };
     let seq = Sequence::with_face_attributes(n, faces, positions, attributes).with_context(|| at.clone())?;
     let fps = Some(stage.time_codes_per_second()).filter(|f| dms_core::container::FPS_RANGE.contains(f));
     Ok(seq.with_frame_rate(fps))
@@ -156,6 +161,52 @@ fn uvs(prim: &usd::Prim, at: &str, n: usize, face_vertices: usize, corners: &[[u
     Ok(None)
 }
 
+/// The mesh's `materialBind` face subsets as a label per fan triangle (`polygon_of`: each
+/// triangle's polygon): `None` without any. A polygon in two subsets keeps the first.
+fn material_subsets(prim: &usd::Prim, at: &str, polygons: usize, polygon_of: &[usize]) -> Result<Option<Labels>> {
+    let token = |p: &usd::Prim, name: &str| -> Option<String> {
+        match p.attribute(name).get::<sdf::Value>().ok().flatten() {
+            Some(sdf::Value::Token(t)) => Some(t.as_str().to_string()),
+            _ => None,
+        }
+    };
+    let mut names = Vec::new();
+    let mut of_polygon = vec![NONE; polygons];
+    for child in prim.children().with_context(|| format!("{at}: its children"))? {
+        let is_subset = child.type_name().ok().flatten().is_some_and(|t| t.as_str() == "GeomSubset");
+        if !is_subset || token(&child, "familyName").as_deref() != Some("materialBind") || token(&child, "elementType").as_deref().is_some_and(|e| e != "face") {
+            continue;
+        }
+        let label = names.len() as u32;
+        names.push(child.path().name().unwrap_or("subset").to_string());
+        if let Some(sdf::Value::IntVec(ix)) = child.attribute("indices").get::<sdf::Value>().ok().flatten() {
+            for i in ix {
+                let slot = usize::try_from(i).ok().and_then(|i| of_polygon.get_mut(i)).with_context(|| format!("{at}: subset {} names face {i} of {polygons}", child.path()))?;
+                if *slot == NONE {
+                    *slot = label;
+                }
+            }
+        }
+    }
+    Ok((!names.is_empty()).then(|| Labels { names, faces: polygon_of.iter().map(|&p| of_polygon[p]).collect() }))
+}
+
+/// `name` as a USD prim name (letters, digits and `_`, not starting with a digit), distinct
+/// from those in `taken`.
+fn prim_name(name: &str, taken: &[String]) -> String {
+    let mut s: String = name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '_' { c } else { '_' }).collect();
+    if s.is_empty() || s.starts_with(|c: char| c.is_ascii_digit()) {
+        s.insert(0, '_');
+    }
+    let base = s.clone();
+    let mut k = 1;
+    while taken.contains(&s) {
+        s = format!("{base}_{k}");
+        k += 1;
+    }
+    s
+}
+
 fn kind(v: &sdf::Value) -> String {
     format!("{v:?}").split('(').next().unwrap_or("another type").to_string()
 }
@@ -200,6 +251,18 @@ pub fn write_usda(path: &Path, seq: &dyn dms_core::FrameSource, fps: Option<f64>
             if let Some(ids) = ids {
                 prim.create_attribute("primvars:st:indices", "int[]")?.set(sdf::Value::IntVec(ids))?;
             }
+        }
+    }
+    if let Some(m) = seq.attributes().and_then(|a| a.materials.as_ref()) {
+        let mut taken = Vec::new();
+        for (k, name) in m.names.iter().enumerate() {
+            let faces: Vec<i32> = (0..m.faces.len()).filter(|&t| m.faces[t] == k as u32).map(|t| t as i32).collect();
+            let name = prim_name(name, &taken);
+            let subset = stage.define_prim(sdf::path(&format!("/Sequence/{name}"))?)?.set_type_name("GeomSubset")?;
+            subset.create_attribute("elementType", "token")?.set(sdf::Value::Token("face".into()))?;
+            subset.create_attribute("familyName", "token")?.set(sdf::Value::Token("materialBind".into()))?;
+            subset.create_attribute("indices", "int[]")?.set(sdf::Value::IntVec(faces))?;
+            taken.push(name);
         }
     }
     let text = stage.root_layer().export_to_string().context("writing USD text")?;

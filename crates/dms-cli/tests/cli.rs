@@ -373,7 +373,8 @@ fn planes_above_the_stream_are_named_not_silent() {
 }
 
 /// The fixtures of `scripts/usd_fixtures.py` (Pixar's usd-core): a 5 x 4 grid of quads, 12
-/// time samples at 24 fps, face-varying UVs with a seam, and a second, static mesh.
+/// time samples at 24 fps, face-varying UVs with a seam, two materialBind subsets, and a
+/// second, static mesh.
 fn usd_fixture(ext: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/usd").join(format!("wave.{ext}"))
 }
@@ -388,7 +389,7 @@ fn usd_in_every_encoding_and_usda_out() {
         ok(&o);
         assert!(String::from_utf8_lossy(&o.stderr).contains("20 vertices, 12 frames at 24 fps, 24 triangles"), "{ext}: {}", String::from_utf8_lossy(&o.stderr));
         let info = ok(&dms(&["info", s(&file)]));
-        assert!(info.contains("UVs per corner"), "{info}");
+        assert!(info.contains("UVs per corner; materials \"Skin\", \"Cloth\""), "{info}");
         let out = dir.join(format!("obj-{ext}"));
         ok(&dms(&["decode", s(&file), "-o", s(&out), "-q"]));
         objs.push(std::fs::read_to_string(out.join("frame_00001.obj")).unwrap());
@@ -405,6 +406,7 @@ fn usd_in_every_encoding_and_usda_out() {
     let o = dms(&["encode", s(&usda), "-o", s(&again)]);
     ok(&o);
     assert!(String::from_utf8_lossy(&o.stderr).contains("20 vertices, 12 frames at 24 fps"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(text.contains("def GeomSubset \"Skin\""), "{text:.400}");
     let out = dir.join("obj-again");
     ok(&dms(&["decode", s(&again), "-o", s(&out), "-q"]));
     let vt = |t: &str| {
@@ -412,7 +414,10 @@ fn usd_in_every_encoding_and_usda_out() {
         v.sort();
         v
     };
-    assert_eq!(vt(&std::fs::read_to_string(out.join("frame_00001.obj")).unwrap()), vt(&objs[0]), "UVs bit-exact through .usda");
+    let back = std::fs::read_to_string(out.join("frame_00001.obj")).unwrap();
+    assert_eq!(vt(&back), vt(&objs[0]), "UVs bit-exact through .usda");
+    let faces_of = |t: &str, m: &str| t.split("usemtl ").filter(|b| b.starts_with(m)).map(|b| b.lines().filter(|l| l.starts_with("f ")).count()).sum::<usize>();
+    assert_eq!((faces_of(&back, "Skin"), faces_of(&back, "Cloth")), (8, 8), "materials through .usda");
     // Choosing the mesh: by name, and an unknown one lists what the file has.
     let ground = dir.join("ground.dms");
     ok(&dms(&["encode", s(&usd_fixture("usda")), "--mesh", "Ground", "-o", s(&ground), "-q"]));
