@@ -258,7 +258,7 @@ pub fn write_usda(path: &Path, seq: &dyn dms_core::FrameSource, fps: Option<f64>
         for (k, name) in m.names.iter().enumerate() {
             let faces: Vec<i32> = (0..m.faces.len()).filter(|&t| m.faces[t] == k as u32).map(|t| t as i32).collect();
             let name = prim_name(name, &taken);
-            let subset = stage.define_prim(sdf::path(&format!("/Sequence/{name}"))?)?.set_type_name("GeomSubset")?;
+            let subset = stage.define_prim(sdf::path(format!("/Sequence/{name}"))?)?.set_type_name("GeomSubset")?;
             subset.create_attribute("elementType", "token")?.set(sdf::Value::Token("face".into()))?;
             subset.create_attribute("familyName", "token")?.set(sdf::Value::Token("materialBind".into()))?;
             subset.create_attribute("indices", "int[]")?.set(sdf::Value::IntVec(faces))?;
