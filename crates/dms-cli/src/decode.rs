@@ -2,6 +2,7 @@
 
 use crate::output;
 use anyhow::{bail, Context, Result};
+use dms_core::source::Overridden;
 use dms_core::{FrameSource, Limits, ProgressiveDecoder, Reconstruction, Want};
 use std::path::PathBuf;
 
@@ -33,11 +34,14 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     let progress = output::Progress::new(a.quiet);
     let limits = Limits::default();
-    output::SequenceOutput::of(&a.output)?;
+    let obj = output::SequenceOutput::of(&a.output)? == output::SequenceOutput::ObjFolder;
+    // An OBJ folder gets the .mtl files, their textures found from the .dms file's folder.
+    let materials = |src: &dyn FrameSource| if obj { crate::materials::for_decode(src.attributes(), &a.input, &progress) } else { Ok(None) };
     if let Some(frames) = a.frames.clone() {
         let (seq, fps) = decode_window(&a.input, frames.clone(), &limits).with_context(|| format!("decoding {}", a.input.display()))?;
         progress.step(format!("decoded {} vertices x frames {}..{}", seq.vertex_count(), frames.start, frames.end));
-        write_sequence(&a.output, &seq, fps)?;
+        let src = Overridden { attributes: materials(&seq)?, ..Overridden::of(&seq) };
+        write_sequence(&a.output, &src, fps)?;
         progress.step(format!("wrote {}", a.output.display()));
         return Ok(());
     }
@@ -62,6 +66,7 @@ pub fn run(a: Args) -> Result<()> {
     let src = Reconstruction::new(&mut d).with_context(|| format!("decoding {}: no base layer", a.input.display()))?;
     let fps = src.frame_rate();
     progress.step(format!("decoded {} vertices x {} frames", src.vertex_count(), src.frame_count()));
+    let src = Overridden { attributes: materials(&src)?, ..Overridden::of(&src) };
     write_sequence(&a.output, &src, fps)?;
     progress.step(format!("wrote {}", a.output.display()));
     Ok(())

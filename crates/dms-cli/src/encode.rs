@@ -141,14 +141,10 @@ pub fn run(a: Args) -> Result<()> {
     input::check_fps(&a.source)?;
     let opened = input::open(&a.input, &a.source)?;
     // A glTF source is sampled at --fps already; the others get it as their recorded rate.
-    let with_rate;
-    let src: &dyn dms_core::FrameSource = match a.source.fps {
-        Some(r) if opened.frame_rate() != Some(r) => {
-            with_rate = dms_core::source::WithFrameRate(&*opened, r);
-            &with_rate
-        }
-        _ => &*opened,
-    };
+    // Texture paths are stored relative to the .dms file.
+    let attributes = crate::materials::for_encode(opened.attributes(), &a.output, &progress)?;
+    let src = dms_core::source::Overridden { frame_rate: a.source.fps, attributes, ..dms_core::source::Overridden::of(&*opened) };
+    let src: &dyn dms_core::FrameSource = &src;
     let cleanup = src.cleanup();
     progress.step(format!(
         "{} vertices, {} frames{}, {} triangles{}",

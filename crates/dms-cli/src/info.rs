@@ -145,6 +145,8 @@ fn attributes_json(a: &dms_core::attributes::Attributes) -> serde_json::Value {
     serde_json::json!({
         "uv": uv, "uv_count": uv_count,
         "materials": a.materials.as_ref().map(|l| &l.names), "groups": a.groups.as_ref().map(|l| &l.names),
-        "material_libraries": a.material_libraries,
+        "material_libraries": a.material_libraries.iter()
+            .map(|l| serde_json::json!({ "name": l.name, "text_bytes": l.text.as_ref().map(String::len) }))
+            .collect::<Vec<_>>(),
     })
 }

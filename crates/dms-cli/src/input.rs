@@ -73,7 +73,7 @@ pub fn check_fps(args: &InputArgs) -> Result<()> {
 }
 
 pub fn read(input: &str, args: &InputArgs) -> Result<Sequence> {
-    Ok(dms_core::source::to_sequence(&*open(input, args)?).with_context(|| format!("reading {input}"))?)
+    dms_core::source::to_sequence(&*open(input, args)?).with_context(|| format!("reading {input}"))
 }
 
 /// INPUT opened for reading frames on demand (`dms_core::io::open_input`), or a built-in one.
@@ -139,10 +139,15 @@ pub fn check_frames(frames: &std::ops::Range<usize>, count: usize) -> Result<()>
     Ok(())
 }
 
-/// The window `frames` of a decoder as a sequence (with the decoded connectivity).
+/// The window `frames` of a decoder as a sequence (with the decoded connectivity and
+/// attributes).
 pub fn window_sequence(d: &mut dms_core::ProgressiveDecoder, frames: std::ops::Range<usize>) -> Result<Sequence> {
     let n = d.info().map(|i| i.vertices).context("no base layer")?;
     let faces = d.faces().context("no base layer")?.to_vec();
+    let attributes = d.attributes().cloned();
     let positions = d.window(frames).context("no base layer")??;
-    Ok(Sequence::new(n, faces, positions)?)
+    Ok(match attributes {
+        Some(a) => Sequence::with_face_attributes(n, faces, positions, a)?,
+        None => Sequence::new(n, faces, positions)?,
+    })
 }

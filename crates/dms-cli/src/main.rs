@@ -13,6 +13,7 @@ mod fetch;
 mod http;
 mod info;
 mod input;
+mod materials;
 mod memory;
 mod plot;
 mod usd;

@@ -189,6 +189,10 @@ impl Progress {
             eprintln!("[{:>7.2}s] {msg}", self.start.elapsed().as_secs_f64());
         }
     }
+    /// Something the user should know whatever `--quiet` says: what is not kept or not found.
+    pub fn warn(&self, msg: impl std::fmt::Display) {
+        eprintln!("warning: {msg}");
+    }
 }
 
 /// `println!` for reports whose output is the job (`info`, `eval`): when stdout is closed early

@@ -224,13 +224,20 @@ pub fn write_usda(path: &Path, seq: &dyn dms_core::FrameSource, fps: Option<f64>
     let faces = seq.faces();
     prim.create_attribute("faceVertexCounts", "int[]")?.set(sdf::Value::IntVec(vec![3; faces.len()]))?;
     prim.create_attribute("faceVertexIndices", "int[]")?.set(sdf::Value::IntVec(faces.iter().flatten().map(|&v| v as i32).collect()))?;
-    let points = prim.create_attribute("points", "point3f[]")?;
-    let mut points = Some(points);
+    let mut points = Some(prim.create_attribute("points", "point3f[]")?);
+    // Normals recomputed from each decoded frame, one per vertex.
+    let mut normals = Some(
+        prim.create_attribute("normals", "normal3f[]")?.set_metadata("interpolation", sdf::Value::Token("vertex".into()))?,
+    );
     for first in (0..f).step_by(64) {
         let frames = seq.read(first..(first + 64).min(f))?;
         for (k, frame) in frames.chunks_exact(seq.vertex_count().max(1)).enumerate() {
+            let time = usd::TimeCode::new((first + k) as f64);
             let value = sdf::Value::Vec3fVec(frame.iter().map(|&p| gf::Vec3f::from(p)).collect());
-            points = Some(points.take().context("points")?.set_at(value, usd::TimeCode::new((first + k) as f64))?);
+            points = Some(points.take().context("points")?.set_at(value, time)?);
+            let n = dms_core::io::normals::vertex_normals(frame, faces);
+            let value = sdf::Value::Vec3fVec(n.into_iter().map(gf::Vec3f::from).collect());
+            normals = Some(normals.take().context("normals")?.set_at(value, time)?);
         }
     }
     if let Some(a) = seq.attributes() {

@@ -375,6 +375,73 @@ fn planes_above_the_stream_are_named_not_silent() {
 /// The fixtures of `scripts/usd_fixtures.py` (Pixar's usd-core): a 5 x 4 grid of quads, 12
 /// time samples at 24 fps, face-varying UVs with a seam, two materialBind subsets, and a
 /// second, static mesh.
+/// OBJ frames whose `.mtl` (in a subfolder, texture path with options and a space) names a
+/// texture: encoded into another folder and decoded into a third, the frames open in tobj with
+/// their material and a texture path that leads to the same image; a window decode keeps them
+/// too. A `.dms` moved away from its textures, or an input without its `.mtl`, is said.
+#[test]
+fn obj_output_opens_with_its_mtl_and_textures() {
+    let dir = tmp("mtl");
+    let input = dir.join("in");
+    std::fs::create_dir_all(input.join("mats")).unwrap();
+    std::fs::create_dir_all(input.join("tex")).unwrap();
+    for f in 0..3 {
+        let z = f as f32 * 0.1;
+        let text = format!(
+            "mtllib mats/quad.mtl\nv 0 0 {z}\nv 1 0 0\nv 1 1 {z}\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nusemtl skin\nf 1/1 2/2 3/3 4/4\n"
+        );
+        std::fs::write(input.join(format!("f{f}.obj")), text).unwrap();
+    }
+    std::fs::write(input.join("mats/quad.mtl"), "newmtl skin\nKd 1 1 1\nmap_Kd ../tex/skin a.png\nmap_Bump -bm 0.5 ../tex/skin a.png\n").unwrap();
+    std::fs::write(input.join("tex/skin a.png"), b"not really a png").unwrap();
+    std::fs::create_dir_all(dir.join("store")).unwrap();
+    let file = dir.join("store/q.dms");
+    ok(&dms(&["encode", s(&input), "-o", s(&file), "-q"]));
+    let info = ok(&dms(&["info", s(&file)]));
+    // The text stored: "newmtl skin\nKd 1 1 1\nmap_Kd ../in/tex/skin a.png\nmap_Bump -bm 0.5 ../in/tex/skin a.png\n".
+    assert!(info.contains("mtllib mats/quad.mtl (87 bytes)"), "{info}");
+
+    let open = |obj: &Path| {
+        let (models, materials) = tobj::load_obj(obj, &tobj::LoadOptions { triangulate: true, ..Default::default() }).unwrap();
+        (models, materials.unwrap())
+    };
+    let (want, _) = open(&input.join("f0.obj"));
+    std::fs::create_dir_all(dir.join("out")).unwrap();
+    for (out, extra) in [(dir.join("out/all"), None), (dir.join("out/window"), Some("1..2"))] {
+        let mut args = vec!["decode", s(&file), "-o", s(&out), "-q"];
+        args.extend(extra.iter().flat_map(|w| ["--frames", w]));
+        let o = dms(&args);
+        ok(&o);
+        assert!(o.stderr.is_empty(), "{}", String::from_utf8_lossy(&o.stderr));
+        let (models, materials) = open(&out.join("frame_00001.obj"));
+        assert_eq!(materials.len(), 1, "{out:?}");
+        assert_eq!(materials[0].name, "skin");
+        let texture = materials[0].diffuse_texture.as_deref().unwrap();
+        assert!(!Path::new(texture).is_absolute(), "{texture}");
+        assert_eq!(std::fs::read(out.join(texture)).ok().as_deref(), Some(&b"not really a png"[..]), "{texture}");
+        assert_eq!(models[0].mesh.material_id, Some(0));
+        // tobj reads no texture options; the path after them is rebased as well.
+        let mtl = std::fs::read_to_string(out.join("quad.mtl")).unwrap();
+        assert!(mtl.contains("\nmap_Bump -bm 0.5 ../../in/tex/skin a.png\n"), "{mtl}");
+        assert_eq!(models[0].mesh.texcoords.len(), want[0].mesh.texcoords.len());
+        assert_eq!(models[0].mesh.normals.len(), models[0].mesh.positions.len(), "vn lines");
+    }
+    // The .dms moved away from its textures: the decode says which texture is missing.
+    std::fs::create_dir_all(dir.join("moved/deeper")).unwrap();
+    std::fs::copy(&file, dir.join("moved/deeper/q.dms")).unwrap();
+    let o = dms(&["decode", s(&dir.join("moved/deeper/q.dms")), "-o", s(&dir.join("out/moved")), "-q"]);
+    ok(&o);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("quad.mtl names texture") && String::from_utf8_lossy(&o.stderr).contains("skin a.png, which does not exist"));
+    // An input without its .mtl: said at encode; the line is kept as written.
+    std::fs::remove_file(input.join("mats/quad.mtl")).unwrap();
+    let o = dms(&["encode", s(&input), "-o", s(&dir.join("bare.dms")), "-q"]);
+    ok(&o);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("mtllib mats/quad.mtl: no UTF-8 material file"), "{}", String::from_utf8_lossy(&o.stderr));
+    ok(&dms(&["decode", s(&dir.join("bare.dms")), "-o", s(&dir.join("out/bare")), "-q"]));
+    assert!(std::fs::read_to_string(dir.join("out/bare/frame_00001.obj")).unwrap().starts_with("mtllib mats/quad.mtl\n"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 fn usd_fixture(ext: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/usd").join(format!("wave.{ext}"))
 }
@@ -407,6 +474,7 @@ fn usd_in_every_encoding_and_usda_out() {
     ok(&o);
     assert!(String::from_utf8_lossy(&o.stderr).contains("20 vertices, 12 frames at 24 fps"), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(text.contains("def GeomSubset \"Skin\""), "{text:.400}");
+    assert!(text.contains("normal3f[] normals") && text.contains("interpolation = \"vertex\""), "{text:.400}");
     let out = dir.join("obj-again");
     ok(&dms(&["decode", s(&again), "-o", s(&out), "-q"]));
     let vt = |t: &str| {

@@ -149,14 +149,15 @@ pub fn attributes(data: &[u8]) {
 
 /// [`crate::synth::textured_cylinder`] (4 rings of 6, 12 frames) with one corner without a
 /// UV: the seed of the attribute paths (per-corner UVs with a seam and a gap, materials with
-/// faces before the first, a group, a library).
+/// faces before the first, a group, a library by name and one with its text).
 pub fn attribute_seed() -> crate::Sequence {
-    use crate::attributes::{TexCoords, NONE};
+    use crate::attributes::{MaterialLibrary, TexCoords, NONE};
     let seq = crate::synth::textured_cylinder(4, 6, 12);
     let mut a = seq.attributes().cloned().unwrap_or_default();
     if let Some(TexCoords::PerCorner { corners, .. }) = &mut a.uv {
         corners[1][2] = NONE;
     }
+    a.material_libraries.push(MaterialLibrary { name: "skin.mtl".into(), text: Some("newmtl skin\nmap_Kd skin.png\n".into()) });
     seq.with_attributes(a)
 }
 

@@ -82,38 +82,51 @@ impl FrameSource for Sequence {
     }
 }
 
-/// A source with its frame rate set (or replaced): `dms encode --fps` for OBJ folders and
-/// built-in sequences, whose files carry none.
+/// A source with its frame rate or attributes replaced (where set; the source's own where
+/// `None`): `dms encode --fps` for OBJ folders and built-in sequences, whose files carry no
+/// rate, and the texture paths of material files rebased for the file written
+/// ([`crate::io::mtl`]).
 ///
 /// ```
-/// use dms_core::{source::WithFrameRate, synth, FrameSource};
+/// use dms_core::{source::Overridden, synth, FrameSource};
 /// let seq = synth::twisting_cylinder(8, 6, 10);
-/// let src = WithFrameRate(&seq as &dyn FrameSource, 25.0);
+/// let src = Overridden { frame_rate: Some(25.0), ..Overridden::of(&seq) };
 /// assert_eq!((src.frame_rate(), src.frame_count()), (Some(25.0), 10));
 /// ```
-pub struct WithFrameRate<'a>(pub &'a dyn FrameSource, pub f64);
+pub struct Overridden<'a> {
+    pub source: &'a dyn FrameSource,
+    pub frame_rate: Option<f64>,
+    pub attributes: Option<Attributes>,
+}
 
-impl FrameSource for WithFrameRate<'_> {
+impl<'a> Overridden<'a> {
+    /// `source` as it is.
+    pub fn of(source: &'a dyn FrameSource) -> Overridden<'a> {
+        Overridden { source, frame_rate: None, attributes: None }
+    }
+}
+
+impl FrameSource for Overridden<'_> {
     fn vertex_count(&self) -> usize {
-        self.0.vertex_count()
+        self.source.vertex_count()
     }
     fn frame_count(&self) -> usize {
-        self.0.frame_count()
+        self.source.frame_count()
     }
     fn faces(&self) -> &[[u32; 3]] {
-        self.0.faces()
+        self.source.faces()
     }
     fn read(&self, frames: Range<usize>) -> Result<Cow<'_, [[f32; 3]]>, InputError> {
-        self.0.read(frames)
+        self.source.read(frames)
     }
     fn cleanup(&self) -> Cleanup {
-        self.0.cleanup()
+        self.source.cleanup()
     }
     fn frame_rate(&self) -> Option<f64> {
-        Some(self.1)
+        self.frame_rate.or_else(|| self.source.frame_rate())
     }
     fn attributes(&self) -> Option<&Attributes> {
-        self.0.attributes()
+        self.attributes.as_ref().or_else(|| self.source.attributes())
     }
 }
 

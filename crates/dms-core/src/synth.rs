@@ -54,7 +54,7 @@ pub fn twisting_cylinder(rings: usize, segments: usize, frames: usize) -> Sequen
 /// assert_eq!(values.len(), 5 * 8 + 5); // one more UV per ring, at the seam
 /// ```
 pub fn textured_cylinder(rings: usize, segments: usize, frames: usize) -> Sequence {
-    use crate::attributes::{Attributes, Labels, TexCoords, NONE};
+    use crate::attributes::{Attributes, Labels, MaterialLibrary, TexCoords, NONE};
     let seq = twisting_cylinder(rings, segments, frames);
     let (rings, segments) = (rings.max(2), segments.max(3));
     let n = (rings * segments) as u32;
@@ -76,7 +76,7 @@ pub fn textured_cylinder(rings: usize, segments: usize, frames: usize) -> Sequen
         uv: Some(TexCoords::PerCorner { values, corners }),
         materials: Some(materials),
         groups: Some(Labels { names: vec!["body".into()], faces: vec![0; t] }),
-        material_libraries: vec!["cylinder.mtl".into()],
+        material_libraries: vec![MaterialLibrary::named("cylinder.mtl")],
         ..Attributes::default()
     })
 }

@@ -102,7 +102,7 @@ fn obj_attributes_survive_encode_decode_and_write() {
     let seq = read_obj_sequence(&paths).unwrap();
     assert_eq!((seq.cleanup().degenerate_faces, seq.cleanup().duplicate_faces), (1, 1));
     let a = seq.attributes().expect("attributes read");
-    assert_eq!(a.material_libraries, ["grid.mtl"]);
+    assert_eq!(a.material_libraries.iter().map(|l| l.name.as_str()).collect::<Vec<_>>(), ["grid.mtl"]);
     let want = keyed(seq.faces(), a);
     assert!(want.iter().any(|k| k.2 == "-") && want.iter().any(|k| k.1.contains(&None)));
 

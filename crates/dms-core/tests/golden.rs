@@ -24,7 +24,7 @@ fn fixtures() -> Vec<(&'static str, EncoderConfig)> {
         ("cylinder-2.2-bands.dms", EncoderConfig { clusters: dms_core::Clusters::Fixed(2), min_cluster_len: 4, band_chunks: true, ..Default::default() }),
         // Written by 2.4: clusters predicted from a key cluster (CLUP).
         ("cylinder-2.4-predicted.dms", EncoderConfig { clusters: dms_core::Clusters::Fixed(3), min_cluster_len: 4, prediction: true, ..Default::default() }),
-        // Written by 2.5: UVs per corner, materials, a group and a library (ATTR), of
+        // Written by 2.5: UVs per corner, materials, a group and a library with its text (ATTR), of
         // `textured`; `.expected.obj` is its decoded frame 0 as `write_obj_sequence` wrote it.
         ("cylinder-2.5-attributes.dms", EncoderConfig::default()),
     ]
@@ -33,7 +33,7 @@ fn fixtures() -> Vec<(&'static str, EncoderConfig)> {
 /// The fixtures' cylinder with attributes: UVs wrapping around it (the seam column has two),
 /// two materials (the first faces have none) and a group, and a material library.
 fn textured(seq: dms_core::Sequence) -> dms_core::Sequence {
-    use dms_core::attributes::{Attributes, Labels, TexCoords, NONE};
+    use dms_core::attributes::{Attributes, Labels, MaterialLibrary, TexCoords, NONE};
     let n = seq.vertex_count() as u32;
     let mut values: Vec<[f32; 2]> = (0..n).map(|v| [(v % 8) as f32 / 8.0, (v / 8) as f32 / 9.0]).collect();
     values.extend((0..10).map(|r| [1.0, r as f32 / 9.0]));
@@ -52,7 +52,7 @@ fn textured(seq: dms_core::Sequence) -> dms_core::Sequence {
         uv: Some(TexCoords::PerCorner { values, corners }),
         materials: Some(materials),
         groups: Some(groups),
-        material_libraries: vec!["cylinder.mtl".into()],
+        material_libraries: vec![MaterialLibrary { name: "cylinder.mtl".into(), text: Some("newmtl skin\nmap_Kd skin.png\nnewmtl cloth\n".into()) }],
         uv_origin: Default::default(),
     })
 }
@@ -107,7 +107,8 @@ fn v2_fixtures_decode_to_their_recorded_output() {
         if dec.attributes().is_some() {
             let dir = std::env::temp_dir().join(format!("dms-golden-{}", std::process::id()));
             io::write_obj_sequence(&dir, &dec.with_positions(dec.frame(0).to_vec()).unwrap()).unwrap();
-            let not_v = |t: String| t.lines().filter(|l| !l.starts_with("v ")).map(str::to_string).collect::<Vec<_>>();
+            // Positions and the normals computed from them are compared above, within tolerance.
+            let not_v = |t: String| t.lines().filter(|l| !l.starts_with("v ") && !l.starts_with("vn ")).map(str::to_string).collect::<Vec<_>>();
             let got = not_v(std::fs::read_to_string(dir.join("frame_00001.obj")).unwrap());
             let want = not_v(std::fs::read_to_string(data(name).with_extension("expected.obj")).unwrap());
             std::fs::remove_dir_all(&dir).unwrap();
@@ -165,9 +166,9 @@ fn encoding_is_deterministic() {
 /// `FPS_RANGE` is a format error.
 #[test]
 fn frame_rate_is_recorded_from_2_3_on() {
-    use dms_core::{container, source::WithFrameRate, FrameSource, ProgressiveDecoder};
+    use dms_core::{container, source::Overridden, ProgressiveDecoder};
     let seq = synth::twisting_cylinder(8, 10, 16);
-    let src = WithFrameRate(&seq as &dyn FrameSource, 24.0);
+    let src = Overridden { frame_rate: Some(24.0), ..Overridden::of(&seq) };
     let bytes = dms_core::encode_source(&src, &EncoderConfig::default()).unwrap();
     let (pre, base) = container::parse_head(&bytes, &Limits::default()).unwrap();
     assert_eq!((pre.major, pre.minor, base.header.fps), (2, 3, Some(24.0)));

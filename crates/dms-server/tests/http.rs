@@ -72,7 +72,7 @@ async fn list_shows_valid_sequences_only() {
     assert_eq!(cyl["vertices"], 12 * 16);
     assert_eq!(cyl["frames"], 40);
     assert_eq!(cyl["bytes"], small().len());
-    let (pre, _) = dms_core::container::parse_head(&small(), &Default::default()).unwrap();
+    let (pre, _) = dms_core::container::parse_head(small(), &Default::default()).unwrap();
     assert_eq!(cyl["base_len"], pre.base_len, "the preamble and base layer: one range request");
     assert_eq!(cyl["fps"], 20.0);
     assert_eq!(cyl["duration_s"], 2.0);

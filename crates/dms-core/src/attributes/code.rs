@@ -14,7 +14,7 @@
 //!   the seams), else "new" or a choice among the vertex's other UVs;
 //! - a label is one adaptive bit when it equals the previous triangle's.
 
-use super::{Attributes, Labels, TexCoords, UvOrigin, NONE};
+use super::{Attributes, Labels, MaterialLibrary, TexCoords, UvOrigin, MAX_LIBRARY, NONE};
 use crate::entropy::{Bit, Decoder, Encoder, UInt};
 use crate::error::FormatError;
 use crate::sequence::canonical;
@@ -90,16 +90,23 @@ fn encode_with(faces: &[[u32; 3]], a: &Attributes, decoded: &[[u32; 3]], numbers
         Numbers::Decimal(d) | Numbers::Binary(d) => d,
         Numbers::Bits => 0,
     });
-    let names = |head: &mut Vec<u8>, names: &[String]| {
+    let names = |head: &mut Vec<u8>, names: &[&str]| {
         head.extend_from_slice(&(names.len() as u32).to_le_bytes());
         for s in names {
             head.extend_from_slice(&(s.len() as u16).to_le_bytes());
             head.extend_from_slice(s.as_bytes());
         }
     };
-    names(&mut head, &a.material_libraries);
+    let libraries: Vec<&str> = a.material_libraries.iter().map(|l| l.name.as_str()).collect();
+    names(&mut head, &libraries);
+    // Each library's text: its length plus one, 0 for none.
+    for l in &a.material_libraries {
+        let len = l.text.as_ref().map_or(0, |t| t.len() as u32 + 1);
+        head.extend_from_slice(&len.to_le_bytes());
+        head.extend_from_slice(l.text.as_deref().unwrap_or_default().as_bytes());
+    }
     for l in [&a.materials, &a.groups].into_iter().flatten() {
-        names(&mut head, &l.names);
+        names(&mut head, &l.names.iter().map(String::as_str).collect::<Vec<_>>());
     }
     let mut e = Encoder::new();
     let mut pred = Predictor::new(numbers);
@@ -217,7 +224,18 @@ pub(crate) fn decode(bytes: &[u8], n: usize, decoded: &[[u32; 3]], offset: u64) 
         }
         Ok(out)
     };
-    let material_libraries = names(&mut r)?;
+    let mut material_libraries: Vec<MaterialLibrary> = names(&mut r)?.into_iter().map(MaterialLibrary::named).collect();
+    for l in &mut material_libraries {
+        let ends = |r: &Reader| bad(format!("a material library's text runs past the payload (at byte {})", r.pos));
+        let len = u32::from_le_bytes(r.array().ok_or_else(|| ends(&r))?) as usize;
+        if len > MAX_LIBRARY + 1 {
+            return Err(bad(format!("material library {} of {} bytes (at most {MAX_LIBRARY})", l.name, len - 1)));
+        }
+        if len > 0 {
+            let text = r.take(len - 1).ok_or_else(|| ends(&r))?;
+            l.text = Some(std::str::from_utf8(text).map_err(|_| bad(format!("material library {} is not UTF-8", l.name)))?.to_string());
+        }
+    }
     let material_names = if flags & FLAG_MATERIALS != 0 { Some(names(&mut r)?) } else { None };
     let group_names = if flags & FLAG_GROUPS != 0 { Some(names(&mut r)?) } else { None };
     let pos = r.pos;
@@ -656,7 +674,10 @@ mod tests {
             uv_origin: UvOrigin::TopLeft,
             materials: Some(labels),
             groups: Some(groups),
-            material_libraries: vec!["grid.mtl".into()],
+            material_libraries: vec![
+                MaterialLibrary::named("grid.mtl"),
+                MaterialLibrary { name: "lib/skin.mtl".into(), text: Some("newmtl a\nmap_Kd -s 1 1 1 tex/a b.png\n".into()) },
+            ],
         };
         (25, faces, a)
     }

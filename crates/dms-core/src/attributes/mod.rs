@@ -1,6 +1,6 @@
 //! Face attributes carried beside the connectivity: texture coordinates, face labels (OBJ's
-//! `usemtl` materials and `g` groups) and OBJ's `mtllib` lines, coded losslessly in the base
-//! layer's ATTR section (format 2.5, `docs/format.md`).
+//! `usemtl` materials and `g` groups) and OBJ's `mtllib` lines with their files' text, coded
+//! losslessly in the base layer's ATTR section (format 2.5, `docs/format.md`).
 //!
 //! # Alignment
 //! An [`Attributes`] belongs to a triangle list: `faces[t]` has labels `materials.faces[t]` and
@@ -45,8 +45,34 @@ pub struct Attributes {
     pub materials: Option<Labels>,
     /// OBJ `g`.
     pub groups: Option<Labels>,
-    /// OBJ `mtllib` file names, in the order written.
-    pub material_libraries: Vec<String>,
+    /// OBJ `mtllib` lines, in the order written, with the `.mtl` files' text where the reader
+    /// found them.
+    pub material_libraries: Vec<MaterialLibrary>,
+}
+
+/// An OBJ `mtllib` line and the material file it names.
+///
+/// ```
+/// use dms_core::attributes::MaterialLibrary;
+/// let lib = MaterialLibrary::named("grid.mtl");
+/// assert_eq!((lib.name.as_str(), lib.text), ("grid.mtl", None));
+/// ```
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct MaterialLibrary {
+    /// As written after `mtllib`.
+    pub name: String,
+    /// The file's text, where the reader found it (a UTF-8 file of at most [`MAX_LIBRARY`]
+    /// bytes). Its texture paths are absolute in memory where the file system gave them
+    /// ([`crate::io::mtl`]) and relative to the `.dms` file inside one, as glTF's URIs are
+    /// relative to their `.gltf`: a decoded OBJ finds its textures as the input did.
+    pub text: Option<String>,
+}
+
+impl MaterialLibrary {
+    /// A library known by name only.
+    pub fn named(name: impl Into<String>) -> MaterialLibrary {
+        MaterialLibrary { name: name.into(), text: None }
+    }
 }
 
 /// Where UV (0, 0) is on the texture image.
@@ -103,6 +129,10 @@ pub struct UvVertices {
 /// Longest name or library kept (bytes); the reader refuses longer ones.
 pub const MAX_NAME: usize = u16::MAX as usize;
 
+/// Longest `.mtl` text kept (bytes): material files are a few hundred bytes, and the text goes
+/// in the base layer, which every client fetches first.
+pub const MAX_LIBRARY: usize = 1 << 20;
+
 impl Attributes {
     /// True if there is nothing to store (then a file has no ATTR section).
     pub fn is_empty(&self) -> bool {
@@ -142,11 +172,35 @@ impl Attributes {
                 return Err(format!("triangle {t} has {what} {} of {}", l.faces[t], l.names.len()));
             }
         }
-        let names = self.materials.iter().chain(&self.groups).flat_map(|l| &l.names).chain(&self.material_libraries);
+        let libraries = self.material_libraries.iter().map(|l| &l.name);
+        let names = self.materials.iter().chain(&self.groups).flat_map(|l| &l.names).chain(libraries);
         if let Some(s) = names.into_iter().find(|s| s.len() > MAX_NAME || s.contains('\n')) {
             return Err(format!("name of {} bytes (at most {MAX_NAME}, one line)", s.len()));
         }
+        if let Some(l) = self.material_libraries.iter().find(|l| l.text.as_ref().is_some_and(|t| t.len() > MAX_LIBRARY)) {
+            return Err(format!("material library {} is over {MAX_LIBRARY} bytes", l.name));
+        }
         Ok(())
+    }
+
+    /// These attributes with every material library's text replaced by `f(text)`: how
+    /// [`crate::io::mtl`]'s path rebasing is applied.
+    ///
+    /// ```
+    /// use dms_core::attributes::{Attributes, MaterialLibrary};
+    /// let a = Attributes {
+    ///     material_libraries: vec![MaterialLibrary { name: "m.mtl".into(), text: Some("newmtl a\n".into()) }],
+    ///     ..Attributes::default()
+    /// };
+    /// let b = a.with_library_texts(|t| t.to_uppercase());
+    /// assert_eq!(b.material_libraries[0].text.as_deref(), Some("NEWMTL A\n"));
+    /// ```
+    pub fn with_library_texts(&self, mut f: impl FnMut(&str) -> String) -> Attributes {
+        let mut a = self.clone();
+        for l in &mut a.material_libraries {
+            l.text = l.text.as_deref().map(&mut f);
+        }
+        a
     }
 
     /// The attributes of the triangles `kept` (indices into the triangle list these belong to,
@@ -251,7 +305,7 @@ pub fn of_base(base: &crate::container::BaseLayer) -> Result<Option<Attributes>,
 }
 
 impl std::fmt::Display for Attributes {
-    /// One line: `796 UVs per vertex; materials "a", "b"; groups "g"; mtllib grid.mtl`.
+    /// One line: `796 UVs per vertex; materials "a", "b"; groups "g"; mtllib grid.mtl (412 bytes)`.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let mut parts = Vec::new();
         let origin = if self.uv_origin == UvOrigin::TopLeft { " (origin top-left)" } else { "" };
@@ -271,7 +325,8 @@ impl std::fmt::Display for Attributes {
             }
         }
         for lib in &self.material_libraries {
-            parts.push(format!("mtllib {lib}"));
+            let stored = lib.text.as_ref().map_or(" (name only)".to_string(), |t| format!(" ({} bytes)", t.len()));
+            parts.push(format!("mtllib {}{stored}", lib.name));
         }
         write!(f, "{}", if parts.is_empty() { "none".to_string() } else { parts.join("; ") })
     }

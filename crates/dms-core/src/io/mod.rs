@@ -36,6 +36,8 @@
 mod atomic;
 pub mod gltf;
 pub mod mdd;
+pub mod mtl;
+pub mod normals;
 pub mod obj;
 pub mod pc2;
 #[cfg(test)]

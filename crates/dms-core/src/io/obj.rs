@@ -18,8 +18,9 @@
 //!   the attributes ([`crate::attributes`]): `vt u [v [w]]` texture coordinates (`w` ignored,
 //!   `v` 0 when absent) with the corners' `t`, `usemtl NAME` and `g NAMES` (the label of the
 //!   faces that follow; a line's words after the statement are its name), and `mtllib` lines
-//!   (kept as written). Per-vertex normals are not kept: writers recompute them from the
-//!   decoded positions where a format needs them.
+//!   (kept as written) with the text of the `.mtl` file each names, looked up beside the OBJ
+//!   file (its texture paths made absolute: [`super::mtl`]). Normals are not kept: the
+//!   writers recompute them from the decoded positions.
 //! - Everything else is ignored: `vn`, `vp`, `o`, `s`, `l`, `p` and any other statement, `#`
 //!   comments (also after the corners of an `f` line), blank lines. Lines may end in `\r\n`; a
 //!   UTF-8 byte-order mark is skipped.
@@ -48,16 +49,18 @@
 //! [`write_obj_sequence`] writes `frame_00001.obj`, `frame_00002.obj`, ... (1-based, at least
 //! five digits) with `v` lines in shortest round-trip form and 1-based `f` lines; with the
 //! source's attributes, `mtllib` lines first, `vt` lines (shortest round-trip form) after the
-//! vertices, `f v/t` corners, and `g` / `usemtl` where a face's label changes. The `.mtl` files
-//! and their textures are not in a `.dms` file: they are looked up beside the frames, as the
-//! `mtllib` lines say.
+//! vertices, `f v/t` corners, and `g` / `usemtl` where a face's label changes; `vn` lines
+//! (each frame's [`super::normals::vertex_normals`], one per vertex) and corners `v/t/n`. The
+//! `.mtl` files whose text the attributes hold are written beside the frames (a name `mtllib`
+//! gave with folders is written as its file name), their absolute texture paths made relative
+//! to the output folder.
 
 use std::fs::File;
 use std::io::{self, Read, Write};
 use std::path::{Path, PathBuf};
 
 use super::atomic::{self, with_path};
-use crate::attributes::{Attributes, Labels, TexCoords, UvOrigin, NONE};
+use crate::attributes::{Attributes, Labels, MaterialLibrary, TexCoords, UvOrigin, NONE};
 use crate::error::{InputError, InputErrorKind};
 use crate::source::FrameSource;
 use crate::sequence::{Sequence, MAX_VERTICES};
@@ -86,7 +89,12 @@ impl ObjMesh {
 pub(crate) fn read_obj_mesh(path: &Path) -> Result<ObjMesh, InputError> {
     let mut buf = Vec::new();
     read_into(path, &mut buf)?;
-    parse_mesh(&buf).map_err(|e| e.in_file(path))
+    let mut mesh = parse_mesh(&buf).map_err(|e| e.in_file(path))?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    for lib in &mut mesh.attributes.material_libraries {
+        lib.text = super::mtl::load(dir, &lib.name);
+    }
+    Ok(mesh)
 }
 
 fn parse_mesh(bytes: &[u8]) -> Result<ObjMesh, InputError> {
@@ -272,7 +280,7 @@ struct Collected {
     max_uv: Option<(u64, usize)>,
     materials: LabelRun,
     groups: LabelRun,
-    libraries: Vec<String>,
+    libraries: Vec<MaterialLibrary>,
 }
 
 /// A face label as statements set it: the names seen, the current one, one per triangle.
@@ -384,7 +392,7 @@ fn parse(bytes: &[u8], positions: &mut Vec<[f32; 3]>, mut faces: Faces<'_>) -> R
                     match statement {
                         "usemtl" => c.materials.set(name),
                         "g" => c.groups.set(name),
-                        _ => c.libraries.push(name.to_string()),
+                        _ => c.libraries.push(MaterialLibrary::named(name)),
                     }
                 }
             }
@@ -579,26 +587,35 @@ impl<'a> Cursor<'a> {
     }
 }
 
-/// Writes `seq` as `dir/frame_00001.obj`, ... plus the marker file [`OUTPUT_MARKER`].
+/// Writes `seq` as `dir/frame_00001.obj`, ... plus the marker file [`OUTPUT_MARKER`] and the
+/// `.mtl` files whose text `seq`'s attributes hold (module docs).
 ///
 /// Nothing half-written: the frames go into a hidden sibling directory, which is renamed to `dir`
 /// when complete. `dir` may be absent (its parents are created), an empty directory, or a
-/// previous output of this function (it holds the marker and only `frame_<digits>.obj` files),
-/// which is replaced whole. Anything else is refused with `ErrorKind::AlreadyExists`, so user
-/// files are never deleted.
+/// previous output of this function (it holds the marker and only `frame_<digits>.obj` and
+/// `.mtl` files), which is replaced whole. Anything else is refused with
+/// `ErrorKind::AlreadyExists`, so user files are never deleted.
 ///
 /// # Errors
 /// I/O errors, with the path in the message.
 pub fn write_obj_sequence(dir: &Path, seq: &dyn FrameSource) -> io::Result<()> {
     check_replaceable(dir)?;
     let n = seq.vertex_count();
-    // Everything but the `v` lines is the same in every frame: made once.
-    let (head, tail) = frame_text(seq.faces(), seq.attributes());
+    let libraries = library_files(seq.attributes());
+    // Everything but the `v` and `vn` lines is the same in every frame: made once.
+    let (head, tail) = frame_text(seq.faces(), seq.attributes(), &libraries);
     atomic::replace_dir(dir, |tmp| {
+        // The folder's parents exist now: its absolute path is where texture paths start.
+        let here = dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let here = std::fs::canonicalize(here).map_err(|e| with_path(e, here))?.join(dir.file_name().unwrap_or_default());
+        for (file, text) in libraries.iter().flatten() {
+            let path = tmp.join(file);
+            std::fs::write(&path, super::mtl::relativize(text, &here)).map_err(|e| with_path(e, &path))?;
+        }
         super::for_each_block(seq, |first, frames| {
             for (k, frame) in frames.chunks_exact(n.max(1)).enumerate() {
                 let path = tmp.join(frame_file_name(first + k));
-                write_frame(&path, &head, frame, &tail).map_err(|e| with_path(e, &path))?;
+                write_frame(&path, &head, frame, seq.faces(), &tail).map_err(|e| with_path(e, &path))?;
             }
             Ok(())
         })?;
@@ -613,15 +630,35 @@ fn frame_file_name(frame: usize) -> String {
     format!("frame_{:05}.obj", frame + 1)
 }
 
-/// What a frame's file holds before its `v` lines (`mtllib`) and after them (`vt` lines, then
-/// the faces with their `usemtl` and `g` statements where the label changes).
-fn frame_text(faces: &[[u32; 3]], attrs: Option<&Attributes>) -> (String, String) {
+/// Per material library, the file written beside the frames and its text: libraries with a
+/// text whose name ends in `.mtl`, by file name (the first of each name).
+fn library_files(attrs: Option<&Attributes>) -> Vec<Option<(String, &str)>> {
+    let mut taken = Vec::new();
+    let Some(a) = attrs else { return Vec::new() };
+    a.material_libraries
+        .iter()
+        .map(|l| {
+            let text = l.text.as_deref()?;
+            let file = Path::new(&l.name).file_name()?.to_str()?.to_string();
+            if !is_library_file_name(&file) || taken.contains(&file) {
+                return None;
+            }
+            taken.push(file.clone());
+            Some((file, text))
+        })
+        .collect()
+}
+
+/// What a frame's file holds before its `v` lines (`mtllib`) and after its `vn` lines (`vt`
+/// lines, then the faces with their `usemtl` and `g` statements where the label changes).
+fn frame_text(faces: &[[u32; 3]], attrs: Option<&Attributes>, libraries: &[Option<(String, &str)>]) -> (String, String) {
     use std::fmt::Write as _;
     let (mut head, mut tail) = (String::new(), String::new());
     let none = Attributes::default();
     let a = attrs.unwrap_or(&none);
-    for lib in &a.material_libraries {
-        let _ = writeln!(head, "mtllib {lib}");
+    for (k, lib) in a.material_libraries.iter().enumerate() {
+        let name = libraries.get(k).and_then(Option::as_ref).map_or(lib.name.as_str(), |(file, _)| file);
+        let _ = writeln!(head, "mtllib {name}");
     }
     let (values, corners): (&[[f32; 2]], Option<&[[u32; 3]]>) = match &a.uv {
         Some(TexCoords::PerVertex(v)) => (v, None),
@@ -653,9 +690,10 @@ fn frame_text(faces: &[[u32; 3]], attrs: Option<&Attributes>) -> (String, String
                 (None, true) => f[j],
                 (None, false) => NONE,
             };
+            // Vertex v's normal is `vn` line v.
             let _ = match uv {
-                NONE => write!(tail, " {v}"),
-                uv => write!(tail, " {v}/{}", u64::from(uv) + 1),
+                NONE => write!(tail, " {v}//{v}"),
+                uv => write!(tail, " {v}/{}/{v}", u64::from(uv) + 1),
             };
         }
         tail.push('\n');
@@ -663,7 +701,7 @@ fn frame_text(faces: &[[u32; 3]], attrs: Option<&Attributes>) -> (String, String
     (head, tail)
 }
 
-fn write_frame(path: &Path, head: &str, positions: &[[f32; 3]], tail: &str) -> io::Result<()> {
+fn write_frame(path: &Path, head: &str, positions: &[[f32; 3]], faces: &[[u32; 3]], tail: &str) -> io::Result<()> {
     let file = File::create_new(path)?;
     let mut w = io::BufWriter::with_capacity(1 << 16, file);
     w.write_all(head.as_bytes())?;
@@ -671,6 +709,10 @@ fn write_frame(path: &Path, head: &str, positions: &[[f32; 3]], tail: &str) -> i
     // exponent), which is what makes the round trip exact.
     for p in positions {
         writeln!(w, "v {} {} {}", p[0], p[1], p[2])?;
+    }
+    // Normals need no exactness: four decimals are within 0.01 degrees.
+    for n in super::normals::vertex_normals(positions, faces) {
+        writeln!(w, "vn {:.4} {:.4} {:.4}", n[0], n[1], n[2])?;
     }
     w.write_all(tail.as_bytes())?;
     w.into_inner().map_err(io::IntoInnerError::into_error)?.sync_all()
@@ -695,17 +737,22 @@ fn check_replaceable(dir: &Path) -> io::Result<()> {
         let is_file = entry.file_type().map_err(|e| with_path(e, &entry.path()))?.is_file();
         if name == OUTPUT_MARKER {
             has_marker = true;
-        } else if !(is_file && is_frame_file_name(&name)) {
+        } else if !(is_file && (is_frame_file_name(&name) || is_library_file_name(&name))) {
             foreign = true;
         }
     }
     if entries > 0 && (foreign || !has_marker) {
         return refuse(&format!(
-            "not empty and not a previous dms output (which holds {OUTPUT_MARKER} and frame_*.obj files only); \
+            "not empty and not a previous dms output (which holds {OUTPUT_MARKER}, frame_*.obj and *.mtl files only); \
              refusing to replace it"
         ));
     }
     Ok(())
+}
+
+/// A material file the writer may write or replace.
+fn is_library_file_name(name: &str) -> bool {
+    name.to_ascii_lowercase().ends_with(".mtl") && !name.starts_with('.')
 }
 
 fn is_frame_file_name(name: &str) -> bool {
@@ -768,8 +815,41 @@ mod tests {
         // Frame 0 has the edge cases: the text is what `{}` printed, and no exponent appears.
         let text = std::fs::read_to_string(&files[0]).unwrap();
         assert!(text.starts_with("v 0.1 -0 0.33333334\n"), "{text}");
-        assert!(text.ends_with("f 5 3 6\nf 2 6 3\nf 4 2 3\n"), "{text}");
+        assert!(text.ends_with("f 5//5 3//3 6//6\nf 2//2 6//6 3//3\nf 4//4 2//2 3//3\n"), "{text}");
         assert!(!text.contains('e'));
+        // One unit normal per vertex, from the frame's positions.
+        let normals: Vec<[f64; 3]> = text
+            .lines()
+            .filter_map(|l| l.strip_prefix("vn "))
+            .map(|l| {
+                let v: Vec<f64> = l.split(' ').map(|x| x.parse().unwrap()).collect();
+                [v[0], v[1], v[2]]
+            })
+            .collect();
+        assert_eq!(normals.len(), 6);
+        assert!(normals.iter().all(|n| ((n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt() - 1.0).abs() < 1e-3), "{normals:?}");
+    }
+
+    #[test]
+    fn material_files_are_written_beside_the_frames_with_texture_paths_from_there() {
+        let t = TempDir::new("obj-mtl");
+        let tex = t.path().join("assets/skin.png");
+        let text = format!("newmtl skin\nmap_Kd {}\nmap_Ks rel.png\n", tex.display());
+        let libraries = vec![
+            MaterialLibrary { name: "sub/skin.mtl".into(), text: Some(text) },
+            MaterialLibrary::named("missing.mtl"),
+            MaterialLibrary { name: "frame_00001.obj".into(), text: Some("not a material file name".into()) },
+        ];
+        let seq = sample_sequence(2).with_attributes(Attributes { material_libraries: libraries, ..Attributes::default() });
+        let dir = t.path().join("out/frames");
+        write_obj_sequence(&dir, &seq).unwrap();
+        let written = std::fs::read_to_string(dir.join("skin.mtl")).unwrap();
+        assert_eq!(written, "newmtl skin\nmap_Kd ../../assets/skin.png\nmap_Ks rel.png\n");
+        let frame = std::fs::read_to_string(dir.join("frame_00001.obj")).unwrap();
+        assert!(frame.starts_with("mtllib skin.mtl\nmtllib missing.mtl\nmtllib frame_00001.obj\nv "), "{frame}");
+        assert!(frame.contains("\nf "), "a library named like a frame is not written over it");
+        // A folder holding .mtl files it wrote is replaced on the next write.
+        write_obj_sequence(&dir, &seq).unwrap();
     }
 
     #[test]
@@ -818,7 +898,7 @@ mod tests {
         let a = s.attributes().unwrap();
         let uv = TexCoords::PerCorner { values: vec![[0.5, 0.5], [1.0, 0.0], [0.25, 0.0]], corners: vec![[0, 1, 2], [NONE; 3]] };
         assert_eq!(a.uv, Some(uv));
-        assert_eq!(a.material_libraries, ["m.mtl"]);
+        assert_eq!(a.material_libraries, [MaterialLibrary::named("m.mtl")]);
         assert_eq!(a.materials, Some(Labels { names: vec!["red".into()], faces: vec![0, 0] }));
         assert_eq!(a.groups, Some(Labels { names: vec!["grp".into()], faces: vec![0, 0] }));
     }

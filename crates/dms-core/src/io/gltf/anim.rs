@@ -320,7 +320,7 @@ impl Skin {
                 if dims != 16 || m.len() != 16 * nodes.len() {
                     return Err(bad(format!("skin {}: {} inverse bind values for {} joints", skin.index(), m.len(), nodes.len())));
                 }
-                m.chunks_exact(16).map(|c| Matrix4::from_column_slice(c)).collect()
+                m.chunks_exact(16).map(Matrix4::from_column_slice).collect()
             }
             None => vec![Matrix4::identity(); nodes.len()],
         };

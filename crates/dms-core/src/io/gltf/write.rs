@@ -16,6 +16,7 @@ use std::path::Path;
 use gltf::json;
 use json::validation::{Checked::Valid, USize64};
 
+use crate::io::normals::vertex_normals;
 use crate::attributes::{Attributes, UvOrigin, NONE};
 use crate::sequence::Sequence;
 
@@ -101,7 +102,7 @@ fn document(seq: &Sequence, fps: Option<f64>) -> io::Result<(json::Root, Vec<u8>
     let buffer = json::Index::new(0);
 
     let view = |root: &mut json::Root, bin: &mut Vec<u8>, bytes: &[u8], target: Option<json::buffer::Target>| {
-        while bin.len() % 4 != 0 {
+        while !bin.len().is_multiple_of(4) {
             bin.push(0);
         }
         let offset = bin.len();
@@ -246,7 +247,7 @@ fn document(seq: &Sequence, fps: Option<f64>) -> io::Result<(json::Root, Vec<u8>
             samplers: vec![sampler],
         });
     }
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     root.push(json::Buffer { byte_length: USize64::from(bin.len()), extensions: None, extras: Default::default(), name: None, uri: None });
@@ -289,28 +290,6 @@ impl Split {
         }
         groups.into_iter().map(|(l, fs)| (m.names.get(l as usize).map(String::as_str), fs)).collect()
     }
-}
-
-/// Unit vertex normals: the sum of the adjacent faces' cross products (area-weighted), or
-/// (0, 0, 1) where that is zero (a vertex no face uses).
-fn vertex_normals(p: &[[f32; 3]], faces: &[[u32; 3]]) -> Vec<[f32; 3]> {
-    let mut n = vec![[0f64; 3]; p.len()];
-    for f in faces {
-        let [a, b, c] = f.map(|v| p[v as usize].map(f64::from));
-        let (u, w) = ([b[0] - a[0], b[1] - a[1], b[2] - a[2]], [c[0] - a[0], c[1] - a[1], c[2] - a[2]]);
-        let x = [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]];
-        for &v in f {
-            for k in 0..3 {
-                n[v as usize][k] += x[k];
-            }
-        }
-    }
-    n.iter()
-        .map(|v| {
-            let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-            if len > 0.0 { v.map(|x| (x / len) as f32) } else { [0.0, 0.0, 1.0] }
-        })
-        .collect()
 }
 
 fn accessor_template(
