@@ -2,18 +2,20 @@
 //! `points` are time-sampled, one frame per time sample in time order (a mesh without samples
 //! is one frame), at the stage's `timeCodesPerSecond`. Polygons become fans, as OBJ's do;
 //! `primvars:st` (face-varying, optionally indexed, or per vertex) becomes the UVs, whose
-//! origin is USD's, the image's bottom-left; the mesh's `GeomSubset`s of family
-//! `materialBind` (faces) become its materials, named after the subsets. The mesh is the file's only `Mesh` prim, or the one
-//! `--mesh` names (a prim path, a name, or an index among them); a choice that matches nothing,
-//! or a file with several animated meshes and no choice, lists the meshes the file has.
+//! origin is USD's, the image's bottom-left; the mesh's face `GeomSubset`s of family
+//! `materialBind` become its materials and those without a family its groups, named after the
+//! subsets. The mesh is the file's only `Mesh` prim, or the one `--mesh` names (a prim path, a
+//! name, or an index among them); a choice that matches nothing, or a file with several
+//! animated meshes and no choice, lists the meshes the file has.
 //!
 //! Frames are read up front: `openusd`'s stage is not shared across threads, and a USD
 //! point cache is one prim's samples.
 //!
 //! Output ([`write_usda`]): one `Mesh` prim `/Sequence` (its triangles, `points` sampled at time
-//! codes 0..F at the file's rate, `primvars:st` face-varying and indexed, or per vertex, and a
-//! `materialBind` `GeomSubset` per material, named after it where the name is a valid prim
-//! name, else made one), written as `.usda` text.
+//! codes 0..F at the file's rate, `normals` recomputed at each, `primvars:st` face-varying and
+//! indexed, or per vertex, a `materialBind` `GeomSubset` per material and one without a family
+//! per group, named after it where the name is a valid prim name, else made one), written as
+//! `.usda` text.
 
 use anyhow::{bail, Context, Result};
 use dms_core::attributes::{Attributes, Labels, TexCoords, UvOrigin, NONE};
@@ -106,8 +108,9 @@ pub fn read(path: &str, mesh: Option<&str>) -> Result<Sequence> {
         }
         positions.extend(p);
     }
-    let materials = material_subsets(&prim, &at, counts.len(), &polygon_of)?;
-    let attributes = Attributes { uv: uvs(&prim, &at, n, k, &corners)?, uv_origin: UvOrigin::BottomLeft, materials, ..Attributes::default() };
+    let materials = face_subsets(&prim, &at, counts.len(), &polygon_of, Some(MATERIALS))?;
+    let groups = face_subsets(&prim, &at, counts.len(), &polygon_of, None)?;
+    let attributes = Attributes { uv: uvs(&prim, &at, n, k, &corners)?, uv_origin: UvOrigin::BottomLeft, materials, groups, ..Attributes::default() };
     let seq = Sequence::with_face_attributes(n, faces, positions, attributes).with_context(|| at.clone())?;
     let fps = Some(stage.time_codes_per_second()).filter(|f| dms_core::container::FPS_RANGE.contains(f));
     Ok(seq.with_frame_rate(fps))
@@ -161,9 +164,13 @@ fn uvs(prim: &usd::Prim, at: &str, n: usize, face_vertices: usize, corners: &[[u
     Ok(None)
 }
 
-/// The mesh's `materialBind` face subsets as a label per fan triangle (`polygon_of`: each
-/// triangle's polygon): `None` without any. A polygon in two subsets keeps the first.
-fn material_subsets(prim: &usd::Prim, at: &str, polygons: usize, polygon_of: &[usize]) -> Result<Option<Labels>> {
+/// The family of the face subsets that are the mesh's materials.
+const MATERIALS: &str = "materialBind";
+
+/// The mesh's face subsets of `family` (`None`: subsets without a family, which are OBJ's `g`
+/// groups) as a label per fan triangle (`polygon_of`: each triangle's polygon): `None` without
+/// any. A polygon in two subsets keeps the first.
+fn face_subsets(prim: &usd::Prim, at: &str, polygons: usize, polygon_of: &[usize], family: Option<&str>) -> Result<Option<Labels>> {
     let token = |p: &usd::Prim, name: &str| -> Option<String> {
         match p.attribute(name).get::<sdf::Value>().ok().flatten() {
             Some(sdf::Value::Token(t)) => Some(t.as_str().to_string()),
@@ -174,7 +181,8 @@ fn material_subsets(prim: &usd::Prim, at: &str, polygons: usize, polygon_of: &[u
     let mut of_polygon = vec![NONE; polygons];
     for child in prim.children().with_context(|| format!("{at}: its children"))? {
         let is_subset = child.type_name().ok().flatten().is_some_and(|t| t.as_str() == "GeomSubset");
-        if !is_subset || token(&child, "familyName").as_deref() != Some("materialBind") || token(&child, "elementType").as_deref().is_some_and(|e| e != "face") {
+        let family_name = token(&child, "familyName").filter(|f| !f.is_empty());
+        if !is_subset || family_name.as_deref() != family || token(&child, "elementType").as_deref().is_some_and(|e| e != "face") {
             continue;
         }
         let label = names.len() as u32;
@@ -260,14 +268,20 @@ pub fn write_usda(path: &Path, seq: &dyn dms_core::FrameSource, fps: Option<f64>
             }
         }
     }
-    if let Some(m) = seq.attributes().and_then(|a| a.materials.as_ref()) {
-        let mut taken = Vec::new();
+    // Materials, then groups, as face subsets: the prim names are shared, so a group named as
+    // a material gets a suffix.
+    let mut taken = Vec::new();
+    let attrs = seq.attributes();
+    for (labels, family) in [(attrs.and_then(|a| a.materials.as_ref()), Some(MATERIALS)), (attrs.and_then(|a| a.groups.as_ref()), None)] {
+        let Some(m) = labels else { continue };
         for (k, name) in m.names.iter().enumerate() {
             let faces: Vec<i32> = (0..m.faces.len()).filter(|&t| m.faces[t] == k as u32).map(|t| t as i32).collect();
             let name = prim_name(name, &taken);
             let subset = stage.define_prim(sdf::path(format!("/Sequence/{name}"))?)?.set_type_name("GeomSubset")?;
             subset.create_attribute("elementType", "token")?.set(sdf::Value::Token("face".into()))?;
-            subset.create_attribute("familyName", "token")?.set(sdf::Value::Token("materialBind".into()))?;
+            if let Some(family) = family {
+                subset.create_attribute("familyName", "token")?.set(sdf::Value::Token(family.into()))?;
+            }
             subset.create_attribute("indices", "int[]")?.set(sdf::Value::IntVec(faces))?;
             taken.push(name);
         }

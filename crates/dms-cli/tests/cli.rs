@@ -442,6 +442,47 @@ fn obj_output_opens_with_its_mtl_and_textures() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// OBJ groups and materials through `.usda` and back: materials as `materialBind` subsets,
+/// groups as subsets without a family, both on the same faces as before.
+#[test]
+fn groups_and_materials_through_usda() {
+    let dir = tmp("usd-groups");
+    let input = dir.join("in");
+    std::fs::create_dir_all(&input).unwrap();
+    for f in 0..3 {
+        let z = f as f32 * 0.1;
+        let text = format!(
+            "v 0 0 {z}\nv 1 0 0\nv 1 1 {z}\nv 0 1 0\nv 2 0 {z}\nv 2 1 0\ng body\nusemtl skin\nf 1 2 3 4\ng arm\nf 2 5 6\nusemtl cloth\nf 2 6 3\n"
+        );
+        std::fs::write(input.join(format!("f{f}.obj")), text).unwrap();
+    }
+    let file = dir.join("a.dms");
+    ok(&dms(&["encode", s(&input), "-o", s(&file), "-q"]));
+    let usda = dir.join("a.usda");
+    ok(&dms(&["decode", s(&file), "-o", s(&usda), "-q"]));
+    let again = dir.join("b.dms");
+    ok(&dms(&["encode", s(&usda), "-o", s(&again), "-q"]));
+    let info = ok(&dms(&["info", s(&again)]));
+    assert!(info.contains("materials \"skin\", \"cloth\"; groups \"body\", \"arm\""), "{info}");
+    // Each triangle keeps its (material, group) pair: compare the decoded OBJ frames' blocks.
+    let labels = |dms_file: &Path, out: &Path| {
+        ok(&dms(&["decode", s(dms_file), "-o", s(out), "-q"]));
+        let seq = dms_core::io::read_input(s(out), None).unwrap();
+        let a = seq.attributes().unwrap().clone();
+        let name = |l: &Option<dms_core::attributes::Labels>, t: usize| l.as_ref().map(|l| l.names[l.faces[t] as usize].clone());
+        // A triangle from its smallest vertex on: the connectivity coder may rotate it.
+        let turn = |f: [u32; 3]| {
+            let m = (0..3).min_by_key(|&k| f[k]).unwrap();
+            [f[m], f[(m + 1) % 3], f[(m + 2) % 3]]
+        };
+        let mut pairs: Vec<_> = (0..seq.faces().len()).map(|t| (turn(seq.faces()[t]), name(&a.materials, t), name(&a.groups, t))).collect();
+        pairs.sort();
+        pairs
+    };
+    assert_eq!(labels(&file, &dir.join("o1")), labels(&again, &dir.join("o2")));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 fn usd_fixture(ext: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/usd").join(format!("wave.{ext}"))
 }
