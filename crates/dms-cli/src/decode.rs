@@ -34,9 +34,11 @@ pub struct Args {
 pub fn run(a: Args) -> Result<()> {
     let progress = output::Progress::new(a.quiet);
     let limits = Limits::default();
-    let obj = output::SequenceOutput::of(&a.output)? == output::SequenceOutput::ObjFolder;
-    // An OBJ folder gets the .mtl files, their textures found from the .dms file's folder.
-    let materials = |src: &dyn FrameSource| if obj { crate::materials::for_decode(src.attributes(), &a.input, &progress) } else { Ok(None) };
+    use output::SequenceOutput as O;
+    let textured = matches!(O::of(&a.output)?, O::ObjFolder | O::Glb | O::Gltf);
+    // OBJ folders get the .mtl files and glTF files their textures, found from the .dms
+    // file's folder.
+    let materials = |src: &dyn FrameSource| if textured { crate::materials::for_decode(src.attributes(), &a.input, &progress) } else { Ok(None) };
     if let Some(frames) = a.frames.clone() {
         let (seq, fps) = decode_window(&a.input, frames.clone(), &limits).with_context(|| format!("decoding {}", a.input.display()))?;
         progress.step(format!("decoded {} vertices x frames {}..{}", seq.vertex_count(), frames.start, frames.end));

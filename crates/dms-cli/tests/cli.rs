@@ -426,6 +426,19 @@ fn obj_output_opens_with_its_mtl_and_textures() {
         assert_eq!(models[0].mesh.texcoords.len(), want[0].mesh.texcoords.len());
         assert_eq!(models[0].mesh.normals.len(), models[0].mesh.positions.len(), "vn lines");
     }
+    // A glTF output: the material's base colour texture is an image by URI, relative to the
+    // .glb, that reads the same bytes.
+    let glb = dir.join("out/q.glb");
+    ok(&dms(&["decode", s(&file), "-o", s(&glb), "-q"]));
+    let bytes = std::fs::read(&glb).unwrap();
+    let len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+    let doc: serde_json::Value = serde_json::from_slice(&bytes[20..20 + len]).unwrap();
+    let m = &doc["materials"][0];
+    assert_eq!((m["name"].as_str(), m["pbrMetallicRoughness"]["metallicFactor"].as_f64()), (Some("skin"), Some(0.0)), "{m}");
+    let t = m["pbrMetallicRoughness"]["baseColorTexture"]["index"].as_u64().unwrap() as usize;
+    let uri = doc["images"][doc["textures"][t]["source"].as_u64().unwrap() as usize]["uri"].as_str().unwrap();
+    assert_eq!(uri, "../in/tex/skin%20a.png");
+    assert_eq!(std::fs::read(dir.join("out").join(uri.replace("%20", " "))).unwrap(), b"not really a png");
     // The .dms moved away from its textures: the decode says which texture is missing.
     std::fs::create_dir_all(dir.join("moved/deeper")).unwrap();
     std::fs::copy(&file, dir.join("moved/deeper/q.dms")).unwrap();

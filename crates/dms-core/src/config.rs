@@ -29,7 +29,10 @@ pub enum Transform {
     /// The paper's spectral graph wavelet transform (Hammond et al. 2011): J + 1 bands of N.
     Sgwt(SgwtConfig),
     /// A critically sampled multilevel lifting transform on the mesh graph (`lifting.rs`).
-    Lifting { levels: u8 },
+    Lifting {
+        /// Lifting levels, 1 to 16: `levels + 1` bands (the default: 4).
+        levels: u8,
+    },
 }
 
 /// SGWT settings (the paper's: J = 4, K = 20).
@@ -87,6 +90,7 @@ pub enum Budget {
 /// Encoder settings. `Default` is the recommended configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EncoderConfig {
+    /// How many temporal clusters K (the default: 1, split further by `max_cluster_len`).
     pub clusters: Clusters,
     /// Shortest cluster, in frames.
     pub min_cluster_len: usize,
@@ -99,13 +103,17 @@ pub struct EncoderConfig {
     /// Trajectory PCA per axis (the paper) or of the three axes jointly. `None`: the measured
     /// best for the transform (joint; per axis for the paper's SGWT mode).
     pub trajectories: Option<Trajectories>,
+    /// The spatial transform (the default: lifting with 4 levels).
     pub transform: Transform,
+    /// How the coefficients are coded (the default: [`Coder::SpeckAdaptive`]).
     pub coder: Coder,
     /// q: the quantization step is max |PCA coefficient| / 2^q. Under a budget that the finest
     /// step cannot use (`Budget` above the file with every level at q), the encoder raises q by 2s.
     pub quant_bits: u8,
     /// Keep only the first N bit planes (the paper's sm). `None` keeps all.
     pub planes: Option<u8>,
+    /// A size or quality target for the whole file (needs an embedded coder). `None`: no
+    /// target; `quant_bits` and `planes` alone set the file's size.
     pub budget: Option<Budget>,
     /// Band weights are (RMS synthesis gain)^weighting: 1 spends bits where they lower the
     /// reconstruction error most, 0 ignores the transform's gains. `None`: the transform's
@@ -263,8 +271,11 @@ impl EncoderConfig {
 /// Bounds a decoder enforces on untrusted streams before it allocates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Limits {
+    /// Largest N (`docs/format.md`, 2.1).
     pub max_vertices: u64,
+    /// Largest F.
     pub max_frames: u64,
+    /// Largest T, the number of triangles.
     pub max_triangles: u64,
     /// N * F, the number of decoded positions.
     pub max_positions: u64,

@@ -7,6 +7,8 @@
 //! file format.
 
 #![forbid(unsafe_code)]
+// Every public item is documented; the `bench` feature exposes internal stages to the benches only.
+#![cfg_attr(not(feature = "bench"), deny(missing_docs))]
 
 mod config;
 mod decode;

@@ -22,27 +22,40 @@ use std::ops::Range;
 /// A chunk, by its position in the index and what it holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ChunkId {
+    /// Its position in the index ([`FileInfo::chunks`]), from 0.
     pub index: usize,
+    /// The cluster it belongs to, from 0.
     pub cluster: u16,
+    /// Its band group within the cluster, from 0 (`docs/format.md`, 2.3).
     pub group: u8,
+    /// Its first bit-plane level (0 = the most significant of the stream).
     pub level: u8,
 }
 
 /// What the base layer says about the stream.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FileInfo {
+    /// N, the vertices of every frame.
     pub vertices: usize,
+    /// F, the number of frames.
     pub frames: usize,
+    /// T, the number of triangles.
     pub triangles: usize,
+    /// K, the number of temporal clusters.
     pub clusters: usize,
     /// The frames of every cluster, in order (they cover `0..frames`).
     pub cluster_frames: Vec<Range<usize>>,
+    /// Q, the bit-plane levels of the whole stream.
     pub levels: u8,
+    /// Size of the preamble and base layer in bytes: the offset of the first chunk.
     pub base_len: u64,
+    /// Size of the whole file in bytes.
     pub file_len: u64,
+    /// The chunk index, in file order.
     pub chunks: Vec<ChunkRecord>,
     /// The encoder's coefficient coder ([`coder_name`]).
     pub coder: &'static str,
+    /// The spatial transform: "none", "sgwt" or "lifting".
     pub transform: &'static str,
     /// Frames per second, where the file records it (format 2.3); `None` otherwise.
     pub fps: Option<f64>,
@@ -90,9 +103,20 @@ impl FileInfo {
 /// What a call to [`ProgressiveDecoder::feed`] achieved.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Event {
+    /// The preamble and base layer have arrived and passed their checks: from now on
+    /// [`ProgressiveDecoder::info`] and the reconstruction (every cluster's mean trajectory)
+    /// are available.
     BaseLayerReady,
+    /// A chunk passed its checksum and was applied to the reconstruction.
     ChunkApplied(ChunkId),
-    ChunkRejected { id: ChunkId, reason: ChunkProblem },
+    /// A chunk was dropped. After a checksum mismatch it can be fed again; a chunk that failed
+    /// to apply is not taken again.
+    ChunkRejected {
+        /// The chunk.
+        id: ChunkId,
+        /// Why it was dropped.
+        reason: ChunkProblem,
+    },
 }
 
 /// Which chunks a caller wants (see [`ProgressiveDecoder::wanted`]).
@@ -108,7 +132,12 @@ pub enum Want {
     Levels(u8),
     /// Every chunk of the clusters that hold frames `start..end` and of their keys (seeking:
     /// with the base layer, everything [`ProgressiveDecoder::window`] needs for those frames).
-    Frames { start: usize, end: usize },
+    Frames {
+        /// The first frame, from 0.
+        start: usize,
+        /// One past the last frame.
+        end: usize,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -144,6 +173,13 @@ pub struct ProgressiveDecoder {
 }
 
 impl ProgressiveDecoder {
+    /// A decoder that has received nothing yet and holds streams to `limits`.
+    ///
+    /// ```
+    /// use dms_core::{Limits, ProgressiveDecoder};
+    /// let d = ProgressiveDecoder::new(Limits::default());
+    /// assert_eq!(d.next_wanted(), Some(0..32));
+    /// ```
     pub fn new(limits: Limits) -> Self {
         ProgressiveDecoder { limits, state: State::Preamble, bytes: SparseBytes::default() }
     }

@@ -32,7 +32,9 @@ pub struct Sequence {
 /// What validation removed from the connectivity.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Cleanup {
+    /// Triangles removed because they repeat a vertex.
     pub degenerate_faces: usize,
+    /// Triangles removed as exact copies of an earlier one (same corners, same cyclic order).
     pub duplicate_faces: usize,
 }
 

@@ -94,8 +94,11 @@ impl FrameSource for Sequence {
 /// assert_eq!((src.frame_rate(), src.frame_count()), (Some(25.0), 10));
 /// ```
 pub struct Overridden<'a> {
+    /// The source that gives everything else.
     pub source: &'a dyn FrameSource,
+    /// Frames per second to report instead of the source's; `None` keeps the source's.
     pub frame_rate: Option<f64>,
+    /// Attributes to report instead of the source's; `None` keeps the source's.
     pub attributes: Option<Attributes>,
 }
 

@@ -140,6 +140,7 @@ impl SparseBytes {
         self.held
     }
 
+    /// Whether no byte is held.
     pub fn is_empty(&self) -> bool {
         self.held == 0
     }

@@ -36,6 +36,7 @@ pub const NONE: u32 = u32::MAX;
 /// ```
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Attributes {
+    /// Texture coordinates, where the mesh has them.
     pub uv: Option<TexCoords>,
     /// Where UV (0, 0) is on the image: OBJ's and USD's bottom-left, or glTF's top-left. Kept
     /// as the input has it, so that a file goes back to its own format bit for bit; writers
@@ -105,12 +106,18 @@ pub enum TexCoords {
     PerVertex(Vec<[f32; 2]>),
     /// A list of UVs and, per triangle corner, an index into it or [`NONE`] (OBJ's `vt` lines
     /// and `f v/vt` corners).
-    PerCorner { values: Vec<[f32; 2]>, corners: Vec<[u32; 3]> },
+    PerCorner {
+        /// The UVs the corners refer to.
+        values: Vec<[f32; 2]>,
+        /// Per triangle, the index into `values` of each corner's UV, or [`NONE`].
+        corners: Vec<[u32; 3]>,
+    },
 }
 
 /// One name per face, from a list of names.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Labels {
+    /// The names (materials or groups) that `faces` refers to.
     pub names: Vec<String>,
     /// Per triangle, an index into `names`, or [`NONE`].
     pub faces: Vec<u32>,
@@ -121,6 +128,7 @@ pub struct Labels {
 pub struct UvVertices {
     /// The sequence vertex of each vertex here: the first N are `0..N`, the copies follow.
     pub source: Vec<u32>,
+    /// The UV of each vertex here.
     pub uv: Vec<[f32; 2]>,
     /// The triangles on these vertices, in the order of the triangles given.
     pub faces: Vec<[u32; 3]>,

@@ -17,14 +17,19 @@ pub use write::{write, write_base};
 
 /// First four bytes of every `.dms` file (0x89 keeps text tools from taking it for text).
 pub const MAGIC: [u8; 4] = [0x89, b'D', b'M', b'S'];
+/// The major version this build reads and writes: a file of another one is refused
+/// ([`crate::Error::UnsupportedVersion`]).
 pub const MAJOR: u16 = 2;
 /// 2.3: the optional RATE section (frames per second); 2.2 files are 2.3 files without it.
 /// 2.4: predicted clusters (the CLUP section in place of CLUS); files without any are 2.3 files.
 /// 2.5: the optional ATTR section (UVs, face labels: `attributes`); readers before it skip it
 /// and decode the positions as before.
 pub const MINOR: u16 = 5;
+/// Size of the preamble in bytes (`docs/format.md`, 1).
 pub const PREAMBLE_LEN: usize = 32;
+/// Size of one INDX record in bytes (`docs/format.md`, 2.5).
 pub const CHUNK_RECORD_LEN: usize = 28;
+/// Size of one CLUS record in bytes (`docs/format.md`, 2.3); a CLUP record adds 2 (2.3a).
 pub const CLUSTER_RECORD_LEN: usize = 16;
 
 pub(crate) const TAG_HEAD: [u8; 4] = *b"HEAD";
@@ -42,33 +47,62 @@ pub const FPS_RANGE: std::ops::RangeInclusive<f64> = 0.001..=1000.0;
 /// The fixed-size start of a file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Preamble {
+    /// Major version ([`MAJOR`]).
     pub major: u16,
+    /// Minor version: the lowest that has what the file uses (this build writes 3, 4 or 5;
+    /// `docs/format.md`, 1). Informational: readers skip the sections they do not know.
     pub minor: u16,
     /// Offset of the first chunk = size of preamble + base layer.
     pub base_len: u64,
+    /// Total file size in bytes (>= `base_len`).
     pub file_len: u64,
+    /// CRC-32 of bytes `[PREAMBLE_LEN, base_len)`, checked before any section is parsed.
     pub base_crc: u32,
 }
 
 /// Spatial transform id and its parameters, as stored.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum TransformSpec {
+    /// Transform 0: coefficients as they are, one band of N.
     None,
-    Sgwt { scales: u8, order: u16, dual_order: u16, k: f64, lambda_max: f64 },
+    /// Transform 1: the spectral graph wavelet transform, `scales + 1` bands of N
+    /// (`docs/format.md`, 2.1).
+    Sgwt {
+        /// J, the number of wavelet scales (1 to 8).
+        scales: u8,
+        /// Chebyshev order of the analysis kernels (2 to 1000).
+        order: u16,
+        /// Chebyshev order of the dual synthesis kernels (2 to 2000).
+        dual_order: u16,
+        /// K = lambda_max / lambda_min (> 1).
+        k: f64,
+        /// The encoder's upper bound of the Laplacian spectrum (> 0): the decoder uses it as
+        /// stored and never recomputes it, so both sides build the same kernels.
+        lambda_max: f64,
+    },
     /// `staged`: transform 3, the staged prediction of format 2.2 (`lifting::Predict`); 2 is
     /// the prediction from even neighbours only.
-    Lifting { levels: u8, staged: bool },
+    Lifting {
+        /// Lifting levels (1 to 16): `levels + 1` bands, coarse first.
+        levels: u8,
+        /// Transform 3 if true, transform 2 if false.
+        staged: bool,
+    },
 }
 
 /// The HEAD section.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Header {
+    /// N, the vertices of every frame.
     pub vertices: u32,
+    /// F, the number of frames.
     pub frames: u32,
+    /// T, the number of triangles in the CONN section.
     pub triangles: u32,
     /// 0 = range, 1 = CSPECK raw bits, 2 = CSPECK adaptive (format 2.0), 3 = CSPECK adaptive
     /// with sibling contexts (2.1).
     pub coder: u8,
+    /// q, the encoder's quantization bits (1 to 24). Informational: decoding uses `step`.
     pub quant_bits: u8,
     /// Q: number of bit-plane levels of the whole stream (level 0 has threshold 2^(Q-1)).
     pub levels: u8,
@@ -78,6 +112,7 @@ pub struct Header {
     pub side_step: f64,
     /// Bounding-box diagonal of the original (informational: relative error reports).
     pub bbox_diagonal: f64,
+    /// The spatial transform and its parameters (`docs/format.md`, 2.1: bytes 12 and 40 on).
     pub transform: TransformSpec,
     /// Trajectory PCA of the three axes jointly (`pca::group_rows`) instead of per axis.
     pub joint: bool,
@@ -91,7 +126,9 @@ pub struct Header {
 /// One row of the CLUS section.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ClusterRecord {
+    /// First frame, from 0: cluster 0 starts at 0, every next one where the previous ends.
     pub start: u32,
+    /// m, the number of frames (>= 1).
     pub len: u32,
     /// Principal trajectories kept per axis.
     pub components: [u16; 3],
@@ -104,11 +141,17 @@ pub struct ClusterRecord {
 /// One row of the INDX section.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ChunkRecord {
+    /// File offset of the chunk's first byte: the first chunk starts at `base_len`, every next
+    /// one where the previous ends.
     pub offset: u64,
+    /// Length of the chunk in bytes.
     pub len: u32,
     /// CRC-32 (IEEE) of the chunk's bytes.
     pub crc: u32,
+    /// The cluster it belongs to: an index into [`BaseLayer::clusters`].
     pub cluster: u16,
+    /// Its band group, from 0 and below the cluster's `groups`. Group 0 holds the coarsest
+    /// bands and carries the basis columns (`docs/format.md`, 2.3 and 3).
     pub group: u8,
     /// First bit-plane level (0 = most significant of the whole stream).
     pub level: u8,
@@ -125,14 +168,18 @@ pub struct ChunkRecord {
 /// Everything before the chunks.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BaseLayer {
+    /// The HEAD section, with the frame rate of the RATE section.
     pub header: Header,
+    /// The CONN payload as stored: the coded triangles (`docs/format.md`, 2.2).
     pub connectivity: Vec<u8>,
+    /// The cluster table (CLUS or CLUP), in frame order.
     pub clusters: Vec<ClusterRecord>,
     /// Per cluster, the key cluster it is predicted from (format 2.4, `predict.rs`): an earlier
     /// cluster that is not predicted itself. Empty, or all `None`, in a file without any.
     pub keys: Vec<Option<u16>>,
     /// One side-info blob per cluster.
     pub side: Vec<Vec<u8>>,
+    /// The chunk index (INDX), in file order.
     pub chunks: Vec<ChunkRecord>,
     /// The ATTR section's payload (format 2.5, coded by `attributes`); empty when the file has
     /// none.

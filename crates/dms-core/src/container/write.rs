@@ -52,7 +52,7 @@ pub fn write(base: &BaseLayer, chunks: &[&[u8]]) -> Vec<u8> {
     out
 }
 
-/// The file up to its first chunk (preamble and base layer): what [`write`] puts before the
+/// The file up to its first chunk (preamble and base layer): what [`write()`] puts before the
 /// chunks, for chunks of these (length, CRC-32) in the order of `base.chunks`. A writer that
 /// streams the chunks from elsewhere appends them after it.
 pub fn write_base(base: &BaseLayer, chunks: &[(u32, u32)]) -> Vec<u8> {

@@ -103,6 +103,43 @@ pub fn relativize(text: &str, dir: &Path) -> String {
     })
 }
 
+/// One material of a `.mtl` text, as far as a glTF writer uses it.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Material {
+    /// After `newmtl`.
+    pub name: String,
+    /// `Kd r g b`: the diffuse colour.
+    pub diffuse: Option<[f32; 3]>,
+    /// `map_Kd`'s path, as written.
+    pub diffuse_texture: Option<String>,
+}
+
+/// The materials `text` defines, in order.
+///
+/// ```
+/// let text = "newmtl skin\nKd 0.8 0.6 0.5\nmap_Kd -bm 1 skin.png\nnewmtl cloth\n";
+/// let m = dms_core::io::mtl::materials(text);
+/// assert_eq!((m[0].name.as_str(), m[0].diffuse, m[0].diffuse_texture.as_deref()), ("skin", Some([0.8, 0.6, 0.5]), Some("skin.png")));
+/// assert_eq!((m[1].name.as_str(), m[1].diffuse), ("cloth", None));
+/// ```
+pub fn materials(text: &str) -> Vec<Material> {
+    let mut out: Vec<Material> = Vec::new();
+    for line in text.lines() {
+        let line = line.trim();
+        let (keyword, rest) = line.split_once(char::is_whitespace).unwrap_or((line, ""));
+        match (keyword.to_ascii_lowercase().as_str(), out.last_mut()) {
+            ("newmtl", _) => out.push(Material { name: rest.trim().to_string(), ..Material::default() }),
+            ("kd", Some(m)) => {
+                let v: Vec<f32> = rest.split_whitespace().filter_map(|x| x.parse().ok()).collect();
+                m.diffuse = (v.len() >= 3 && v.iter().all(|x| x.is_finite())).then(|| [v[0], v[1], v[2]]);
+            }
+            ("map_kd", Some(m)) => m.diffuse_texture = path_span(line).map(|r| line[r].to_string()),
+            _ => {}
+        }
+    }
+    out
+}
+
 /// Reads the material file `name` (an `mtllib` argument) relative to the OBJ file's folder
 /// `obj_dir`, its texture paths made absolute; `None` if it is not a UTF-8 file of at most
 /// [`crate::attributes::MAX_LIBRARY`] bytes.

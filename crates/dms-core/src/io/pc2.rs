@@ -236,7 +236,7 @@ fn parse(msg: String) -> InputError {
     InputError::new(InputErrorKind::Parse(msg))
 }
 
-/// Writes `seq` (a [`Sequence`](crate::Sequence) or any source, read a block of frames at a
+/// Writes `seq` (a [`Sequence`] or any source, read a block of frames at a
 /// time) as a PC2 file (startFrame 0, sampleRate 1), atomically: a complete file appears under
 /// `path` or nothing changes. Parent directories are created.
 ///

@@ -2,7 +2,8 @@
 //! displacement from frame 0), played by a weights animation with one key per frame.
 //!
 //! With the sequence's attributes: UVs as `TEXCOORD_0`, one primitive per material (sharing
-//! the vertex accessors and targets), each with a material of that name. glTF has UVs per
+//! the vertex accessors and targets), each with a material of that name (its colour and
+//! diffuse texture from a `.mtl` material of that name, where the attributes hold one). glTF has UVs per
 //! vertex only: per-corner UVs (OBJ) split the vertices where a vertex has several, the first
 //! N vertices staying the sequence's own in order and the copies coming after them. Normals
 //! (`NORMAL`, and per target the change of normal) are computed from each frame's positions:
@@ -16,6 +17,7 @@ use std::path::Path;
 use gltf::json;
 use json::validation::{Checked::Valid, USize64};
 
+use crate::io::mtl;
 use crate::io::normals::vertex_normals;
 use crate::attributes::{Attributes, UvOrigin, NONE};
 use crate::sequence::Sequence;
@@ -45,9 +47,9 @@ const DENSE_WEIGHTS: usize = 1 << 22;
 /// # std::fs::remove_file(&path).unwrap();
 /// ```
 pub fn write_glb(path: &Path, seq: &Sequence, fps: Option<f64>) -> io::Result<()> {
-    let (root, bin) = document(seq, fps)?;
+    let (root, bin) = document(seq, fps, path)?;
     let mut text = json::serialize::to_vec(&root).map_err(io::Error::other)?;
-    while text.len() % 4 != 0 {
+    while !text.len().is_multiple_of(4) {
         text.push(b' ');
     }
     let length = 12 + 8 + text.len() + 8 + bin.len();
@@ -81,7 +83,7 @@ pub fn write_glb(path: &Path, seq: &Sequence, fps: Option<f64>) -> io::Result<()
 /// ```
 pub fn write_gltf(path: &Path, seq: &Sequence, fps: Option<f64>) -> io::Result<()> {
     use base64::Engine as _;
-    let (mut root, bin) = document(seq, fps)?;
+    let (mut root, bin) = document(seq, fps, path)?;
     if let Some(b) = root.buffers.first_mut() {
         b.uri = Some(format!("data:application/octet-stream;base64,{}", base64::engine::general_purpose::STANDARD.encode(&bin)));
     }
@@ -89,8 +91,9 @@ pub fn write_gltf(path: &Path, seq: &Sequence, fps: Option<f64>) -> io::Result<(
     super::super::atomic::write_file(path, |w| w.write_all(&text))
 }
 
-/// The glTF document of `seq` (module docs) and its binary buffer (buffer 0, without a URI).
-fn document(seq: &Sequence, fps: Option<f64>) -> io::Result<(json::Root, Vec<u8>)> {
+/// The glTF document of `seq` (module docs) and its binary buffer (buffer 0, without a URI), to
+/// be written at `path` (where texture URIs start from).
+fn document(seq: &Sequence, fps: Option<f64>, path: &Path) -> io::Result<(json::Root, Vec<u8>)> {
     let fps = fps.unwrap_or(super::DEFAULT_FPS);
     if !(fps.is_finite() && fps > 0.0) {
         return Err(io::Error::new(io::ErrorKind::InvalidInput, format!("frame rate {fps}: expected > 0")));
@@ -152,11 +155,15 @@ fn document(seq: &Sequence, fps: Option<f64>) -> io::Result<(json::Root, Vec<u8>
     }
     // One primitive per material (faces without one, or a file without materials: one more).
     let mut primitives = Vec::new();
+    let mut textures = Textures::new(seq.attributes(), path);
     for (label, faces) in split.by_material(seq.attributes()) {
         let indices: Vec<u8> = faces.iter().flatten().flat_map(|i| i.to_le_bytes()).collect();
         let v = view(&mut root, &mut bin, &indices, Some(json::buffer::Target::ElementArrayBuffer));
         let indices = root.push(accessor_template(Some(v), 3 * faces.len(), C::U32, T::Scalar));
-        let material = label.map(|name| root.push(json::Material { name: Some(name.to_string()), ..Default::default() }));
+        let material = label.map(|name| {
+            let m = textures.material(&mut root, name);
+            root.push(m)
+        });
         primitives.push(json::mesh::Primitive {
             attributes: attributes.clone(),
             extensions: None,
@@ -289,6 +296,72 @@ impl Split {
             }
         }
         groups.into_iter().map(|(l, fs)| (m.names.get(l as usize).map(String::as_str), fs)).collect()
+    }
+}
+
+/// The glTF materials of a sequence's material names: named, not metallic (OBJ's materials
+/// are not, and glTF's default is fully metallic), with the `Kd` colour and `map_Kd` texture of
+/// the `.mtl` material of that name where the attributes hold one (an image by URI, relative
+/// to the file written, each image and texture once).
+struct Textures {
+    mtl: Vec<mtl::Material>,
+    /// The written file's absolute folder, where image URIs start.
+    dir: Option<std::path::PathBuf>,
+    /// Texture index of each URI pushed.
+    pushed: Vec<(String, json::Index<json::Texture>)>,
+}
+
+impl Textures {
+    fn new(attrs: Option<&Attributes>, path: &Path) -> Textures {
+        let mtl = attrs.iter().flat_map(|a| &a.material_libraries).filter_map(|l| l.text.as_deref()).flat_map(mtl::materials).collect();
+        let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        Textures { mtl, dir: std::fs::canonicalize(dir).ok(), pushed: Vec::new() }
+    }
+
+    fn material(&mut self, root: &mut json::Root, name: &str) -> json::Material {
+        let mut pbr = json::material::PbrMetallicRoughness { metallic_factor: json::material::StrengthFactor(0.0), ..Default::default() };
+        if let Some(m) = self.mtl.iter().find(|m| m.name == name) {
+            if let Some([r, g, b]) = m.diffuse {
+                pbr.base_color_factor = json::material::PbrBaseColorFactor([r.clamp(0.0, 1.0), g.clamp(0.0, 1.0), b.clamp(0.0, 1.0), 1.0]);
+            }
+            if let Some(uri) = m.diffuse_texture.as_deref().map(|p| self.uri(p)) {
+                let index = match self.pushed.iter().find(|(u, _)| *u == uri) {
+                    Some(&(_, i)) => i,
+                    None => {
+                        let source = root.push(json::Image { buffer_view: None, mime_type: None, name: None, uri: Some(uri.clone()), extensions: None, extras: Default::default() });
+                        let t = root.push(json::Texture { name: None, sampler: None, source, extensions: None, extras: Default::default() });
+                        self.pushed.push((uri, t));
+                        t
+                    }
+                };
+                pbr.base_color_texture = Some(json::texture::Info { index, tex_coord: 0, extensions: None, extras: Default::default() });
+            }
+        }
+        json::Material { name: Some(name.to_string()), pbr_metallic_roughness: pbr, ..Default::default() }
+    }
+
+    /// A texture path as a URI: an absolute path made relative to the written file's folder,
+    /// `/` between folders, and every byte but RFC 3986's unreserved ones and `/`
+    /// percent-encoded.
+    fn uri(&self, path: &str) -> String {
+        let p = Path::new(path);
+        let rel = match &self.dir {
+            Some(dir) if p.is_absolute() => pathdiff::diff_paths(p, dir).unwrap_or_else(|| p.to_path_buf()),
+            _ => p.to_path_buf(),
+        };
+        let text = if rel.is_absolute() {
+            rel.to_string_lossy().into_owned()
+        } else {
+            rel.components().map(|c| c.as_os_str().to_string_lossy().into_owned()).collect::<Vec<_>>().join("/")
+        };
+        let mut out = String::new();
+        for b in text.bytes() {
+            match b {
+                b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'.' | b'_' | b'~' | b'/' => out.push(b as char),
+                b => out.push_str(&format!("%{b:02X}")),
+            }
+        }
+        out
     }
 }
 
