@@ -119,3 +119,44 @@ fn draco_compressed_animals_through_the_codec_and_back_to_glb() {
         assert!(worst <= 1e-5 * dec.bbox_diagonal() as f32, "{name}: glb positions moved by {worst}");
     }
 }
+
+/// The horse through the point caches: decoded, written as MDD and PC2 with its frame 0 as the
+/// OBJ of faces, and read back. Positions are the decoded ones bit for bit (both caches hold
+/// f32), MDD keeps the frame rate, and the faces file gives back the UVs (turned to OBJ's
+/// bottom-left origin, bit for bit as the writer turned them) and the material of every
+/// triangle.
+#[test]
+fn horse_through_mdd_and_pc2_with_an_obj_of_faces() {
+    use dms_core::attributes::{UvOrigin, NONE};
+    let Some(path) = animal("Horse") else { return };
+    let src = GltfFrames::open(&path, &GltfOptions::default()).unwrap();
+    let bytes = encode_source(&src, &EncoderConfig::default()).unwrap();
+    let dec = decode(&bytes, &Limits::default()).unwrap();
+    assert_eq!(dec.frame_rate(), Some(10.0));
+    let dir = std::env::temp_dir().join(format!("dms-gltf-caches-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let faces_dir = dir.join("faces");
+    dms_core::io::write_obj_sequence(&faces_dir, &dec.with_positions(dec.frame(0).to_vec()).unwrap()).unwrap();
+    let faces = faces_dir.join("frame_00001.obj");
+    let (mdd, pc2) = (dir.join("horse.mdd"), dir.join("horse.pc2"));
+    dms_core::io::write_mdd(&mdd, &dec, dec.frame_rate()).unwrap();
+    dms_core::io::write_pc2(&pc2, &dec).unwrap();
+    let Some(TexCoords::PerVertex(uv)) = dec.attributes().and_then(|a| a.uv.as_ref()) else { panic!("the horse has UVs") };
+    let turned: Vec<[u32; 2]> = uv.iter().map(|&v| UvOrigin::TopLeft.convert(v, UvOrigin::BottomLeft).map(f32::to_bits)).collect();
+    let material = |s: &dms_core::Sequence, t: usize| s.attributes().and_then(|a| a.materials.as_ref()).map(|m| m.names[m.faces[t] as usize].clone());
+    for (name, back) in [("mdd", dms_core::io::read_mdd(&mdd, &faces).unwrap()), ("pc2", dms_core::io::read_pc2(&pc2, &faces).unwrap())] {
+        assert_eq!(back.faces(), dec.faces(), "{name}");
+        let bits = |s: &dms_core::Sequence| s.positions().iter().map(|p| p.map(f32::to_bits)).collect::<Vec<_>>();
+        assert_eq!(bits(&back), bits(&dec), "{name}: positions");
+        assert_eq!(back.frame_rate(), if name == "mdd" { Some(10.0) } else { None }, "{name}");
+        let Some(TexCoords::PerCorner { values, corners }) = back.attributes().and_then(|a| a.uv.as_ref()) else { panic!("{name}: UVs") };
+        for (t, f) in dec.faces().iter().enumerate() {
+            for j in 0..3 {
+                assert_ne!(corners[t][j], NONE);
+                assert_eq!(values[corners[t][j] as usize].map(f32::to_bits), turned[f[j] as usize], "{name}: triangle {t} corner {j}");
+            }
+            assert_eq!(material(&back, t), material(&dec, t), "{name}: triangle {t}");
+        }
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -491,16 +491,16 @@ impl ProgressiveDecoder {
         }
     }
 
-    /// The current reconstruction as a [`Sequence`] (with the decoded connectivity and
-    /// attributes).
+    /// The current reconstruction as a [`Sequence`] (with the decoded connectivity,
+    /// attributes and frame rate).
     pub fn sequence(&mut self) -> Option<Result<Sequence, Error>> {
-        let n = self.info()?.vertices;
+        let (n, fps) = self.info().map(|i| (i.vertices, i.fps))?;
         let (faces, attributes) = match &self.state {
             State::Ready(r) => (r.model.faces.clone(), r.model.attributes.clone()),
             _ => return None,
         };
         let pos = self.frames()?.to_vec();
-        Some(Sequence::new(n, faces, pos).map(|s| s.with_attributes(attributes.unwrap_or_default())).map_err(Error::from))
+        Some(Sequence::new(n, faces, pos).map(|s| s.with_attributes(attributes.unwrap_or_default()).with_frame_rate(fps)).map_err(Error::from))
     }
 }
 

@@ -178,7 +178,9 @@ fn frame_rate_is_recorded_from_2_3_on() {
     // Without a rate: no RATE section, 8 + 8 bytes smaller, same positions.
     let plain = encode(&seq, &EncoderConfig::default()).unwrap();
     assert_eq!(plain.len() + 16, bytes.len());
-    assert_eq!(decode(&plain, &Limits::default()).unwrap(), decode(&bytes, &Limits::default()).unwrap());
+    let (a, b) = (decode(&plain, &Limits::default()).unwrap(), decode(&bytes, &Limits::default()).unwrap());
+    assert_eq!(a.positions(), b.positions());
+    assert_eq!((a.frame_rate(), b.frame_rate()), (None, Some(24.0)), "decode keeps the rate");
     for (name, _) in fixtures() {
         let old = std::fs::read(data(name)).unwrap();
         assert_eq!(container::parse_head(&old, &Limits::default()).unwrap().1.header.fps, None, "{name}");
