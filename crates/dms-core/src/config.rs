@@ -14,8 +14,8 @@ pub enum Clusters {
 /// How many principal trajectories p per axis and cluster.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Components {
-    /// Keep component j while its RMS coefficient is at least one quantization step: a smaller
-    /// one quantizes mostly to zero and its basis column would cost more than it restores.
+    /// Keep component j while its RMS coefficient is at least two quantization steps: a smaller
+    /// one quantizes mostly to zero or one and its basis column would cost more than it restores.
     Auto,
     /// Exactly this many (capped at min(m, N)).
     Fixed(usize),
