@@ -5,7 +5,7 @@ use crate::output::Progress;
 use anyhow::{Context, Result};
 use dms_core::attributes::Attributes;
 use dms_core::io::mtl;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// The attributes to encode into the `.dms` file `out`: texture paths relative to its folder;
 /// `None` where there is nothing to change. Warns of `mtllib` files that were not found and of
@@ -54,7 +54,6 @@ fn missing_textures(text: &str, library: &str, progress: &Progress) {
 }
 
 /// The absolute folder of the file `path` (the folder must exist).
-fn absolute_folder(path: &Path) -> Result<PathBuf> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    std::fs::canonicalize(dir).with_context(|| format!("finding the folder of {}", path.display()))
+fn absolute_folder(path: &Path) -> Result<std::path::PathBuf> {
+    mtl::absolute_folder(path).with_context(|| format!("finding the folder of {}", path.display()))
 }

@@ -26,6 +26,14 @@ fn fails(o: &Output, needle: &str) {
     assert!(err.contains(needle), "stderr {err:?} should mention {needle:?}");
 }
 
+/// Writes `count` OBJ frames `f0.obj`, `f1.obj`, ... into the folder `dir`, frame k's text
+/// `text(z)` with z = 0.1 k (a coordinate that moves).
+fn write_obj_frames(dir: &Path, count: usize, text: impl Fn(f32) -> String) {
+    for f in 0..count {
+        std::fs::write(dir.join(format!("f{f}.obj")), text(f as f32 * 0.1)).unwrap();
+    }
+}
+
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
@@ -269,14 +277,12 @@ fn uvs_and_materials_from_obj_to_info_obj_and_glb() {
     let dir = tmp("attrs");
     let frames = dir.join("in");
     std::fs::create_dir_all(&frames).unwrap();
-    for f in 0..4 {
-        let z = f as f32 * 0.1;
-        let text = format!(
+    write_obj_frames(&frames, 4, |z| {
+        format!(
             "mtllib quad.mtl\nv 0 0 {z}\nv 1 0 0\nv 1 1 {z}\nv 0 1 0\nv 2 0 {z}\nvt 0 0\nvt 0.5 0\nvt 0.5 1\nvt 0 1\nvt 1 0\n\
              usemtl skin\nf 1/1 2/2 3/3 4/4\nusemtl cloth\nf 2/2 5/5 3/3\n"
-        );
-        std::fs::write(frames.join(format!("f{f}.obj")), text).unwrap();
-    }
+        )
+    });
     let file = dir.join("q.dms");
     ok(&dms(&["encode", s(&frames), "-o", s(&file), "-q"]));
     let info = ok(&dms(&["info", s(&file)]));
@@ -385,13 +391,11 @@ fn obj_output_opens_with_its_mtl_and_textures() {
     let input = dir.join("in");
     std::fs::create_dir_all(input.join("mats")).unwrap();
     std::fs::create_dir_all(input.join("tex")).unwrap();
-    for f in 0..3 {
-        let z = f as f32 * 0.1;
-        let text = format!(
+    write_obj_frames(&input, 3, |z| {
+        format!(
             "mtllib mats/quad.mtl\nv 0 0 {z}\nv 1 0 0\nv 1 1 {z}\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nusemtl skin\nf 1/1 2/2 3/3 4/4\n"
-        );
-        std::fs::write(input.join(format!("f{f}.obj")), text).unwrap();
-    }
+        )
+    });
     std::fs::write(input.join("mats/quad.mtl"), "newmtl skin\nKd 1 1 1\nmap_Kd ../tex/skin a.png\nmap_Bump -bm 0.5 ../tex/skin a.png\n").unwrap();
     std::fs::write(input.join("tex/skin a.png"), b"not really a png").unwrap();
     std::fs::create_dir_all(dir.join("store")).unwrap();
@@ -462,13 +466,11 @@ fn groups_and_materials_through_usda() {
     let dir = tmp("usd-groups");
     let input = dir.join("in");
     std::fs::create_dir_all(&input).unwrap();
-    for f in 0..3 {
-        let z = f as f32 * 0.1;
-        let text = format!(
+    write_obj_frames(&input, 3, |z| {
+        format!(
             "v 0 0 {z}\nv 1 0 0\nv 1 1 {z}\nv 0 1 0\nv 2 0 {z}\nv 2 1 0\ng body\nusemtl skin\nf 1 2 3 4\ng arm\nf 2 5 6\nusemtl cloth\nf 2 6 3\n"
-        );
-        std::fs::write(input.join(format!("f{f}.obj")), text).unwrap();
-    }
+        )
+    });
     let file = dir.join("a.dms");
     ok(&dms(&["encode", s(&input), "-o", s(&file), "-q"]));
     let usda = dir.join("a.usda");

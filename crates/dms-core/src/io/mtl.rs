@@ -91,16 +91,20 @@ fn normalize(path: &Path) -> std::path::PathBuf {
 /// # }
 /// ```
 pub fn relativize(text: &str, dir: &Path) -> String {
-    map_texture_paths(text, |p| {
-        let p = Path::new(p);
-        if !p.is_absolute() {
-            return None;
-        }
-        let rel = pathdiff::diff_paths(p, dir)?;
-        // Forward slashes, as OBJ exporters write them on every system.
-        let parts: Option<Vec<&str>> = rel.components().map(|c| c.as_os_str().to_str()).collect();
-        Some(parts?.join("/"))
-    })
+    map_texture_paths(text, |p| relative_to(p, dir))
+}
+
+/// The absolute `path` relative to the absolute folder `dir`, folders joined by `/` (as OBJ
+/// exporters and URIs write them on every system); `None` for a relative `path` or where no
+/// relative path exists.
+pub(crate) fn relative_to(path: &str, dir: &Path) -> Option<String> {
+    let p = Path::new(path);
+    if !p.is_absolute() {
+        return None;
+    }
+    let rel = pathdiff::diff_paths(p, dir)?;
+    let parts: Option<Vec<&str>> = rel.components().map(|c| c.as_os_str().to_str()).collect();
+    Some(parts?.join("/"))
 }
 
 /// One material of a `.mtl` text, as far as a glTF writer uses it.
@@ -138,6 +142,21 @@ pub fn materials(text: &str) -> Vec<Material> {
         }
     }
     out
+}
+
+/// The absolute folder of a file at `path` (which need not exist; its folder must): where the
+/// texture paths of a file written there start.
+///
+/// # Errors
+/// The folder does not exist or cannot be resolved.
+///
+/// ```
+/// let dir = dms_core::io::mtl::absolute_folder(std::path::Path::new("out.glb")).unwrap();
+/// assert_eq!(dir, std::env::current_dir().unwrap().canonicalize().unwrap());
+/// ```
+pub fn absolute_folder(path: &Path) -> std::io::Result<std::path::PathBuf> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::canonicalize(dir).map_err(|e| super::atomic::with_path(e, dir))
 }
 
 /// Reads the material file `name` (an `mtllib` argument) relative to the OBJ file's folder

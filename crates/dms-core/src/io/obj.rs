@@ -606,8 +606,7 @@ pub fn write_obj_sequence(dir: &Path, seq: &dyn FrameSource) -> io::Result<()> {
     let (head, tail) = frame_text(seq.faces(), seq.attributes(), &libraries);
     atomic::replace_dir(dir, |tmp| {
         // The folder's parents exist now: its absolute path is where texture paths start.
-        let here = dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        let here = std::fs::canonicalize(here).map_err(|e| with_path(e, here))?.join(dir.file_name().unwrap_or_default());
+        let here = super::mtl::absolute_folder(dir)?.join(dir.file_name().unwrap_or_default());
         for (file, text) in libraries.iter().flatten() {
             let path = tmp.join(file);
             std::fs::write(&path, super::mtl::relativize(text, &here)).map_err(|e| with_path(e, &path))?;

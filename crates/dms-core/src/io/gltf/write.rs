@@ -314,8 +314,7 @@ struct Textures {
 impl Textures {
     fn new(attrs: Option<&Attributes>, path: &Path) -> Textures {
         let mtl = attrs.iter().flat_map(|a| &a.material_libraries).filter_map(|l| l.text.as_deref()).flat_map(mtl::materials).collect();
-        let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        Textures { mtl, dir: std::fs::canonicalize(dir).ok(), pushed: Vec::new() }
+        Textures { mtl, dir: mtl::absolute_folder(path).ok(), pushed: Vec::new() }
     }
 
     fn material(&mut self, root: &mut json::Root, name: &str) -> json::Material {
@@ -344,16 +343,7 @@ impl Textures {
     /// `/` between folders, and every byte but RFC 3986's unreserved ones and `/`
     /// percent-encoded.
     fn uri(&self, path: &str) -> String {
-        let p = Path::new(path);
-        let rel = match &self.dir {
-            Some(dir) if p.is_absolute() => pathdiff::diff_paths(p, dir).unwrap_or_else(|| p.to_path_buf()),
-            _ => p.to_path_buf(),
-        };
-        let text = if rel.is_absolute() {
-            rel.to_string_lossy().into_owned()
-        } else {
-            rel.components().map(|c| c.as_os_str().to_string_lossy().into_owned()).collect::<Vec<_>>().join("/")
-        };
+        let text = self.dir.as_deref().and_then(|dir| mtl::relative_to(path, dir)).unwrap_or_else(|| path.to_string());
         let mut out = String::new();
         for b in text.bytes() {
             match b {
