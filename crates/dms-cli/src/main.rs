@@ -30,9 +30,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Encode a mesh sequence (OBJ directory, glob, list file, .pc2 + --faces, or builtin:NAME).
+    /// Encode a mesh sequence (OBJ frames, .pc2/.mdd + --faces, glTF, USD, or builtin:NAME).
     Encode(encode::Args),
-    /// Decode a .dms file (or a prefix of it) to OBJ frames or a .pc2 point cache.
+    /// Decode a .dms file (or a prefix of it) to OBJ frames, PC2, MDD, glTF or USD.
     Decode(decode::Args),
     /// Describe a .dms file: sizes, clusters, chunks.
     Info(info::Args),

@@ -3,8 +3,40 @@
 //!
 //! Based on: B. Yang et al., "Compressed Dynamic Mesh Sequence for Progressive Streaming"
 //! (temporal frame clustering, coordinate decorrelation, trajectory PCA, spectral graph wavelets,
-//! CSPECK). The pipeline stages are modules named after the paper's steps; see `docs/` for the
-//! file format.
+//! CSPECK). The pipeline stages are modules named after the paper's steps; `docs/format.md` in
+//! the repository gives the file format byte by byte.
+//!
+//! Encode, then decode progressively: ask the decoder which byte ranges it wants, feed it what
+//! arrives, and draw whenever you like.
+//!
+//! ```
+//! use dms_core::{encode, EncoderConfig, Limits, ProgressiveDecoder, Want};
+//!
+//! let seq = dms_core::synth::twisting_cylinder(12, 16, 30);
+//! let file = encode(&seq, &EncoderConfig::default())?;
+//! let get = |r: &std::ops::Range<u64>| &file[r.start as usize..r.end as usize]; // a range request
+//!
+//! let mut dec = ProgressiveDecoder::new(Limits::default());
+//! while dec.info().is_none() {
+//!     // The preamble, then the base layer: the whole animation, coarsely.
+//!     let r = dec.next_wanted().unwrap();
+//!     dec.feed(r.start, get(&r))?;
+//! }
+//! for r in dec.wanted(Want::Kg(1.0)) {
+//!     // The chunks up to the first whose recorded KG error is 1 % or less.
+//!     dec.feed(r.start, get(&r))?;
+//! }
+//! let coarse = dec.frames().unwrap().to_vec(); // every frame, at KG <= 1 %
+//! for level in 1..=dec.info().unwrap().levels {
+//!     // The rest, one bit-plane level of every cluster at a time.
+//!     for r in dec.wanted(Want::Levels(level)) {
+//!         dec.feed(r.start, get(&r))?;
+//!     }
+//! }
+//! assert!(dec.is_complete());
+//! assert_eq!(coarse.len(), seq.vertex_count() * seq.frame_count());
+//! # Ok::<(), dms_core::Error>(())
+//! ```
 
 #![forbid(unsafe_code)]
 // Every public item is documented; the `bench` feature exposes internal stages to the benches only.
@@ -42,6 +74,11 @@ pub mod metrics;
 #[cfg(feature = "fuzzing")]
 #[doc(hidden)]
 pub mod fuzzing;
+
+/// The README's Rust example, run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../../../README.md")]
+struct ReadmeDoctests;
 
 pub use config::{Budget, Clusters, Coder, Components, EncoderConfig, Limits, SgwtConfig, Trajectories, Transform};
 pub use decode::ChunkProblem;
