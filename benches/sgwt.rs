@@ -21,13 +21,8 @@ fn mesh(rings: usize, segments: usize) -> Laplacian {
 }
 
 fn signals(n: usize, c: usize) -> Vec<f64> {
-    let mut s = 0x1234_5678_u64;
-    (0..n * c)
-        .map(|_| {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        })
-        .collect()
+    let mut rng = dms_e2e::Rng(0x1234_5678);
+    (0..n * c).map(|_| rng.unit() - 0.5).collect()
 }
 
 fn sprs_laplacian(l: &Laplacian) -> sprs::CsMat<f64> {

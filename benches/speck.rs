@@ -14,13 +14,8 @@ use std::hint::black_box;
 /// `total` coefficients in `channels` channels of varying length; channel `c` has peak
 /// amplitude 1000 exp(-c/40) and envelope exp(-8 i / len) along it.
 fn decaying_channels(total: usize, channels: usize) -> (Vec<i32>, Vec<usize>) {
-    let mut s = 0x2545_f491_4f6c_dd1du64;
-    let mut next = move || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        s
-    };
+    let mut rng = dms_e2e::Rng(0x2545_f491_4f6c_dd1d);
+    let mut next = move || rng.next_u64();
     let mut lens = Vec::with_capacity(channels);
     let mut left = total;
     for c in 0..channels {

@@ -4,24 +4,8 @@
 //! pseudo-random ones. A panic anywhere fails the test.
 
 use dms_core::fuzzing;
+use dms_e2e::Rng;
 use std::path::Path;
-
-/// xorshift64: reproducible inputs without a dependency.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        self.0
-    }
-
-    fn bytes(&mut self, max: usize) -> Vec<u8> {
-        let len = (self.next() % (max as u64 + 1)) as usize;
-        (0..len).map(|_| self.next() as u8).collect()
-    }
-}
 
 /// Every file in `fuzz/regressions/<target>/` through `harness`; how many there were.
 fn regressions(target: &str, harness: fn(&[u8])) -> usize {
@@ -80,9 +64,9 @@ fn attributes() {
     let mut rng = Rng(0x6a09_e667_f3bc_c908);
     for _ in 0..3000 {
         let mut b = seed.clone();
-        for _ in 0..1 + rng.next() % 4 {
-            let i = (rng.next() % b.len() as u64) as usize;
-            b[i] ^= 1 << (rng.next() % 8);
+        for _ in 0..1 + rng.next_u64() % 4 {
+            let i = (rng.next_u64() % b.len() as u64) as usize;
+            b[i] ^= 1 << (rng.next_u64() % 8);
         }
         fuzzing::attributes(&b);
     }
@@ -96,9 +80,9 @@ fn obj() {
     let tokens = ["v", "f", "vt", "vn", "#", "o", "1", "-1", "2/3", "1//2", "0.5", "nan", "1e39", "-0", "3/", "g"];
     for _ in 0..2000 {
         let mut text = String::new();
-        for _ in 0..rng.next() % 12 {
-            for _ in 0..1 + rng.next() % 5 {
-                text.push_str(tokens[(rng.next() % tokens.len() as u64) as usize]);
+        for _ in 0..rng.next_u64() % 12 {
+            for _ in 0..1 + rng.next_u64() % 5 {
+                text.push_str(tokens[(rng.next_u64() % tokens.len() as u64) as usize]);
                 text.push(' ');
             }
             text.push('\n');

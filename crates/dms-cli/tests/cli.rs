@@ -8,11 +8,9 @@ fn dms(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_dms")).args(args).output().expect("run dms")
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dms-cli-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh folder, removed at the end of the test (also when it fails).
+fn tmp(name: &str) -> dms_e2e::TempDir {
+    dms_e2e::TempDir::new(&format!("cli-{name}"))
 }
 
 fn ok(o: &Output) -> String {
@@ -81,7 +79,6 @@ fn encode_info_decode_eval() {
     let rows = v["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 3);
     assert!(rows[0]["kg_percent"].as_f64().unwrap() > rows[1]["kg_percent"].as_f64().unwrap());
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 /// The names in folder `d`.
@@ -106,7 +103,6 @@ fn encode_leaves_only_its_output_in_the_folder() {
     // A failed encode leaves nothing either (the budget is below the base layer).
     fails(&dms(&["encode", "builtin:wander:100x300", "-o", s(&d.join("x.dms")), "--bytes", "10"]), "base layer");
     assert_eq!(names(&d), ["w.dms"]);
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]
@@ -151,7 +147,6 @@ fn failures_exit_2_with_a_clear_message_and_no_output() {
     std::fs::write(&bad, &bytes[..n / 2]).unwrap();
     fails(&dms(&["decode", s(&bad), "-o", s(&frames)]), "truncated");
     fails(&dms(&["info", s(&objs.join("1.obj"))]), "bad magic");
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 /// Output paths are checked before any frame is read or decoded: a missing folder is refused
@@ -185,7 +180,6 @@ fn outputs_are_checked_before_the_work() {
     std::fs::create_dir_all(&dotted).unwrap();
     ok(&dms(&["decode", s(&file), "-o", s(&dotted), "--quiet"]));
     assert!(dotted.join("frame_00001.obj").is_file());
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 /// `dms info f --chunks | head -1`: a reader that closes the pipe early ends the report quietly
@@ -232,7 +226,6 @@ fn gltf_out_and_in() {
     // glTF-only flags are refused for other inputs, naming the flag.
     fails(&dms(&["encode", "builtin:cylinder", "-o", s(&out), "--animation", "0"]), "--animation");
     assert!(!out.exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -251,7 +244,6 @@ fn mdd_out_and_in_with_faces() {
     assert!(a.contains("\"frames\": 100"), "{a}");
     fails(&dms(&["encode", s(&mdd), "-o", s(&dir.join("x.dms"))]), "--faces");
     assert!(!dir.join("x.dms").exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -269,7 +261,6 @@ fn frame_rate_from_fps_to_info_and_outputs() {
     let out = dir.join("x.dms");
     fails(&dms(&["encode", "builtin:grid", "-o", s(&out), "--fps", "0"]), "--fps 0");
     assert!(!out.exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -303,7 +294,6 @@ fn uvs_and_materials_from_obj_to_info_obj_and_glb() {
         assert!(info.contains("UVs per vertex (origin top-left); materials \"skin\", \"cloth\""), "{ext}: {info}");
     }
     assert!(std::fs::read_to_string(dir.join("q.gltf")).unwrap().contains("\"uri\": \"data:application/octet-stream;base64,"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -336,7 +326,6 @@ fn truncated_files_and_binary_obj_say_what_is_there_and_what_to_do() {
     std::fs::write(&obj, [b'v', b' ', 0, 1, 2, 3]).unwrap();
     fails(&dms(&["encode", s(&obj), "-o", s(&dir.join("m.dms"))]), "not an OBJ file: binary data");
     assert!(!dir.join("m.dms").exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -361,7 +350,6 @@ fn progress_in_plain_lines_off_a_terminal_none_when_quiet_and_json_for_scripts()
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains(&format!("wrote the plot to {}", plot.display())) && err.contains("evaluating: "), "{err}");
     assert!(plot.is_file());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -375,7 +363,6 @@ fn planes_above_the_stream_are_named_not_silent() {
     let o = dms(&["decode", s(&file), "--planes", "60", "-o", s(&dir.join("p.pc2"))]);
     ok(&o);
     assert!(String::from_utf8_lossy(&o.stderr).contains("--planes 60: the file has"), "{}", String::from_utf8_lossy(&o.stderr));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The fixtures of `scripts/usd_fixtures.py` (Pixar's usd-core): a 5 x 4 grid of quads, 12
@@ -456,7 +443,6 @@ fn obj_output_opens_with_its_mtl_and_textures() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("mtllib mats/quad.mtl: no UTF-8 material file"), "{}", String::from_utf8_lossy(&o.stderr));
     ok(&dms(&["decode", s(&dir.join("bare.dms")), "-o", s(&dir.join("out/bare")), "-q"]));
     assert!(std::fs::read_to_string(dir.join("out/bare/frame_00001.obj")).unwrap().starts_with("mtllib mats/quad.mtl\n"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// OBJ groups and materials through `.usda` and back: materials as `materialBind` subsets,
@@ -495,7 +481,6 @@ fn groups_and_materials_through_usda() {
         pairs
     };
     assert_eq!(labels(&file, &dir.join("o1")), labels(&again, &dir.join("o2")));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 fn usd_fixture(ext: &str) -> PathBuf {
@@ -549,5 +534,4 @@ fn usd_in_every_encoding_and_usda_out() {
     fails(&dms(&["encode", s(&usd_fixture("usdc")), "--mesh", "Sky", "-o", s(&dir.join("x.dms"))]), "0: /World/Wave (12 samples), 1: /World/Ground (0 samples)");
     fails(&dms(&["encode", s(&usd_fixture("usdc")), "--animation", "0", "-o", s(&dir.join("x.dms"))]), "--animation does not apply to a USD input");
     assert!(!dir.join("x.dms").exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -5,9 +5,9 @@
 mod support;
 
 use dms_core::{FileInfo, Limits, ProgressiveDecoder, Want};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::OnceLock;
-use support::{read_pc2, Behaviour, TempDir, TestServer};
+use support::{assert_same, dms, info_of, local_decode, read_pc2, Behaviour, TempDir, TestServer};
 
 fn file() -> &'static [u8] {
     static F: OnceLock<Vec<u8>> = OnceLock::new();
@@ -29,27 +29,9 @@ fn info() -> FileInfo {
     info_of(file())
 }
 
-fn info_of(f: &[u8]) -> FileInfo {
-    let mut d = ProgressiveDecoder::new(Limits::default());
-    d.feed(0, f).unwrap();
-    d.info().unwrap().clone()
-}
-
 /// A local decode of the base layer and the chunks `idx` (fed in that order).
 fn local(idx: &[usize]) -> Vec<[f32; 3]> {
-    local_of(file(), idx)
-}
-
-fn local_of(f: &[u8], idx: &[usize]) -> Vec<[f32; 3]> {
-    let info = info_of(f);
-    let mut d = ProgressiveDecoder::new(Limits::default());
-    d.feed(0, &f[..info.base_len as usize]).unwrap();
-    for &i in idx {
-        let c = &info.chunks[i];
-        d.feed(c.offset, &f[c.offset as usize..(c.offset + c.len as u64) as usize]).unwrap();
-    }
-    assert_eq!(d.applied().0, idx.len(), "local decode applied every chunk");
-    d.frames().unwrap().to_vec()
+    local_decode(file(), idx)
 }
 
 /// Bytes a `bytes=a-b,c-d` header asks for.
@@ -67,20 +49,10 @@ fn all_chunks() -> Vec<usize> {
     (0..info().chunks.len()).collect()
 }
 
-fn dms(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dms")).args(args).output().unwrap()
-}
-
 fn ok(out: &Output) -> String {
     let err = String::from_utf8_lossy(&out.stderr).into_owned();
     assert!(out.status.success(), "dms fetch failed: {err}\n{}", String::from_utf8_lossy(&out.stdout));
     err
-}
-
-fn assert_same(got: &[[f32; 3]], want: &[[f32; 3]]) {
-    assert_eq!(got.len(), want.len());
-    let bad = got.iter().zip(want).filter(|(a, b)| a.map(f32::to_bits) != b.map(f32::to_bits)).count();
-    assert_eq!(bad, 0, "{bad} positions differ");
 }
 
 fn fetch_to(server: &TestServer, url: &str, tmp: &TempDir, extra: &[&str]) -> (Vec<[f32; 3]>, String) {
@@ -159,7 +131,7 @@ fn time_order_uses_multipart_and_budget_follows_the_order() {
         .collect();
     let tmp = TempDir::new("time");
     let (got, _) = fetch_to(&s, &s.url, &tmp, &["--order", "time", "--budget", &budget.to_string()]);
-    assert_same(&got, &local_of(file3(), &idx));
+    assert_same(&got, &local_decode(file3(), &idx));
     // The first cluster's levels are scattered over the file: one multi-range request.
     let log = s.log();
     assert!(log.iter().any(|r| r.range.as_deref().is_some_and(|h| h.matches(',').count() >= 5)), "multi-range requests: {log:?}");
@@ -169,7 +141,7 @@ fn time_order_uses_multipart_and_budget_follows_the_order() {
     let all: Vec<usize> = (0..info.chunks.len()).collect();
     for order in ["time", "band", "plane"] {
         let (got, _) = fetch_to(&s, &s.url, &tmp, &["--order", order]);
-        assert_same(&got, &local_of(file3(), &all));
+        assert_same(&got, &local_decode(file3(), &all));
     }
 }
 
@@ -180,7 +152,7 @@ fn multi_range_falls_back_to_single_ranges() {
     let tmp = TempDir::new("single");
     let (got, err) = fetch_to(&s, &s.url, &tmp, &["--order", "time"]);
     let n = info_of(file3()).chunks.len();
-    assert_same(&got, &local_of(file3(), &(0..n).collect::<Vec<_>>()));
+    assert_same(&got, &local_decode(file3(), &(0..n).collect::<Vec<_>>()));
     assert!(err.contains("one range per request"), "{err}");
     let multi = s.log().iter().filter(|r| r.range.as_deref().is_some_and(|h| h.contains(','))).count();
     assert_eq!(multi, 1, "asked for several ranges once only: {:?}", s.log());
@@ -382,7 +354,7 @@ fn band_order_fetches_coarse_bands_first() {
     let s = TestServer::start(f.clone(), Behaviour { multipart: true, ..Default::default() });
     let tmp = TempDir::new("band");
     let (got, _) = fetch_to(&s, &s.url, &tmp, &["--order", "band", "--budget", &budget.to_string()]);
-    assert_same(&got, &local_of(&f, &idx));
+    assert_same(&got, &local_decode(&f, &idx));
     let (got, _) = fetch_to(&s, &s.url, &tmp, &["--order", "band"]);
-    assert_same(&got, &local_of(&f, &(0..info.chunks.len()).collect::<Vec<_>>()));
+    assert_same(&got, &local_decode(&f, &(0..info.chunks.len()).collect::<Vec<_>>()));
 }

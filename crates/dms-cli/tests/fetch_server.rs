@@ -5,10 +5,9 @@
 
 mod support;
 
-use dms_core::{FileInfo, Limits, ProgressiveDecoder};
 use std::path::Path;
-use std::process::{Command, Output};
-use support::{read_pc2, TempDir};
+use std::process::Command;
+use support::{assert_same, dms, info_of, local_decode, read_pc2, TempDir};
 
 struct Server {
     base: String,
@@ -63,27 +62,6 @@ fn serve(tmp: &TempDir, files: &[(&str, &[u8])]) -> Server {
     Server::start(&root)
 }
 
-fn info_of(f: &[u8]) -> FileInfo {
-    let mut d = ProgressiveDecoder::new(Limits::default());
-    d.feed(0, f).unwrap();
-    d.info().unwrap().clone()
-}
-
-fn local(f: &[u8], idx: &[usize]) -> Vec<[f32; 3]> {
-    let info = info_of(f);
-    let mut d = ProgressiveDecoder::new(Limits::default());
-    d.feed(0, &f[..info.base_len as usize]).unwrap();
-    for &i in idx {
-        let c = &info.chunks[i];
-        d.feed(c.offset, &f[c.offset as usize..(c.offset + c.len as u64) as usize]).unwrap();
-    }
-    d.frames().unwrap().to_vec()
-}
-
-fn dms(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dms")).args(args).output().unwrap()
-}
-
 fn fetch(url: &str, out: &Path, extra: &[&str]) -> String {
     let mut args = vec!["fetch", url, "-o", out.to_str().unwrap(), "--first-bytes", "2048"];
     args.extend_from_slice(extra);
@@ -91,11 +69,6 @@ fn fetch(url: &str, out: &Path, extra: &[&str]) -> String {
     let err = String::from_utf8_lossy(&r.stderr).into_owned();
     assert!(r.status.success(), "{err}");
     err
-}
-
-fn same(got: &[[f32; 3]], want: &[[f32; 3]]) {
-    assert_eq!(got.len(), want.len());
-    assert!(got.iter().zip(want).all(|(a, b)| a.map(f32::to_bits) == b.map(f32::to_bits)), "positions differ");
 }
 
 #[test]
@@ -110,7 +83,7 @@ fn fetch_from_dms_server_equals_local_decode() {
     let err = fetch(&format!("{}/v1/sequences/cyl", s.base), &out, &[]);
     assert!(err.contains("manifest: stream at"), "{err}");
     let n = info_of(&one).chunks.len();
-    same(&read_pc2(&out), &local(&one, &(0..n).collect::<Vec<_>>()));
+    assert_same(&read_pc2(&out), &local_decode(&one, &(0..n).collect::<Vec<_>>()));
 
     // Budgeted fetch through the (unversioned) stream URL.
     let info = info_of(&one);
@@ -119,14 +92,14 @@ fn fetch_from_dms_server_equals_local_decode() {
     fetch(&format!("{}/v1/sequences/cyl/stream", s.base), &out, &["--budget", &budget.to_string()]);
     let idx: Vec<usize> = (0..n).filter(|&i| info.chunks[i].offset + info.chunks[i].len as u64 <= budget).collect();
     assert!(!idx.is_empty() && idx.len() < n);
-    same(&read_pc2(&out), &local(&one, &idx));
+    assert_same(&read_pc2(&out), &local_decode(&one, &idx));
 
     // Time order on three clusters: multi-range requests, answered as multipart.
     let info3 = info_of(&three);
     let out = tmp.join("time.pc2");
     let err = fetch(&format!("{}/v1/sequences/cyl3", s.base), &out, &["--order", "time", "--report"]);
     assert!(!err.contains("one range per request"), "{err}");
-    same(&read_pc2(&out), &local(&three, &(0..info3.chunks.len()).collect::<Vec<_>>()));
+    assert_same(&read_pc2(&out), &local_decode(&three, &(0..info3.chunks.len()).collect::<Vec<_>>()));
 }
 
 #[test]
@@ -147,7 +120,7 @@ fn chunk_corrupted_on_the_server_is_reported() {
     // A budget that stops before the bad chunk still works.
     let out = tmp.join("ok.pc2");
     fetch(&format!("{}/v1/sequences/bad", s.base), &out, &["--budget", &c.offset.to_string()]);
-    same(&read_pc2(&out), &local(&f, &[0, 1]));
+    assert_same(&read_pc2(&out), &local_decode(&f, &[0, 1]));
 }
 
 /// `dms fetch URL --report | head`: the table's reader going away must not cut the download.
@@ -170,7 +143,7 @@ fn fetch_report_into_a_closed_pipe_still_completes() {
     child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
     assert!(child.wait().unwrap().success(), "{err}");
     let n = info_of(&one).chunks.len();
-    same(&read_pc2(&out), &local(&one, &(0..n).collect::<Vec<_>>()));
+    assert_same(&read_pc2(&out), &local_decode(&one, &(0..n).collect::<Vec<_>>()));
 }
 
 /// Seeking: `dms fetch --frames` and `dms decode --frames` take the base layer and the chunks
@@ -189,7 +162,7 @@ fn a_frame_window_transfers_its_clusters_only() {
     let info = info_of(&bytes);
     assert_eq!(info.clusters, 400);
     assert!(info.keys.iter().any(Option::is_some), "predicted clusters");
-    let full = local(&bytes, &(0..info.chunks.len()).collect::<Vec<_>>());
+    let full = local_decode(&bytes, &(0..info.chunks.len()).collect::<Vec<_>>());
     let n = info.vertices;
     let s = serve(&tmp, &[("long.dms", &bytes)]);
     let window = 4950..5050;
@@ -206,16 +179,16 @@ fn a_frame_window_transfers_its_clusters_only() {
     assert!(got <= 2048.max(info.base_len) + theirs, "{got} bytes fetched, base {} + window clusters {theirs}\n{err}", info.base_len);
     let share = (info.file_len - info.base_len) as f64 * window.len() as f64 / info.frames as f64;
     assert!((got - info.base_len) as f64 <= 2.0 * share, "{got} bytes fetched: base {} + more than twice the window's share {share:.0}", info.base_len);
-    same(&read_pc2(&out), &full[window.start * n..window.end * n]);
+    assert_same(&read_pc2(&out), &full[window.start * n..window.end * n]);
 
     let out = tmp.join("decoded.pc2");
     let r = dms(&["decode", file.to_str().unwrap(), "--frames", "4950..5050", "-o", out.to_str().unwrap()]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    same(&read_pc2(&out), &full[window.start * n..window.end * n]);
+    assert_same(&read_pc2(&out), &full[window.start * n..window.end * n]);
     // One frame, and a window past the end (an error naming the flag, nothing written).
     let r = dms(&["decode", file.to_str().unwrap(), "--frames", "9999", "-o", out.to_str().unwrap()]);
     assert!(r.status.success());
-    same(&read_pc2(&out), &full[9999 * n..10000 * n]);
+    assert_same(&read_pc2(&out), &full[9999 * n..10000 * n]);
     let bad = tmp.join("bad.pc2");
     let r = dms(&["decode", file.to_str().unwrap(), "--frames", "9990..10001", "-o", bad.to_str().unwrap()]);
     assert_eq!(r.status.code(), Some(2));

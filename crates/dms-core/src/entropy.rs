@@ -294,18 +294,12 @@ impl SInt {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn xorshift(s: &mut u64) -> u64 {
-        *s ^= *s << 13;
-        *s ^= *s >> 7;
-        *s ^= *s << 17;
-        *s
-    }
+    use dms_e2e::Rng;
 
     #[test]
     fn bits_roundtrip_and_compress_skewed() {
-        let mut s = 1u64;
-        let bits: Vec<bool> = (0..20000).map(|_| xorshift(&mut s).is_multiple_of(10)).collect();
+        let mut s = Rng(1);
+        let bits: Vec<bool> = (0..20000).map(|_| s.next_u64().is_multiple_of(10)).collect();
         let mut e = Encoder::new();
         let mut p = Bit::default();
         for &b in &bits {
@@ -324,8 +318,8 @@ mod tests {
 
     #[test]
     fn integers_roundtrip_extremes() {
-        let mut s = 7u64;
-        let mut vals: Vec<i32> = (0..5000).map(|_| (xorshift(&mut s) as i64 % 2001 - 1000) as i32).collect();
+        let mut s = Rng(7);
+        let mut vals: Vec<i32> = (0..5000).map(|_| (s.next_u64() as i64 % 2001 - 1000) as i32).collect();
         vals.extend([0, 1, -1, i32::MAX, i32::MIN + 1, 1 << 30, -(1 << 30)]);
         let uvals: Vec<u32> = vec![0, 1, 2, 3, 255, 256, u32::MAX, u32::MAX - 1, 1 << 31];
         let mut e = Encoder::new();
@@ -356,9 +350,9 @@ mod tests {
     fn empty_and_garbage_never_panic() {
         let out = Encoder::new().finish();
         assert_eq!(out.len(), 4);
-        let mut s = 3u64;
+        let mut s = Rng(3);
         for len in 0..64 {
-            let data: Vec<u8> = (0..len).map(|_| xorshift(&mut s) as u8).collect();
+            let data: Vec<u8> = (0..len).map(|_| s.next_u64() as u8).collect();
             let mut d = Decoder::new(&data);
             let mut m = SInt::default();
             for _ in 0..100 {

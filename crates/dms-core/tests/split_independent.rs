@@ -50,11 +50,7 @@ fn same_output_whatever_the_arrival_order() {
 
     // Chunks before the base layer, shuffled deterministically.
     let mut shuffled: Vec<_> = r.to_vec();
-    let mut s = 12345u64;
-    for i in (1..shuffled.len()).rev() {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        shuffled.swap(i, (s >> 33) as usize % (i + 1));
-    }
+    dms_e2e::Rng(12345).shuffle(&mut shuffled);
     let mut sh = feed_ranges(&bytes, &shuffled);
     assert_eq!(frames(&mut sh), want);
 

@@ -1,15 +1,20 @@
 //! Test helpers for `dms fetch`: a tiny loopback HTTP/1.1 file server on std's TcpListener with
 //! switchable misbehaviour (ignoring Range, no multipart, corrupt bytes, dropped connections,
-//! 503s), recording every request; and readers for the CLI's outputs.
+//! 503s), recording every request; the `dms` binary, a local decode to compare fetches with,
+//! and readers for the CLI's outputs. Temporary folders are the workspace's
+//! ([`dms_e2e::TempDir`]).
 //!
 //! Every connection gets one response and `Connection: close`, so the behaviour per request is
 //! exact. The server only listens on 127.0.0.1 and stops when dropped.
 
 #![allow(dead_code)]
 
+pub use dms_e2e::TempDir;
+use dms_core::{FileInfo, Limits, ProgressiveDecoder};
 use std::io::{BufRead, BufReader, Write};
 use std::net::{Shutdown, TcpListener, TcpStream};
 use std::ops::Range;
+use std::process::{Command, Output};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -276,23 +281,35 @@ pub fn read_pc2(path: &std::path::Path) -> Vec<[f32; 3]> {
     b[32..].chunks_exact(12).map(|c| std::array::from_fn(|k| f32::from_le_bytes(c[4 * k..4 * k + 4].try_into().unwrap()))).collect()
 }
 
-/// A fresh directory under the target dir, removed on drop.
-pub struct TempDir(pub std::path::PathBuf);
-
-impl TempDir {
-    pub fn new(tag: &str) -> TempDir {
-        let p = std::env::temp_dir().join(format!("dms-fetch-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        TempDir(p)
+/// A local decode of `f`'s base layer and its chunks `idx`, fed in that order (what a fetch of
+/// those chunks must give, bit for bit).
+pub fn local_decode(f: &[u8], idx: &[usize]) -> Vec<[f32; 3]> {
+    let info = info_of(f);
+    let mut d = ProgressiveDecoder::new(Limits::default());
+    d.feed(0, &f[..info.base_len as usize]).unwrap();
+    for &i in idx {
+        let c = &info.chunks[i];
+        d.feed(c.offset, &f[c.offset as usize..(c.offset + c.len as u64) as usize]).unwrap();
     }
-    pub fn join(&self, s: &str) -> std::path::PathBuf {
-        self.0.join(s)
-    }
+    assert_eq!(d.applied().0, idx.len(), "local decode applied every chunk");
+    d.frames().unwrap().to_vec()
 }
 
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
+/// What the index of `f` says.
+pub fn info_of(f: &[u8]) -> FileInfo {
+    let mut d = ProgressiveDecoder::new(Limits::default());
+    d.feed(0, f).unwrap();
+    d.info().unwrap().clone()
+}
+
+/// The same positions, bit for bit.
+pub fn assert_same(got: &[[f32; 3]], want: &[[f32; 3]]) {
+    assert_eq!(got.len(), want.len());
+    let bad = got.iter().zip(want).filter(|(a, b)| a.map(f32::to_bits) != b.map(f32::to_bits)).count();
+    assert_eq!(bad, 0, "{bad} positions differ");
+}
+
+/// Runs the `dms` binary.
+pub fn dms(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_dms")).args(args).output().unwrap()
 }

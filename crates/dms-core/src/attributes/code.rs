@@ -782,12 +782,10 @@ mod tests {
         for cut in 0..bytes.len() {
             let _ = decode(&bytes[..cut], n, &decoded, 0);
         }
-        let mut s = 1u64;
+        let mut rng = dms_e2e::Rng(1);
         for _ in 0..2000 {
             let mut b = bytes.clone();
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
+            let s = rng.next_u64();
             let i = (s as usize) % b.len();
             b[i] ^= 1 << (s >> 61);
             if let Ok(back) = decode(&b, n, &decoded, 0) {

@@ -1,5 +1,6 @@
 use super::*;
 use crate::synth::{twisting_cylinder, waving_grid};
+use dms_e2e::Rng;
 use std::path::PathBuf;
 
 fn canon(faces: &[[u32; 3]]) -> Vec<[u32; 3]> {
@@ -26,19 +27,9 @@ fn roundtrip(n: usize, faces: &[[u32; 3]]) -> Vec<u8> {
     bytes
 }
 
-fn xorshift(s: &mut u64) -> u64 {
-    *s ^= *s << 13;
-    *s ^= *s >> 7;
-    *s ^= *s << 17;
-    *s
-}
-
 fn permuted(n: usize, faces: &[[u32; 3]], seed: u64) -> Vec<[u32; 3]> {
     let mut perm: Vec<u32> = (0..n as u32).collect();
-    let mut s = seed;
-    for i in (1..n).rev() {
-        perm.swap(i, (xorshift(&mut s) % (i as u64 + 1)) as usize);
-    }
+    Rng(seed).shuffle(&mut perm);
     faces.iter().map(|f| f.map(|v| perm[v as usize])).collect()
 }
 
@@ -88,10 +79,10 @@ fn random_numbering() {
     roundtrip(g.vertex_count(), &permuted(g.vertex_count(), g.faces(), 3));
     // Shuffled triangle order and rotations change nothing.
     let mut f = g.faces().to_vec();
-    let mut st = 5u64;
+    let mut st = Rng(5);
     for i in (1..f.len()).rev() {
-        f.swap(i, (xorshift(&mut st) % (i as u64 + 1)) as usize);
-        f[i].rotate_left((st % 3) as usize);
+        f.swap(i, (st.next_u64() % (i as u64 + 1)) as usize);
+        f[i].rotate_left((st.0 % 3) as usize);
     }
     roundtrip(g.vertex_count(), &f);
 }
@@ -147,18 +138,18 @@ fn hostile_bytes_never_panic() {
             check_hostile(&bytes[..len], n, s.len());
         }
         assert!(decode(&bytes[..bytes.len() - 1], n, s.len()).is_err() || bytes.len() < 2);
-        let mut st = 99u64 + mode as u64;
+        let mut st = Rng(99 + mode as u64);
         for _ in 0..200 {
             let mut b = bytes.clone();
-            let i = (xorshift(&mut st) as usize) % b.len();
-            b[i] ^= 1 << (xorshift(&mut st) % 8);
+            let i = (st.next_u64() as usize) % b.len();
+            b[i] ^= 1 << (st.next_u64() % 8);
             check_hostile(&b, n, s.len());
             check_hostile(&b, n, s.len() / 2 + 1);
         }
     }
-    let mut st = 1u64;
+    let mut st = Rng(1);
     for len in 0..300 {
-        let mut b: Vec<u8> = (0..len).map(|_| xorshift(&mut st) as u8).collect();
+        let mut b: Vec<u8> = (0..len).map(|_| st.next_u64() as u8).collect();
         if let Some(m) = b.first_mut() {
             *m %= MODE_TRAVERSAL_LAST + 2;
         }
@@ -175,16 +166,16 @@ fn hostile_bytes_never_panic() {
 fn fuzz_decode() {
     let (n, s) = sphere(10, 12);
     let valid: Vec<Vec<u8>> = (MODE_SWEEP..=MODE_TRAVERSAL_LAST).map(|m| encode_mode(n, &s, m)).collect();
-    let mut st = 12345u64;
+    let mut st = Rng(12345);
     for round in 0..200_000u64 {
-        let len = (xorshift(&mut st) % 200) as usize;
+        let len = (st.next_u64() % 200) as usize;
         let mut b: Vec<u8> = if round % 2 == 0 {
-            (0..len).map(|_| xorshift(&mut st) as u8).collect()
+            (0..len).map(|_| st.next_u64() as u8).collect()
         } else {
             let mut b = valid[(round / 2 % valid.len() as u64) as usize].clone();
-            for _ in 0..1 + xorshift(&mut st) % 4 {
-                let i = (xorshift(&mut st) as usize) % b.len();
-                b[i] = xorshift(&mut st) as u8;
+            for _ in 0..1 + st.next_u64() % 4 {
+                let i = (st.next_u64() as usize) % b.len();
+                b[i] = st.next_u64() as u8;
             }
             b
         };
@@ -206,15 +197,13 @@ const MESHES: [(&str, &str, f64); 4] = [
     ("jump", "pjump/1.obj", 1.45),
 ];
 
-fn data_root() -> PathBuf {
-    std::env::var_os("DMS_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"))
-}
-
 /// First-frame triangles of a real sequence, unpacked once into `target/data`.
 fn load(name: &str, member: &str) -> Option<(usize, Vec<[u32; 3]>)> {
-    let archive = data_root().join(name).join(format!("{name}.obj.tar.xz"));
+    let Some(root) = dms_e2e::data_root() else {
+        eprintln!("skipping {name}: real data not found (set DMS_DATA or provide ../shared/data)");
+        return None;
+    };
+    let archive = root.join(name).join(format!("{name}.obj.tar.xz"));
     if !archive.is_file() {
         eprintln!("skipping {name}: {} not found (set DMS_DATA)", archive.display());
         return None;
@@ -310,11 +299,11 @@ fn real_meshes() {
             for len in 0..bytes.len() {
                 check_hostile(&bytes[..len], n, faces.len());
             }
-            let mut st = 17u64;
+            let mut st = Rng(17);
             for _ in 0..300 {
                 let mut b = bytes.clone();
-                let i = 1 + (xorshift(&mut st) as usize) % (b.len() - 1);
-                b[i] ^= 1 << (xorshift(&mut st) % 8);
+                let i = 1 + (st.next_u64() as usize) % (b.len() - 1);
+                b[i] ^= 1 << (st.next_u64() % 8);
                 check_hostile(&b, n, faces.len());
             }
         }

@@ -1000,9 +1000,10 @@ mod tests {
     /// Real data (optional): the INRIA walking cat, quads and pentagons, 35 frames.
     #[test]
     fn walking_cat() {
-        let root = std::env::var_os("DMS_DATA")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
+        let Some(root) = dms_e2e::data_root() else {
+            eprintln!("skipping walking_cat: real data not found (set DMS_DATA or provide ../shared/data)");
+            return;
+        };
         let dir = root.join("walking-cat/OBJ");
         if !dir.is_dir() {
             eprintln!("skipping walking_cat: {} not found (set DMS_DATA)", dir.display());

@@ -1,34 +1,11 @@
-//! Helpers for the io tests: self-removing temp directories and a sequence that catches
-//! reordering and rounding (vertex 0 unreferenced, faces out of first-use order, awkward floats).
+//! Helpers for the io tests: a sequence that catches reordering and rounding (vertex 0
+//! unreferenced, faces out of first-use order, awkward floats), and test files written in a
+//! folder. Temporary folders are the workspace's ([`dms_e2e::TempDir`]).
 
+pub use dms_e2e::TempDir;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use crate::sequence::Sequence;
-
-/// A fresh directory under the system temp dir, removed on drop. Unique per process and call,
-/// so parallel tests (and parallel `cargo test` runs) never share one.
-pub struct TempDir(PathBuf);
-
-impl TempDir {
-    pub fn new(tag: &str) -> Self {
-        static NEXT: AtomicUsize = AtomicUsize::new(0);
-        let n = NEXT.fetch_add(1, Ordering::Relaxed);
-        let p = std::env::temp_dir().join(format!("dms-io-test-{tag}-{}-{n}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).expect("create temp dir");
-        TempDir(p)
-    }
-    pub fn path(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// 6 vertices, `frames` frames. Vertex 0 is in no face and faces use vertices in the order
 /// 4, 2, 5, 1, 3, so a reader that renumbers by first use or drops unused vertices fails.
@@ -44,13 +21,12 @@ pub fn sample_sequence(frames: usize) -> Sequence {
         [std::f32::consts::PI, -std::f32::consts::E, 1e-7],
     ];
     let mut positions = special.to_vec();
-    let mut state: u64 = 0x9e37_79b9_7f4a_7c15;
+    let mut rng = dms_e2e::Rng(0x9e37_79b9_7f4a_7c15);
     while positions.len() < 6 * frames {
         let mut p = [0.0f32; 3];
         for c in &mut p {
             loop {
-                state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
-                let v = f32::from_bits((state >> 32) as u32);
+                let v = f32::from_bits((rng.next_u64() >> 32) as u32);
                 if v.is_finite() {
                     *c = v;
                     break;

@@ -1,32 +1,6 @@
 use super::encode::encode_with;
 use super::*;
-
-/// xorshift64: deterministic, no dependency.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        self.0
-    }
-    /// Uniform in [0, 1).
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n.max(1)
-    }
-    /// Laplacian with scale b (density exp(-|x|/b) / 2b).
-    fn laplace(&mut self, b: f64) -> f64 {
-        let m = -b * (1.0 - self.unit()).ln();
-        if self.next() & 1 == 0 {
-            m
-        } else {
-            -m
-        }
-    }
-}
+use dms_e2e::Rng;
 
 /// Spectral-like: Laplacian noise (scale 1) under the envelope `a exp(-10 i / n)`, rounded:
 /// magnitudes fall by 2^14 over the vector, as low-to-high frequency coefficients do.
@@ -334,7 +308,7 @@ fn fuzz_random_bytes_never_panic() {
         for _ in 0..usize::from(nbp) + 2 {
             let cap = if rng.below(4) == 0 { 2000 } else { 40 };
             let len = rng.below(cap) as usize;
-            let bytes: Vec<u8> = (0..len).map(|_| rng.next() as u8).collect();
+            let bytes: Vec<u8> = (0..len).map(|_| rng.next_u64() as u8).collect();
             let before = d.planes_decoded();
             match d.decode_plane(&bytes) {
                 Ok(PlaneStatus::Complete) => assert_eq!(d.planes_decoded(), before + 1),
