@@ -19,10 +19,11 @@
 //! fetches only what is missing. The file is deleted once OUT is written.
 
 use crate::decode::write_sequence;
-use crate::http::{self, HttpError, Opened, Part, Retry, Source};
+use crate::http::{HttpError, Opened, Part, Retry, Source};
 use crate::output::{self, Progress};
 use anyhow::{anyhow, bail, Context, Result};
 use dms_core::container::{self, ChunkRecord, PREAMBLE_LEN};
+use dms_core::sparse::RangeSet;
 use dms_core::{metrics, ChunkProblem, Event, FileInfo, Limits, ProgressiveDecoder, Sequence};
 use std::io::{Read, Write};
 use std::ops::Range;
@@ -147,7 +148,7 @@ pub fn run(a: Args) -> Result<()> {
         }
     }
     if let Some(p) = &partial {
-        s.log = Some(Log::open(p, !resumed.is_empty() && s.have.total() > 0)?);
+        s.log = Some(Log::open(p, !resumed.is_empty() && !s.have.is_empty())?);
     }
     for p in &first {
         s.feed_clipped(p, pre.base_len, &mut src)?;
@@ -156,7 +157,7 @@ pub fn run(a: Args) -> Result<()> {
     // The base layer (one more request if it did not fit in the first).
     let mut base_tries = 0;
     while s.dec.info().is_none() {
-        let want = http::subtract(std::slice::from_ref(&(0..pre.base_len)), &s.have.ranges());
+        let want = s.have.missing(std::slice::from_ref(&(0..pre.base_len)));
         if want.is_empty() {
             // Every byte is in, yet no base layer: it failed its checksum. Start over.
             base_tries += 1;
@@ -194,15 +195,15 @@ pub fn run(a: Args) -> Result<()> {
     let wanted_bytes: u64 = info.base_len + plan.iter().flat_map(|st| &st.chunks).filter_map(|&i| info.chunks.get(i)).map(|c| u64::from(c.len)).sum::<u64>();
     let bar = output::Bar::new(&progress, "fetching", wanted_bytes, "bytes");
     for step in &plan {
-        let ranges = coalesce(step.chunks.iter().filter_map(|&i| info.chunks.get(i)).map(chunk_range));
+        let ranges = step.chunks.iter().filter_map(|&i| info.chunks.get(i)).map(chunk_range).collect::<RangeSet>().to_vec();
         loop {
-            let missing = http::subtract(&ranges, &s.have.ranges());
+            let missing = s.have.missing(&ranges);
             if missing.is_empty() {
                 break;
             }
             for p in src.fetch(&missing).map_err(http_error)? {
                 s.feed(&p)?;
-                bar.set(s.have.total());
+                bar.set(s.have.len());
             }
         }
         if let Some(log) = &mut s.log {
@@ -221,7 +222,7 @@ pub fn run(a: Args) -> Result<()> {
     progress.step(format!(
         "{} chunks, {} of {} bytes in {} requests ({} bytes on the wire{}{}{}{})",
         wanted.len(),
-        s.have.total(),
+        s.have.len(),
         info.file_len,
         st.requests,
         st.wire_bytes,
@@ -379,20 +380,6 @@ fn chunk_range(c: &ChunkRecord) -> Range<u64> {
     c.offset..c.offset + c.len as u64
 }
 
-/// Sorted, neighbours merged.
-fn coalesce(it: impl Iterator<Item = Range<u64>>) -> Vec<Range<u64>> {
-    let mut v: Vec<Range<u64>> = it.filter(|r| r.start < r.end).collect();
-    v.sort_by_key(|r| r.start);
-    let mut out: Vec<Range<u64>> = Vec::new();
-    for r in v {
-        match out.last_mut() {
-            Some(last) if last.end >= r.start => last.end = last.end.max(r.end),
-            _ => out.push(r),
-        }
-    }
-    out
-}
-
 /// The first `n` bytes of the file found in `parts`, if they start at 0.
 fn prefix_bytes(parts: &[Part], n: usize) -> Vec<u8> {
     parts.iter().find(|p| p.offset == 0).map(|p| p.bytes[..n.min(p.bytes.len())].to_vec()).unwrap_or_default()
@@ -500,7 +487,7 @@ impl<'a> Report<'a> {
         if !self.on {
             return;
         }
-        let bytes = s.have.total();
+        let bytes = s.have.len();
         // Planes of a (cluster, group) stream = the levels its applied chunks span; the column
         // gives the range over streams.
         let mut count = vec![0usize; self.streams.len()];
@@ -529,49 +516,6 @@ impl<'a> Report<'a> {
             self.start.elapsed().as_secs_f64()
         ));
         self.step += 1;
-    }
-}
-
-/// Disjoint byte ranges.
-#[derive(Default)]
-struct RangeSet {
-    map: std::collections::BTreeMap<u64, u64>,
-}
-
-impl RangeSet {
-    fn insert(&mut self, r: Range<u64>) {
-        if r.start >= r.end {
-            return;
-        }
-        let (mut lo, mut hi) = (r.start, r.end);
-        let hits: Vec<(u64, u64)> = self.map.range(..=hi).filter(|(_, &e)| e >= lo).map(|(&s, &e)| (s, e)).collect();
-        for (s, e) in hits {
-            self.map.remove(&s);
-            lo = lo.min(s);
-            hi = hi.max(e);
-        }
-        self.map.insert(lo, hi);
-    }
-
-    fn remove(&mut self, r: Range<u64>) {
-        let hits: Vec<(u64, u64)> = self.map.range(..r.end).filter(|(_, &e)| e > r.start).map(|(&s, &e)| (s, e)).collect();
-        for (s, e) in hits {
-            self.map.remove(&s);
-            if s < r.start {
-                self.map.insert(s, r.start);
-            }
-            if e > r.end {
-                self.map.insert(r.end, e);
-            }
-        }
-    }
-
-    fn ranges(&self) -> Vec<Range<u64>> {
-        self.map.iter().map(|(&s, &e)| s..e).collect()
-    }
-
-    fn total(&self) -> u64 {
-        self.map.iter().map(|(s, e)| e - s).sum()
     }
 }
 
@@ -678,18 +622,5 @@ mod tests {
         let want: Vec<usize> = (0..info.chunks.len()).filter(|&i| info.chunks[i].offset + info.chunks[i].len as u64 <= b).collect();
         assert_eq!(got, want);
         assert!(!want.is_empty() && want.len() < info.chunks.len());
-    }
-
-    #[test]
-    fn range_set() {
-        let mut s = RangeSet::default();
-        s.insert(0..10);
-        s.insert(20..30);
-        s.insert(10..12);
-        assert_eq!(s.ranges(), vec![0..12, 20..30]);
-        s.remove(5..25);
-        assert_eq!(s.ranges(), vec![0..5, 25..30]);
-        assert_eq!(s.total(), 10);
-        assert_eq!(coalesce([5..6, 0..2, 2..4].into_iter()), vec![0..4, 5..6]);
     }
 }

@@ -11,7 +11,8 @@
 //!   short) are retried with exponential backoff. A cut body keeps the bytes that arrived, so the
 //!   next request asks only for the rest. Anything else (404, 416, ...) is fatal.
 
-use dms_core::sparse::SparseBytes;
+use dms_core::byteranges::{self, multipart_boundary, parse_content_range};
+use dms_core::sparse::{RangeSet, SparseBytes};
 use std::io::Read;
 use std::ops::Range;
 use std::time::Duration;
@@ -147,8 +148,7 @@ impl Source {
     /// A fatal reply, or transient failures without progress `retry.attempts` times in a row.
     pub fn fetch(&mut self, ranges: &[Range<u64>]) -> Result<Vec<Part>, HttpError> {
         let mut out = self.cache.take_covered(ranges);
-        let have: Vec<Range<u64>> = out.iter().map(Part::range).collect();
-        let missing = subtract(ranges, &have);
+        let missing = out.iter().map(Part::range).collect::<RangeSet>().missing(ranges);
         if missing.is_empty() {
             return Ok(out);
         }
@@ -243,9 +243,10 @@ impl Source {
             206 => {
                 let (bytes, cut) = read_body(body, asked + 1024 * ranges.len() as u64 + 65536, &mut self.stats);
                 if let Some(boundary) = multipart_boundary(&content_type) {
-                    let (parts, incomplete) = parse_multipart(&bytes, &boundary)
+                    let m = byteranges::parse_multipart(&bytes, &boundary)
                         .map_err(|m| HttpError::Fatal(format!("{}: malformed multipart reply: {m}", self.url)))?;
-                    Ok(Reply::Data { parts, cut: cut || incomplete })
+                    let parts = m.parts.into_iter().map(|p| Part { offset: p.range.start, bytes: p.data }).collect();
+                    Ok(Reply::Data { parts, cut: cut || m.cut })
                 } else {
                     let cr = content_range.ok_or_else(|| HttpError::Fatal(format!("{}: 206 without Content-Range", self.url)))?;
                     let (r, _) = parse_content_range(&cr)
@@ -319,84 +320,6 @@ fn read_body(body: ureq::Body, limit: u64, stats: &mut Stats) -> (Vec<u8>, bool)
     }
 }
 
-/// The boundary of a `multipart/byteranges` content type.
-fn multipart_boundary(content_type: &str) -> Option<String> {
-    let (kind, params) = content_type.split_once(';')?;
-    if !kind.trim().eq_ignore_ascii_case("multipart/byteranges") {
-        return None;
-    }
-    params.split(';').find_map(|p| {
-        let (k, v) = p.split_once('=')?;
-        k.trim().eq_ignore_ascii_case("boundary").then(|| v.trim().trim_matches('"').to_owned())
-    })
-}
-
-/// `bytes a-b/len` (or `/*`): the range `a..b+1` and the length if given.
-pub fn parse_content_range(v: &str) -> Option<(Range<u64>, Option<u64>)> {
-    let rest = v.trim().strip_prefix("bytes")?.trim_start();
-    let (span, len) = rest.split_once('/')?;
-    let (a, b) = span.split_once('-')?;
-    let (a, b): (u64, u64) = (a.trim().parse().ok()?, b.trim().parse().ok()?);
-    if b < a {
-        return None;
-    }
-    let len = match len.trim() {
-        "*" => None,
-        l => Some(l.parse().ok()?),
-    };
-    Some((a..b.checked_add(1)?, len))
-}
-
-/// Parses a `multipart/byteranges` body (RFC 9110 section 14.6, RFC 2046 section 5.1). Each
-/// part's length comes from its Content-Range, so boundary-like bytes inside data are harmless.
-/// Returns the parts and whether the body ended inside one (a cut transfer: the last part keeps
-/// the bytes that arrived).
-///
-/// # Errors
-/// A part without a usable Content-Range, or bytes that are not a multipart body.
-pub fn parse_multipart(body: &[u8], boundary: &str) -> Result<(Vec<Part>, bool), String> {
-    let delim = format!("--{boundary}");
-    let mut parts = Vec::new();
-    let Some(mut at) = find(body, delim.as_bytes(), 0) else {
-        return if body.len() < delim.len() + 4 { Ok((parts, true)) } else { Err("no boundary".into()) };
-    };
-    loop {
-        at += delim.len();
-        match body.get(at..at + 2) {
-            Some(b"--") => return Ok((parts, false)),
-            Some(b"\r\n") => at += 2,
-            _ => return Ok((parts, true)),
-        }
-        let Some(head_end) = find(body, b"\r\n\r\n", at) else { return Ok((parts, true)) };
-        let head = String::from_utf8_lossy(&body[at..head_end]);
-        let range = head
-            .split("\r\n")
-            .find_map(|line| {
-                let (k, v) = line.split_once(':')?;
-                k.trim().eq_ignore_ascii_case("content-range").then(|| parse_content_range(v))?
-            })
-            .ok_or_else(|| format!("part without Content-Range: {head:?}"))?
-            .0;
-        let start = head_end + 4;
-        let len = usize::try_from(range.end - range.start).map_err(|_| "part too long".to_string())?;
-        let end = start.saturating_add(len);
-        if end > body.len() {
-            parts.push(Part { offset: range.start, bytes: body[start..].to_vec() });
-            return Ok((parts, true));
-        }
-        parts.push(Part { offset: range.start, bytes: body[start..end].to_vec() });
-        // CRLF, then the next delimiter.
-        match find(body, delim.as_bytes(), end) {
-            Some(next) => at = next,
-            None => return Ok((parts, true)),
-        }
-    }
-}
-
-fn find(hay: &[u8], needle: &[u8], from: usize) -> Option<usize> {
-    hay.get(from..)?.windows(needle.len()).position(|w| w == needle).map(|p| p + from)
-}
-
 /// `reference` resolved against `base` (absolute URL, absolute path, or relative path).
 pub fn resolve(base: &str, reference: &str) -> String {
     if reference.contains("://") {
@@ -415,24 +338,6 @@ pub fn resolve(base: &str, reference: &str) -> String {
     } else {
         format!("{dir}/{reference}")
     }
-}
-
-/// `ranges` minus `have` (both sorted; `have` disjoint).
-pub fn subtract(ranges: &[Range<u64>], have: &[Range<u64>]) -> Vec<Range<u64>> {
-    let mut out = Vec::new();
-    for r in ranges {
-        let mut start = r.start;
-        for h in have.iter().filter(|h| h.end > r.start && h.start < r.end) {
-            if h.start > start {
-                out.push(start..h.start);
-            }
-            start = start.max(h.end);
-        }
-        if start < r.end {
-            out.push(start..r.end);
-        }
-    }
-    out
 }
 
 /// Bytes at offsets, as disjoint segments (later inserts win where they overlap): dms-core's
@@ -477,55 +382,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn content_range_forms() {
-        assert_eq!(parse_content_range("bytes 0-31/100"), Some((0..32, Some(100))));
-        assert_eq!(parse_content_range("bytes 5-5/*"), Some((5..6, None)));
-        assert_eq!(parse_content_range("bytes 9-3/100"), None);
-        assert_eq!(parse_content_range("items 0-1/2"), None);
-    }
-
-    fn multipart_body(parts: &[(u64, &[u8])], total: u64) -> Vec<u8> {
-        let mut b = Vec::new();
-        for (i, (off, data)) in parts.iter().enumerate() {
-            if i > 0 {
-                b.extend_from_slice(b"\r\n");
-            }
-            b.extend_from_slice(
-                format!("--XyZ\r\nContent-Type: application/octet-stream\r\nContent-Range: bytes {}-{}/{total}\r\n\r\n", off, off + data.len() as u64 - 1)
-                    .as_bytes(),
-            );
-            b.extend_from_slice(data);
-        }
-        b.extend_from_slice(b"\r\n--XyZ--\r\n");
-        b
-    }
-
-    #[test]
-    fn multipart_parts_with_boundary_bytes_inside_data() {
-        let body = multipart_body(&[(0, b"ab\r\n--XyZ\r\ncd"), (100, b"zz")], 200);
-        let (parts, cut) = parse_multipart(&body, "XyZ").unwrap();
-        assert!(!cut);
-        assert_eq!(parts, vec![Part { offset: 0, bytes: b"ab\r\n--XyZ\r\ncd".to_vec() }, Part { offset: 100, bytes: b"zz".to_vec() }]);
-    }
-
-    #[test]
-    fn multipart_cut_keeps_what_arrived() {
-        let body = multipart_body(&[(0, b"abcdef"), (100, b"0123456789")], 200);
-        let cut_at = body.windows(4).position(|w| w == b"0123").unwrap() + 4;
-        let (parts, cut) = parse_multipart(&body[..cut_at], "XyZ").unwrap();
-        assert!(cut);
-        assert_eq!(parts, vec![Part { offset: 0, bytes: b"abcdef".to_vec() }, Part { offset: 100, bytes: b"0123".to_vec() }]);
-        assert!(parse_multipart(b"", "XyZ").unwrap().1);
-    }
-
-    #[test]
-    fn boundary_from_content_type() {
-        assert_eq!(multipart_boundary("multipart/byteranges; boundary=abc").as_deref(), Some("abc"));
-        assert_eq!(multipart_boundary("multipart/byteranges;boundary=\"a b\"").as_deref(), Some("a b"));
-        assert_eq!(multipart_boundary("application/octet-stream"), None);
-    }
-
-    #[test]
     fn urls_resolve() {
         assert_eq!(resolve("http://h:1/v1/sequences/a", "/v1/sequences/a/stream?v=x"), "http://h:1/v1/sequences/a/stream?v=x");
         assert_eq!(resolve("http://h/d/m.json", "f.dms"), "http://h/d/f.dms");
@@ -534,8 +390,7 @@ mod tests {
     }
 
     #[test]
-    fn subtract_and_sparse() {
-        assert_eq!(subtract(&[0..10, 20..30], &[2..4, 8..22]), vec![0..2, 4..8, 22..30]);
+    fn sparse_by_parts() {
         let mut s = Sparse::default();
         s.insert(10, b"abcd");
         s.insert(14, b"ef");

@@ -55,6 +55,7 @@ pub mod source;
 pub mod attributes;
 mod side;
 mod transform;
+pub mod byteranges;
 pub mod container;
 pub mod sparse;
 pub mod synth;

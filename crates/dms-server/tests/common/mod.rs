@@ -1,7 +1,8 @@
 //! Shared by the integration tests: fixtures (encoded synthetic sequences in a temp dir), a
-//! strict multipart/byteranges parser, and the progressive client loop.
+//! strict view of dms-core's multipart/byteranges parser, and the progressive client loop.
 #![allow(dead_code)]
 
+use dms_core::byteranges;
 use dms_core::{EncoderConfig, Limits, ProgressiveDecoder};
 use dms_server::{app, serve, AppState, Config, ServeOptions};
 use std::net::SocketAddr;
@@ -59,7 +60,7 @@ pub fn replace(dir: &Path, name: &str, bytes: &[u8]) {
     std::fs::rename(&tmp, dir.join(name)).expect("rename");
 }
 
-/// One part of a multipart/byteranges body.
+/// One part of a multipart/byteranges body, as the server must write it (every field present).
 #[derive(Debug)]
 pub struct Part {
     pub range: Range<u64>,
@@ -70,63 +71,35 @@ pub struct Part {
 
 /// The boundary of `multipart/byteranges; boundary=B`.
 pub fn boundary(content_type: &str) -> String {
-    let (kind, params) = content_type.split_once(';').expect("parameters");
-    assert_eq!(kind.trim(), "multipart/byteranges");
-    let b = params.trim().strip_prefix("boundary=").expect("boundary parameter");
-    b.trim_matches('"').to_owned()
+    assert!(content_type.starts_with("multipart/byteranges;"), "{content_type:?}");
+    byteranges::multipart_boundary(content_type).expect("boundary parameter")
 }
 
-/// Parses a multipart/byteranges body strictly (RFC 9110 section 14.6, RFC 2046): every part
-/// has Content-Type and Content-Range, exactly that many data bytes, then the delimiter; the
-/// body ends with the close delimiter and nothing but a CRLF after it.
+/// Parses a multipart/byteranges body strictly (RFC 9110 section 14.6, RFC 2046) with the
+/// client's parser, which names any departure from the plain form: every part has Content-Type
+/// and Content-Range (`bytes A-B/LEN`) and no other header, exactly that many data bytes, then
+/// the delimiter; the body starts with the first delimiter and ends with the close delimiter
+/// and a CRLF.
 pub fn parse_multipart(body: &[u8], boundary: &str) -> Vec<Part> {
-    let delim = format!("--{boundary}");
-    let mut parts = Vec::new();
-    let mut pos = 0usize;
-    let mut first = true;
-    loop {
-        let expect = if first { delim.clone() } else { format!("\r\n{delim}") };
-        assert!(body[pos..].starts_with(expect.as_bytes()), "delimiter expected at {pos}");
-        pos += expect.len();
-        first = false;
-        if body[pos..].starts_with(b"--") {
-            pos += 2;
-            assert_eq!(&body[pos..], b"\r\n", "close delimiter then CRLF");
-            return parts;
-        }
-        assert!(body[pos..].starts_with(b"\r\n"));
-        pos += 2;
-        let end = pos + find(&body[pos..], b"\r\n\r\n").expect("part headers end");
-        let heads = std::str::from_utf8(&body[pos..end]).expect("ascii headers");
-        pos = end + 4;
-        let mut content_type = None;
-        let mut cr = None;
-        for line in heads.split("\r\n") {
-            let (k, v) = line.split_once(':').expect("header line");
-            match k.to_ascii_lowercase().as_str() {
-                "content-type" => content_type = Some(v.trim().to_owned()),
-                "content-range" => cr = Some(v.trim().to_owned()),
-                other => panic!("unexpected part header {other}"),
-            }
-        }
-        let (range, total) = parse_content_range(&cr.expect("Content-Range in every part"));
-        let n = (range.end - range.start) as usize;
-        let data = body[pos..pos + n].to_vec();
-        pos += n;
-        parts.push(Part { range, total, content_type: content_type.expect("Content-Type in every part"), data });
-    }
-}
-
-fn find(h: &[u8], n: &[u8]) -> Option<usize> {
-    h.windows(n.len()).position(|w| w == n)
+    let m = byteranges::parse_multipart(body, boundary).expect("a multipart body");
+    assert!(!m.cut, "the body ends early");
+    assert_eq!(m.irregular, None);
+    m.parts
+        .into_iter()
+        .map(|p| Part {
+            range: p.range,
+            total: p.total.expect("LEN in every Content-Range"),
+            content_type: p.content_type.expect("Content-Type in every part"),
+            data: p.data,
+        })
+        .collect()
 }
 
 /// `bytes A-B/LEN` as (A..B+1, LEN).
 pub fn parse_content_range(v: &str) -> (Range<u64>, u64) {
-    let rest = v.strip_prefix("bytes ").expect("bytes unit");
-    let (r, total) = rest.split_once('/').expect("/LEN");
-    let (a, b) = r.split_once('-').expect("A-B");
-    (a.parse().expect("A")..b.parse::<u64>().expect("B") + 1, total.parse().expect("LEN"))
+    assert!(v.starts_with("bytes "), "{v:?}");
+    let (r, total) = byteranges::parse_content_range(v).expect("bytes A-B/LEN");
+    (r, total.expect("LEN"))
 }
 
 /// What a progressive client needs from the transport: GET with a Range header, returning
