@@ -75,7 +75,8 @@ impl Laplacian {
         self.degree.len()
     }
 
-    /// Number of undirected edges.
+    /// Number of undirected edges (the tests check the graph with it).
+    #[cfg(test)]
     pub fn edge_count(&self) -> usize {
         self.cols.len() / 2
     }
@@ -90,7 +91,8 @@ impl Laplacian {
         self.offsets[v + 1] - self.offsets[v]
     }
 
-    /// Largest degree (0 for an empty or edgeless graph).
+    /// Largest degree (0 for an empty or edgeless graph); for [`gershgorin_bound`].
+    #[cfg(test)]
     pub fn max_degree(&self) -> usize {
         (0..self.n()).map(|v| self.degree(v)).max().unwrap_or(0)
     }
@@ -138,11 +140,6 @@ impl Laplacian {
     pub(crate) fn degrees_f64(&self) -> &[f64] {
         &self.degree
     }
-
-    /// A locality-preserving order of the vertices; see [`locality_order`].
-    pub fn locality_order(&self) -> Vec<u32> {
-        cuthill_mckee(self)
-    }
 }
 
 /// Lanczos steps used by [`lambda_max_bound`]: the top of a mesh Laplacian's spectrum converges
@@ -151,7 +148,9 @@ const LANCZOS_STEPS: usize = 40;
 /// Graphs this small get a dense eigendecomposition instead (exact, and cheaper than Lanczos).
 const DENSE_MAX_N: usize = 64;
 
-/// Gershgorin's bound on the spectrum of L = D - A: lambda_max <= 2 * max degree. Rigorous.
+/// Gershgorin's bound on the spectrum of L = D - A: lambda_max <= 2 * max degree. Rigorous;
+/// the tests compare `anderson_morley_bound` with it.
+#[cfg(test)]
 pub fn gershgorin_bound(l: &Laplacian) -> f64 {
     2.0 * l.max_degree() as f64
 }

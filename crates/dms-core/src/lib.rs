@@ -66,7 +66,7 @@ pub mod io;
 macro_rules! stages {
     ($($(#[$m:meta])* $name:ident),* $(,)?) => {$(
         $(#[$m])* #[cfg(feature = "bench")] pub mod $name;
-        $(#[$m])* #[cfg(not(feature = "bench"))] #[allow(dead_code)] mod $name;
+        $(#[$m])* #[cfg(not(feature = "bench"))] mod $name;
     )*};
 }
 

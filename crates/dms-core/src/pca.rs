@@ -211,7 +211,9 @@ pub fn group_rows(m: usize, joint: bool) -> [usize; 3] {
 }
 
 /// Principal trajectories of one centred group: eigenvectors of T' T'^T (rows x rows) as
-/// columns, and eigenvalues, largest first; r = min(rows, N) of them.
+/// columns, and eigenvalues, largest first; r = min(rows, N) of them. The tests' reference
+/// (the encoder goes through [`principal_of_gram`] with its own Gram matrices).
+#[cfg(test)]
 pub fn principal<T: Sample>(centred: &DMatrix<T>) -> (DMatrix<f64>, Vec<f64>) {
     principal_of_gram(gram(centred), centred.ncols())
 }
@@ -351,7 +353,9 @@ const VERTEX_BLOCK: usize = 256;
 /// In f32 (the output is f32; single precision halves the product's time and memory), by
 /// blocks of frames x vertices so that no full-size T exists, and the frames split across the
 /// available cores (one thread where there are none, as on wasm32). A group whose basis does
-/// not match its coefficients (not received yet) contributes zero.
+/// not match its coefficients (not received yet) contributes zero. Tests only: the decoder
+/// synthesizes ranges of frames ([`synthesize_range`]).
+#[cfg(test)]
 pub fn synthesize(bases: &[DMatrix<f32>; 3], coefs: &[Coefs<'_, f32>; 3], means: &[Vec<f64>; 3], u: &Rotation, joint: bool, out: &mut [[f32; 3]]) {
     synthesize_range(bases, coefs, means, u, joint, 0..means[0].len(), out);
 }
@@ -479,6 +483,8 @@ fn synthesize_frames(
 
 /// Modified Gram-Schmidt on the columns, in place; a column that collapses becomes zero.
 /// Both encoder and decoder apply it to the dequantized basis, in the same order, so they agree.
+/// Tests only: the codec orthonormalizes column ranges ([`orthonormalize_columns`]).
+#[cfg(test)]
 pub fn orthonormalize(b: &mut DMatrix<f64>) {
     orthonormalize_columns(b, 0..b.ncols());
 }

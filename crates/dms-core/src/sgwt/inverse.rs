@@ -8,7 +8,9 @@
 //! Every band contributes g~_j(L) c_j independently, so a missing band is simply left out
 //! (zero-filled) and a band that arrives later is added with [`Sgwt::add_band`].
 
-use super::cheby::{self, apply_tile, clenshaw_tile, gather, scatter, scatter_add, Row, Work, TILE};
+use super::cheby::{clenshaw_tile, gather, scatter, scatter_add, Row, Work, TILE};
+#[cfg(test)]
+use super::cheby::{self, apply_tile};
 use super::Sgwt;
 use crate::graph::Laplacian;
 
@@ -27,7 +29,9 @@ impl Sgwt {
 
     /// `out += g~_band(L) coeffs`: one band's contribution, for progressive decoding.
     ///
-    /// Panics if `band > J` or the slices are not `l.n() * c` long.
+    /// Panics if `band > J` or the slices are not `l.n() * c` long. Tests only: the decoder
+    /// synthesizes whole clusters ([`Sgwt::inverse`]).
+    #[cfg(test)]
     pub fn add_band(&self, l: &Laplacian, band: usize, coeffs: &[f64], c: usize, out: &mut [f64]) {
         assert!(band < self.band_count());
         let mut bands: Vec<Option<&[f64]>> = vec![None; band + 1];
@@ -88,7 +92,9 @@ impl Sgwt {
     /// Needs all bands (with some missing, the normal equations are singular where the
     /// received kernels vanish: zero-fill and the dual instead).
     ///
-    /// Panics if `bands.len() != J + 1` or a slice is not `l.n() * c` long.
+    /// Panics if `bands.len() != J + 1` or a slice is not `l.n() * c` long. Tests only: the
+    /// decoder keeps the dual's output (the tests measure what CG steps would add).
+    #[cfg(test)]
     pub fn refine_cg(&self, l: &Laplacian, bands: &[&[f64]], c: usize, f: &mut [f64], steps: usize) {
         let n = l.n();
         assert_eq!(bands.len(), self.band_count(), "refine_cg needs all bands");

@@ -128,23 +128,9 @@ impl Sgwt {
         Ok(sgwt)
     }
 
-    /// The spectrum bound the transform was designed for.
-    pub fn lambda_max(&self) -> f64 {
-        self.lambda_max
-    }
-
-    pub fn params(&self) -> &SgwtParams {
-        &self.params
-    }
-
     /// J + 1.
     pub fn band_count(&self) -> usize {
         self.params.scales + 1
-    }
-
-    /// The wavelet scales t_1..t_J, coarsest first.
-    pub fn scales(&self) -> &[f64] {
-        &self.scales
     }
 
     fn kernel_with(&self, band: usize, x: f64, lambda_min: f64) -> f64 {
@@ -153,6 +139,49 @@ impl Sgwt {
         } else {
             abspline3(self.scales[band - 1] * x)
         }
+    }
+
+    /// The synthesis kernel actually applied (order M' approximation of p_j / P).
+    pub fn dual_response(&self, band: usize, lambda: f64) -> f64 {
+        cheby::evaluate(&self.dual[band], lambda, self.lambda_max)
+    }
+
+    fn grid(&self) -> impl Iterator<Item = f64> + '_ {
+        let step = self.lambda_max / (SPECTRUM_GRID - 1) as f64;
+        (0..SPECTRUM_GRID).map(move |i| if i + 1 == SPECTRUM_GRID { self.lambda_max } else { i as f64 * step })
+    }
+
+    /// Sup and RMS of |g~_j| over [0, lambda_max], for weighting band j's coefficients before
+    /// bit-plane coding (an error e in band j costs g~_j(L) e in the signal). Panics if
+    /// `band > J`.
+    pub fn band_synthesis_gain(&self, band: usize) -> BandGain {
+        assert!(band <= self.params.scales);
+        let (mut sup, mut sq) = (0.0f64, 0.0);
+        for x in self.grid() {
+            let q = self.dual_response(band, x).abs();
+            sup = sup.max(q);
+            sq += q * q;
+        }
+        BandGain { sup, rms: (sq / SPECTRUM_GRID as f64).sqrt() }
+    }
+}
+
+// The benches redesign the transform from its spectrum bound.
+#[cfg(feature = "bench")]
+impl Sgwt {
+    /// The spectrum bound the transform was designed for.
+    pub fn lambda_max(&self) -> f64 {
+        self.lambda_max
+    }
+}
+
+/// The design's diagnostics: what the tests check the transform with (frame bounds,
+/// Chebyshev errors, the toolbox's coefficients); the codec never needs them.
+#[cfg(test)]
+impl Sgwt {
+    /// The wavelet scales t_1..t_J, coarsest first.
+    pub fn scales(&self) -> &[f64] {
+        &self.scales
     }
 
     /// The ideal kernel of `band` at lambda: h (band 0) or g(t_j lambda). Panics if
@@ -175,16 +204,6 @@ impl Sgwt {
     /// p_j(lambda): the analysis kernel actually applied (order M).
     pub fn analysis_response(&self, band: usize, lambda: f64) -> f64 {
         cheby::evaluate(&self.analysis[band], lambda, self.lambda_max)
-    }
-
-    /// The synthesis kernel actually applied (order M' approximation of p_j / P).
-    pub fn dual_response(&self, band: usize, lambda: f64) -> f64 {
-        cheby::evaluate(&self.dual[band], lambda, self.lambda_max)
-    }
-
-    fn grid(&self) -> impl Iterator<Item = f64> + '_ {
-        let step = self.lambda_max / (SPECTRUM_GRID - 1) as f64;
-        (0..SPECTRUM_GRID).map(move |i| if i + 1 == SPECTRUM_GRID { self.lambda_max } else { i as f64 * step })
     }
 
     fn min_max(values: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -216,26 +235,11 @@ impl Sgwt {
             .fold(0.0, f64::max)
     }
 
-    /// Sup and RMS of |g~_j| over [0, lambda_max], for weighting band j's coefficients before
-    /// bit-plane coding (an error e in band j costs g~_j(L) e in the signal). Panics if
-    /// `band > J`.
-    pub fn band_synthesis_gain(&self, band: usize) -> BandGain {
-        assert!(band <= self.params.scales);
-        let (mut sup, mut sq) = (0.0f64, 0.0);
-        for x in self.grid() {
-            let q = self.dual_response(band, x).abs();
-            sup = sup.max(q);
-            sq += q * q;
-        }
-        BandGain { sup, rms: (sq / SPECTRUM_GRID as f64).sqrt() }
-    }
-
     /// Sup of |p_j - kernel_j| over [0, lambda_max]: the Chebyshev approximation error.
     pub fn chebyshev_error(&self, band: usize) -> f64 {
         self.grid().map(|x| (self.analysis_response(band, x) - self.kernel(band, x)).abs()).fold(0.0, f64::max)
     }
 }
-
 
 #[cfg(test)]
 #[allow(clippy::needless_range_loop)]

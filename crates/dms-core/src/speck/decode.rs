@@ -59,6 +59,7 @@ impl Decoder {
     ///
     /// # Panics
     /// If the lengths add up to more than [`super::MAX_COEFFICIENTS`].
+    #[cfg(any(test, feature = "bench"))] // the codec's streams name their coder (`with_coder`)
     pub fn new(channels: &[usize], nbp: u8) -> Decoder {
         Decoder::with_coder(channels, nbp, Coder::Raw)
     }
@@ -135,16 +136,6 @@ impl Decoder {
     /// True once a plane was cut: no further plane can be applied.
     pub fn is_cut(&self) -> bool {
         self.cut
-    }
-
-    /// Total number of coefficients.
-    pub fn len(&self) -> usize {
-        self.est.len()
-    }
-
-    /// True if the layout has no coefficients.
-    pub fn is_empty(&self) -> bool {
-        self.est.is_empty()
     }
 
     /// The current estimate of every coefficient (integer domain, multiply by the step to

@@ -447,7 +447,8 @@ impl<'a> RawReader<'a> {
         RawReader { bytes, pos: 0, limit, cache: 0, have: 0, next: 0 }
     }
 
-    /// Bits consumed so far.
+    /// Bits consumed so far (the tests check a decoder reads exactly the encoder's bits).
+    #[cfg(test)]
     pub fn position(&self) -> usize {
         self.pos
     }
