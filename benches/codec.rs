@@ -13,7 +13,7 @@ use std::time::Duration;
 fn modes() -> Vec<(&'static str, EncoderConfig)> {
     vec![
         ("lifting", EncoderConfig::default()),
-        ("sgwt", EncoderConfig { transform: Transform::Sgwt(SgwtConfig::default()), ..Default::default() }),
+        ("sgwt", EncoderConfig::default().with_transform(Transform::Sgwt(SgwtConfig::default()))),
     ]
 }
 
@@ -26,7 +26,7 @@ fn bench_sequence(c: &mut Criterion, name: &str, seq: &Sequence, with_encode: bo
         }
         if with_encode && mode == "lifting" {
             // Under a budget the encoder designs a dozen candidates (`encode::search_levels`).
-            let budget = EncoderConfig { budget: Some(Budget::Bpfv(1.21)), ..cfg.clone() };
+            let budget = cfg.clone().with_budget(Budget::Bpfv(1.21));
             g.bench_function("encode-1.21bpfv/lifting", |b| b.iter(|| encode(seq, &budget).unwrap()));
         }
         let bytes = encode(seq, &cfg).unwrap();

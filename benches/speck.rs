@@ -2,13 +2,13 @@
 //! coefficients in 150 channels with decaying magnitudes (spectral-like: Laplacian noise under
 //! an envelope falling along each channel and from channel to channel).
 //!
-//! Raw bits for both sizes, and the adaptive range coders (`Coder::Adaptive`, `Coder::Siblings`:
+//! Raw bits for both sizes, and the adaptive range coders (`BitCoder::Adaptive`, `BitCoder::Siblings`:
 //! the one files use) for 1M.
 //!
 //! `cargo bench --bench speck`
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use dms_core::speck::{encode, encode_coded, plane_count, Coder, Decoder};
+use dms_core::speck::{encode, encode_coded, plane_count, BitCoder, Decoder};
 use std::hint::black_box;
 
 /// `total` coefficients in `channels` channels of varying length; channel `c` has peak
@@ -61,7 +61,7 @@ fn bench(c: &mut Criterion) {
         });
         if total == 1_000_000 {
             // The adaptive coders: Siblings is what files use (speck-adaptive).
-            for (name, coder) in [("adaptive", Coder::Adaptive), ("siblings", Coder::Siblings)] {
+            for (name, coder) in [("adaptive", BitCoder::Adaptive), ("siblings", BitCoder::Siblings)] {
                 let planes = encode_coded(&coefs, &lens, nbp, coder);
                 let bytes: usize = planes.iter().map(Vec::len).sum();
                 eprintln!("speck bench: {name} {:.3} bits/coef", bytes as f64 * 8.0 / total as f64);

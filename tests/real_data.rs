@@ -14,7 +14,7 @@ fn check_sequence(name: &str, n: usize, f: usize) {
     assert_eq!((seq.vertex_count(), seq.frame_count()), (n, f));
     let mut last = (0usize, f64::INFINITY);
     for q in [8u8, 12, 20] {
-        let cfg = EncoderConfig { quant_bits: q, ..Default::default() };
+        let cfg = EncoderConfig::default().with_quant_bits(q);
         let bytes = encode(&seq, &cfg).unwrap();
         let dec = decode(&bytes, &Limits::default()).unwrap();
         let kg = distortion(&seq, dec.positions()).kg;

@@ -18,7 +18,8 @@ pub struct CodecArgs {
     #[arg(long)]
     pub weighting: Option<f64>,
     /// Coefficient coder: speck-adaptive (embedded bit planes, context-coded symbols),
-    /// speck (the paper's raw CSPECK bits) or range (one pass, not progressive).
+    /// speck (the paper's raw CSPECK bits), range (one pass, not progressive) or
+    /// speck-adaptive-2.0 (format 2.0's adaptive coder, without sibling contexts).
     #[arg(long, default_value = "speck-adaptive")]
     pub coder: String,
     /// Temporal clusters K, or "auto" (smallest file among several K, 1 included).
@@ -49,10 +50,10 @@ pub struct CodecArgs {
     #[arg(long)]
     pub no_prediction: bool,
     /// SGWT scales J.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = SgwtConfig::default().scales)]
     pub sgwt_scales: u8,
     /// SGWT Chebyshev order (analysis).
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = SgwtConfig::default().order)]
     pub sgwt_order: u16,
 }
 
@@ -60,16 +61,11 @@ impl CodecArgs {
     pub fn config(&self) -> Result<EncoderConfig> {
         let transform = match self.transform.as_str() {
             "none" => Transform::None,
-            "sgwt" => Transform::Sgwt(SgwtConfig { scales: self.sgwt_scales, order: self.sgwt_order, ..Default::default() }),
+            "sgwt" => Transform::Sgwt(SgwtConfig::default().with_scales(self.sgwt_scales).with_order(self.sgwt_order)),
             "lifting" => Transform::Lifting { levels: self.lifting_levels },
             t => bail!("unknown transform {t:?} (expected lifting, sgwt or none)"),
         };
-        let coder = match self.coder.as_str() {
-            "speck" => Coder::Speck,
-            "speck-adaptive" => Coder::SpeckAdaptive,
-            "range" => Coder::Range,
-            c => bail!("unknown coder {c:?} (expected speck, speck-adaptive or range)"),
-        };
+        let coder: Coder = self.coder.parse()?;
         let clusters = match self.clusters.as_str() {
             "auto" => Clusters::Auto,
             k => Clusters::Fixed(k.parse().with_context(|| format!("--clusters {k:?}: expected a number or auto"))?),
@@ -84,21 +80,18 @@ impl CodecArgs {
             Some("axis") => Some(Trajectories::PerAxis),
             Some(p) => bail!("unknown --pca {p:?} (expected joint or axis)"),
         };
-        Ok(EncoderConfig {
-            clusters,
-            min_cluster_len: self.min_cluster_len,
-            max_cluster_len: self.max_cluster_len,
-            components,
-            trajectories,
-            transform,
-            coder,
-            quant_bits: self.quant_bits,
-            planes: None,
-            budget: None,
-            weighting: self.weighting,
-            band_chunks: self.band_chunks,
-            prediction: !self.no_prediction,
-        })
+        Ok(EncoderConfig::default()
+            .with_clusters(clusters)
+            .with_min_cluster_len(self.min_cluster_len)
+            .with_max_cluster_len(self.max_cluster_len)
+            .with_components(components)
+            .with_trajectories(trajectories)
+            .with_transform(transform)
+            .with_coder(coder)
+            .with_quant_bits(self.quant_bits)
+            .with_weighting(self.weighting)
+            .with_band_chunks(self.band_chunks)
+            .with_prediction(!self.no_prediction))
     }
 }
 

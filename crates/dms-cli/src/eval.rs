@@ -53,7 +53,7 @@ fn paper_points(n: usize, f: usize) -> Option<(&'static str, Vec<(f64, f64)>)> {
 
 /// (bpfv, KG) at every chunk boundary of a full-quality encode with `transform`.
 fn streaming_curve(seq: &Sequence, base: &EncoderConfig, transform: dms_core::Transform) -> Result<Vec<(f64, f64)>> {
-    let cfg = EncoderConfig { transform, weighting: None, planes: None, budget: None, coder: Coder::SpeckAdaptive, ..base.clone() };
+    let cfg = base.clone().with_transform(transform).with_weighting(None).with_planes(None).with_budget(None).with_coder(Coder::SpeckAdaptive);
     let bytes = dms_core::encode(seq, &cfg)?;
     let mut d = dms_core::ProgressiveDecoder::new(Limits::default());
     d.feed(0, &bytes)?;
@@ -134,17 +134,17 @@ pub fn run(a: Args) -> Result<()> {
     // Every configuration first (bad --range-bits before any work), then the encodes.
     let mut jobs: Vec<(EncoderConfig, String, String)> = Vec::new();
     for &sm in &a.planes {
-        jobs.push((EncoderConfig { coder: speck, planes: Some(sm), ..base.clone() }, label.clone(), format!("sm={sm}")));
+        jobs.push((base.clone().with_coder(speck).with_planes(sm), label.clone(), format!("sm={sm}")));
     }
     for &r in &a.bpfv {
-        jobs.push((EncoderConfig { coder: speck, planes: None, budget: Some(dms_core::Budget::Bpfv(r)), ..base.clone() }, label.clone(), format!("R={r}")));
+        jobs.push((base.clone().with_coder(speck).with_planes(None).with_budget(dms_core::Budget::Bpfv(r)), label.clone(), format!("R={r}")));
     }
     for &e in &a.kg {
-        jobs.push((EncoderConfig { coder: speck, planes: None, budget: Some(dms_core::Budget::Kg(e)), ..base.clone() }, label.clone(), format!("KG<={e}")));
+        jobs.push((base.clone().with_coder(speck).with_planes(None).with_budget(dms_core::Budget::Kg(e)), label.clone(), format!("KG<={e}")));
     }
     for q in a.range_bits.iter().filter(|q| q.as_str() != "none") {
         let q: u8 = q.parse().with_context(|| format!("--range-bits {q:?}: expected numbers or none"))?;
-        jobs.push((EncoderConfig { coder: Coder::Range, quant_bits: q, planes: None, ..base.clone() }, format!("range/{transform}"), format!("q={q}")));
+        jobs.push((base.clone().with_coder(Coder::Range).with_quant_bits(q).with_planes(None), format!("range/{transform}"), format!("q={q}")));
     }
     let progress = crate::output::Progress::new(a.quiet);
     let bar = crate::output::Bar::new(&progress, "evaluating", jobs.len() as u64, "encodes and decodes");

@@ -51,7 +51,7 @@ pub fn run(a: Args) -> Result<()> {
         container::TransformSpec::Lifting { levels, staged: true } => format!("lifting ({levels} levels, staged prediction)"),
         container::TransformSpec::Lifting { levels, staged: false } => format!("lifting ({levels} levels)"),
     };
-    let coder = dms_core::coder_name(h.coder);
+    let coder = h.coder.name();
     // A file shorter than its preamble says: the chunks wholly present, and their error.
     let present = bytes.len() as u64;
     let whole = base.chunks.iter().take_while(|c| c.offset + c.len as u64 <= present).count();

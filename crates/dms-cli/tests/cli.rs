@@ -97,7 +97,7 @@ fn encode_leaves_only_its_output_in_the_folder() {
     assert_eq!(names(&d), ["w.dms"]);
     let mem = dms_core::encode_source(
         &dms_core::synth::Wander::new(100, 300, 1),
-        &dms_core::EncoderConfig { max_cluster_len: 100, ..Default::default() },
+        &dms_core::EncoderConfig::default().with_max_cluster_len(100),
     );
     assert_eq!(std::fs::read(&out).unwrap().len(), mem.unwrap().len());
     // A failed encode leaves nothing either (the budget is below the base layer).

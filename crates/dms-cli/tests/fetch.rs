@@ -20,7 +20,7 @@ fn file() -> &'static [u8] {
 fn file3() -> &'static [u8] {
     static F: OnceLock<Vec<u8>> = OnceLock::new();
     F.get_or_init(|| {
-        let cfg = dms_core::EncoderConfig { clusters: dms_core::Clusters::Fixed(3), ..Default::default() };
+        let cfg = dms_core::EncoderConfig::default().with_clusters(dms_core::Clusters::Fixed(3));
         dms_core::encode(&dms_core::synth::twisting_cylinder(24, 20, 40), &cfg).unwrap()
     })
 }
@@ -335,7 +335,7 @@ fn report_rows_fall_in_kg_against_the_original() {
 
 #[test]
 fn band_order_fetches_coarse_bands_first() {
-    let cfg = dms_core::EncoderConfig { band_chunks: true, ..Default::default() };
+    let cfg = dms_core::EncoderConfig::default().with_band_chunks(true);
     let f = dms_core::encode(&dms_core::synth::twisting_cylinder(24, 20, 40), &cfg).unwrap();
     let info = info_of(&f);
     let groups = info.chunks.iter().map(|c| c.group).max().unwrap() + 1;

@@ -48,7 +48,7 @@ impl Drop for Server {
 }
 
 fn encode(clusters: usize) -> Vec<u8> {
-    let cfg = dms_core::EncoderConfig { clusters: dms_core::Clusters::Fixed(clusters), ..Default::default() };
+    let cfg = dms_core::EncoderConfig::default().with_clusters(dms_core::Clusters::Fixed(clusters));
     dms_core::encode(&dms_core::synth::twisting_cylinder(24, 20, 40), &cfg).unwrap()
 }
 

@@ -1,6 +1,34 @@
 //! Encoder settings and decoder limits.
 
-use crate::error::ConfigError;
+use crate::error::{ConfigError, Error};
+use std::fmt;
+use std::str::FromStr;
+
+/// `with_*` methods that set one field each and return the value (rav1e's builder style),
+/// each with its doctest.
+macro_rules! builders {
+    ($ty:ident { $($(#[$doc:meta])* $name:ident($field:ident: $arg:ty) $(into $opt:ty)?, $example:literal => $expect:literal;)* }) => {
+        impl $ty {$(
+            #[doc = concat!("Sets [`", stringify!($field), "`](Self::", stringify!($field), ").")]
+            $(#[$doc])*
+            #[doc = ""]
+            #[doc = "```"]
+            #[doc = "use dms_core::*;"]
+            #[doc = concat!("let c = ", stringify!($ty), "::default().", stringify!($name), "(", $example, ");")]
+            #[doc = concat!("assert_eq!(c.", stringify!($field), ", ", $expect, ");")]
+            #[doc = "```"]
+            #[must_use]
+            pub fn $name(mut self, $field: builders!(@arg $arg $(, $opt)?)) -> Self {
+                self.$field = builders!(@set $field $(, $opt)?);
+                self
+            }
+        )*}
+    };
+    (@arg $arg:ty) => { $arg };
+    (@arg $arg:ty, $opt:ty) => { impl Into<$opt> };
+    (@set $field:ident) => { $field };
+    (@set $field:ident, $opt:ty) => { $field.into() };
+}
 
 /// How many temporal clusters (paper eq. 8).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -21,8 +49,17 @@ pub enum Components {
     Fixed(usize),
 }
 
-/// The spatial transform applied to each PCA coefficient signal on the mesh graph.
+/// The spatial transform applied to each PCA coefficient signal on the mesh graph: the
+/// encoder's choice ([`EncoderConfig::transform`]) and what a file was coded with
+/// ([`crate::FileInfo::transform`]). Displays as its name ([`Transform::name`]).
+///
+/// ```
+/// use dms_core::{SgwtConfig, Transform};
+/// assert_eq!(Transform::Lifting { levels: 4 }.to_string(), "lifting");
+/// assert_eq!(Transform::Sgwt(SgwtConfig::default()).name(), "sgwt");
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub enum Transform {
     /// Coefficients coded as they are, vertices in a locality-preserving order.
     None,
@@ -35,8 +72,18 @@ pub enum Transform {
     },
 }
 
-/// SGWT settings (the paper's: J = 4, K = 20).
+/// SGWT settings. `Default` is the paper's J = 4, K = 20 with Chebyshev orders 50 and 150:
+/// the one place these defaults are written (the transform's own parameters start from it).
+///
+/// ```
+/// use dms_core::{SgwtConfig, Transform};
+/// let sgwt = SgwtConfig::default().with_scales(3).with_order(40);
+/// assert_eq!((sgwt.scales, sgwt.k, sgwt.order, sgwt.dual_order), (3, 20.0, 40, 150));
+/// let transform = Transform::Sgwt(sgwt);
+/// # assert_eq!(transform.name(), "sgwt");
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct SgwtConfig {
     /// J, the number of wavelet scales (bands = J + 1).
     pub scales: u8,
@@ -54,8 +101,28 @@ impl Default for SgwtConfig {
     }
 }
 
-/// How quantized coefficients are entropy coded.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+builders!(SgwtConfig {
+    with_scales(scales: u8), "3" => "3";
+    with_k(k: f64), "10.0" => "10.0";
+    with_order(order: u16), "40" => "40";
+    with_dual_order(dual_order: u16), "120" => "120";
+});
+
+/// How quantized coefficients are entropy coded: the encoder's choice
+/// ([`EncoderConfig::coder`]) and what a file was coded with ([`crate::FileInfo::coder`]; the
+/// container stores it as a one-byte id, `docs/format.md`, 2.1). Displays and parses as the
+/// CLI spells it: "range", "speck", "speck-adaptive", "speck-adaptive-2.0".
+///
+/// ```
+/// use dms_core::Coder;
+/// assert_eq!(Coder::default(), Coder::SpeckAdaptive);
+/// assert_eq!(Coder::SpeckAdaptive.to_string(), "speck-adaptive");
+/// assert_eq!("speck-adaptive-2.0".parse::<Coder>().unwrap(), Coder::SpeckAdaptive20);
+/// assert!("adaptive".parse::<Coder>().is_err());
+/// assert!(Coder::Speck.is_embedded() && !Coder::Range.is_embedded());
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[non_exhaustive]
 pub enum Coder {
     /// Adaptive range coding of each quantized coefficient: one chunk per cluster, not embedded.
     Range,
@@ -66,13 +133,63 @@ pub enum Coder {
     /// % KG at 1.21 / 2.68 / 5.74 bpfv against 0.77 / 0.31 / 0.108 with raw bits), and every
     /// significance bit conditioned on the same vertices of the previous PCA signals (1.5-5 %
     /// lower KG at equal rate; `speck::Lists::siblings`). The default.
+    #[default]
     SpeckAdaptive,
+    /// What format 2.0 wrote for [`Coder::SpeckAdaptive`]: the adaptive context models without
+    /// the sibling contexts, "speck-adaptive-2.0". Decoders read such files; the encoder writes
+    /// it when asked, at 1.5-5 % higher KG for the rate.
+    SpeckAdaptive20,
 }
 
 impl Coder {
+    /// Every coder, in the order of their container ids.
+    pub(crate) const ALL: [Coder; 4] = [Coder::Range, Coder::Speck, Coder::SpeckAdaptive20, Coder::SpeckAdaptive];
+
     /// Whether the coder is embedded (bit planes, prefixes decode).
     pub fn is_embedded(self) -> bool {
         self != Coder::Range
+    }
+
+    /// The name as the CLI spells it (what `Display` writes and `FromStr` reads).
+    ///
+    /// ```
+    /// assert_eq!(dms_core::Coder::Range.name(), "range");
+    /// ```
+    pub fn name(self) -> &'static str {
+        match self {
+            Coder::Range => "range",
+            Coder::Speck => "speck",
+            Coder::SpeckAdaptive => "speck-adaptive",
+            Coder::SpeckAdaptive20 => "speck-adaptive-2.0",
+        }
+    }
+
+    /// The CSPECK bit coder, `None` for the range coder.
+    pub(crate) fn bit_coder(self) -> Option<crate::speck::BitCoder> {
+        match self {
+            Coder::Range => None,
+            Coder::Speck => Some(crate::speck::BitCoder::Raw),
+            Coder::SpeckAdaptive20 => Some(crate::speck::BitCoder::Adaptive),
+            Coder::SpeckAdaptive => Some(crate::speck::BitCoder::Siblings),
+        }
+    }
+}
+
+impl fmt::Display for Coder {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Coder {
+    type Err = ConfigError;
+
+    /// A coder by its [`Coder::name`].
+    fn from_str(s: &str) -> Result<Self, ConfigError> {
+        Coder::ALL.into_iter().find(|c| c.name() == s).ok_or_else(|| {
+            let names: Vec<&str> = Coder::ALL.iter().map(|c| c.name()).collect();
+            ConfigError(format!("unknown coder {s:?} (expected one of {})", names.join(", ")))
+        })
     }
 }
 
@@ -87,8 +204,19 @@ pub enum Budget {
     Kg(f64),
 }
 
-/// Encoder settings. `Default` is the recommended configuration.
+/// Encoder settings. `Default` is the recommended configuration; the `with_*` methods change
+/// one setting each, and the fields say what is set.
+///
+/// ```
+/// use dms_core::{encode, synth, Budget, EncoderConfig, Transform};
+/// let cfg = EncoderConfig::default().with_budget(Budget::Bpfv(1.21)).with_transform(Transform::None);
+/// assert_eq!((cfg.budget, cfg.transform), (Some(Budget::Bpfv(1.21)), Transform::None));
+/// let seq = synth::twisting_cylinder(16, 24, 60);
+/// let file = encode(&seq, &cfg).unwrap();
+/// assert!(dms_core::metrics::bpfv(file.len() as u64, seq.vertex_count(), seq.frame_count()) <= 1.21);
+/// ```
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct EncoderConfig {
     /// How many temporal clusters K (the default: 1, split further by `max_cluster_len`).
     pub clusters: Clusters,
@@ -150,6 +278,26 @@ impl Default for EncoderConfig {
     }
 }
 
+builders!(EncoderConfig {
+    with_clusters(clusters: Clusters), "Clusters::Auto" => "Clusters::Auto";
+    with_min_cluster_len(min_cluster_len: usize), "4" => "4";
+    with_max_cluster_len(max_cluster_len: usize), "100" => "100";
+    with_components(components: Components), "Components::Fixed(8)" => "Components::Fixed(8)";
+    /// `None` restores the transform's default.
+    with_trajectories(trajectories: Trajectories) into Option<Trajectories>, "Trajectories::PerAxis" => "Some(Trajectories::PerAxis)";
+    with_transform(transform: Transform), "Transform::Sgwt(SgwtConfig::default())" => "Transform::Sgwt(SgwtConfig::default())";
+    with_coder(coder: Coder), "Coder::Range" => "Coder::Range";
+    with_quant_bits(quant_bits: u8), "12" => "12";
+    /// `None` keeps every plane.
+    with_planes(planes: u8) into Option<u8>, "6" => "Some(6)";
+    /// `None` removes the target.
+    with_budget(budget: Budget) into Option<Budget>, "Budget::Kg(0.5)" => "Some(Budget::Kg(0.5))";
+    /// `None` restores the transform's default.
+    with_weighting(weighting: f64) into Option<f64>, "0.5" => "Some(0.5)";
+    with_band_chunks(band_chunks: bool), "true" => "true";
+    with_prediction(prediction: bool), "false" => "false";
+});
+
 /// Largest `quant_bits`: a step of 2^-24 of the largest coefficient is below f32 precision.
 pub const MAX_QUANT_BITS: u8 = 24;
 
@@ -180,6 +328,25 @@ impl Transform {
             Transform::Sgwt(_) => 0.5,
             _ => 1.0,
         }
+    }
+
+    /// The name as the CLI spells it: "none", "sgwt" or "lifting" (what `Display` writes).
+    ///
+    /// ```
+    /// assert_eq!(dms_core::Transform::None.name(), "none");
+    /// ```
+    pub fn name(&self) -> &'static str {
+        match self {
+            Transform::None => "none",
+            Transform::Sgwt(_) => "sgwt",
+            Transform::Lifting { .. } => "lifting",
+        }
+    }
+}
+
+impl fmt::Display for Transform {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
     }
 }
 
@@ -268,8 +435,16 @@ impl EncoderConfig {
     }
 }
 
-/// Bounds a decoder enforces on untrusted streams before it allocates.
+/// Bounds a decoder enforces on untrusted streams before it allocates. The encoder holds its
+/// input to the defaults, so that every file it writes is one a default decoder reads.
+///
+/// ```
+/// use dms_core::Limits;
+/// let browser = Limits::default().with_max_positions(1 << 25).with_max_bytes(1 << 30);
+/// assert_eq!(browser.max_vertices, Limits::default().max_vertices);
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub struct Limits {
     /// Largest N (`docs/format.md`, 2.1).
     pub max_vertices: u64,
@@ -293,5 +468,32 @@ impl Default for Limits {
             max_positions: 1 << 28,
             max_bytes: 1 << 34,
         }
+    }
+}
+
+builders!(Limits {
+    with_max_vertices(max_vertices: u64), "1000" => "1000";
+    with_max_frames(max_frames: u64), "1000" => "1000";
+    with_max_triangles(max_triangles: u64), "1000" => "1000";
+    with_max_positions(max_positions: u64), "1000" => "1000";
+    with_max_bytes(max_bytes: u64), "1000" => "1000";
+});
+
+impl Limits {
+    /// Checks a stream's counts, N vertices of F frames and T triangles, against the bounds.
+    pub(crate) fn check_counts(&self, vertices: u64, frames: u64, triangles: u64) -> Result<(), Error> {
+        within("vertices", vertices, self.max_vertices)?;
+        within("frames", frames, self.max_frames)?;
+        within("triangles", triangles, self.max_triangles)?;
+        within("positions (vertices x frames)", vertices.saturating_mul(frames), self.max_positions)
+    }
+}
+
+/// `Error::LimitsExceeded` if `value` is above `limit`.
+pub(crate) fn within(what: &'static str, value: u64, limit: u64) -> Result<(), Error> {
+    if value > limit {
+        Err(Error::LimitsExceeded { what, value, limit })
+    } else {
+        Ok(())
     }
 }

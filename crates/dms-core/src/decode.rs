@@ -253,15 +253,11 @@ impl Model {
             let groups = channels
                 .iter()
                 .map(|ch| {
-                    if h.coder == 0 {
-                        GroupState::Plain { coefs: None }
-                    } else {
-                        let coder = match h.coder {
-                            1 => speck::Coder::Raw,
-                            2 => speck::Coder::Adaptive,
-                            _ => speck::Coder::Siblings,
-                        };
-                        GroupState::Speck { dec: speck::Decoder::with_coder(ch, rec.planes, coder), next_level: 0, ended: false }
+                    match h.coder.bit_coder() {
+                        None => GroupState::Plain { coefs: None },
+                        Some(coder) => {
+                            GroupState::Speck { dec: speck::Decoder::with_coder(ch, rec.planes, coder), next_level: 0, ended: false }
+                        }
                     }
                 })
                 .collect();
@@ -285,7 +281,7 @@ impl Model {
                 None => {
                     let key = *p as usize;
                     let valid = key < k && keys.get(key).is_some_and(Option::is_none);
-                    let Some(rec) = records.get(key).filter(|_| valid && h.coder != 0) else {
+                    let Some(rec) = records.get(key).filter(|_| valid && h.coder.is_embedded()) else {
                         return Err(FormatError::invalid(0, format!("cluster {k}: key {key} is not an earlier key cluster")).into());
                     };
                     (KeySource::Cluster(key), rec.components.iter().map(|&c| c as usize).sum())

@@ -26,7 +26,8 @@ pub enum Error {
         /// The highest major version this build reads ([`crate::container::MAJOR`]).
         max: u16,
     },
-    /// Decoding would exceed a caller-set [`crate::Limits`] bound.
+    /// Decoding would exceed a caller-set [`crate::Limits`] bound, or an encoder's input
+    /// exceeds [`crate::Limits::default`] (so that any default decoder reads every file).
     #[error("limit exceeded: {what} ({value} > {limit})")]
     LimitsExceeded {
         /// The quantity: "vertices", "frames", "triangles", "positions (vertices x frames)",

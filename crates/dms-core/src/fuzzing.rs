@@ -231,7 +231,7 @@ fn mutate(base: &mut BaseLayer, chunks: &mut [Vec<u8>], op: &[u8]) {
             0 => h.step = f64::from_bits(h.step.to_bits() ^ (1u64 << (pos % 64))),
             1 => h.side_step = f64::from_bits(h.side_step.to_bits() ^ (1u64 << (pos % 64))),
             2 => h.quant_bits = pos as u8,
-            _ => h.coder = pos as u8 % 5,
+            _ => h.coder = Coder::ALL[pos % Coder::ALL.len()],
         },
         8 => {
             let i = pos % h.weights.len().max(1);

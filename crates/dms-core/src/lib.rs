@@ -84,7 +84,7 @@ struct ReadmeDoctests;
 pub use config::{Budget, Clusters, Coder, Components, EncoderConfig, Limits, SgwtConfig, Trajectories, Transform};
 pub use decode::ChunkProblem;
 pub use encode::{encode, encode_source, encode_to, Encoded};
-pub use progressive::{coder_name, decode, decode_prefix, ChunkId, Event, FileInfo, ProgressiveDecoder, Want};
+pub use progressive::{decode, decode_prefix, ChunkId, Event, FileInfo, ProgressiveDecoder, Want};
 pub use error::{
     ConfigError, Error, FormatError, FormatErrorKind, InputError, InputErrorKind, Location, Result,
 };

@@ -145,8 +145,8 @@ mod tests {
         // full-precision values truncated to that plane's threshold.
         let q: Vec<i32> = (0..64).map(|i| ((i * 37 % 61) - 30) * (i % 3)).collect();
         let nbp = crate::speck::plane_count(&q);
-        let planes = crate::speck::encode_coded(&q, &[64], nbp, crate::speck::Coder::Siblings);
-        let mut dec = crate::speck::Decoder::with_coder(&[64], nbp, crate::speck::Coder::Siblings);
+        let planes = crate::speck::encode_coded(&q, &[64], nbp, crate::speck::BitCoder::Siblings);
+        let mut dec = crate::speck::Decoder::with_coder(&[64], nbp, crate::speck::BitCoder::Siblings);
         for (i, p) in planes.iter().enumerate() {
             dec.decode_plane(p).unwrap();
             let t = f64::powi(2.0, (nbp as usize - 1 - i) as i32);

@@ -11,7 +11,7 @@
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
 
 use crate::attributes::Attributes;
-use crate::config::Limits;
+use crate::config::{Coder, Limits, Transform};
 use crate::container::{self, BaseLayer, ChunkRecord, Preamble, PREAMBLE_LEN};
 use crate::decode::{ChunkProblem, Job, Model};
 use crate::error::{Error, FormatError, FormatErrorKind};
@@ -33,7 +33,18 @@ pub struct ChunkId {
 }
 
 /// What the base layer says about the stream.
+///
+/// ```
+/// use dms_core::{encode, synth, Coder, EncoderConfig, Limits, ProgressiveDecoder, Transform};
+/// let cfg = EncoderConfig::default().with_coder(Coder::Speck).with_transform(Transform::None);
+/// let file = encode(&synth::twisting_cylinder(8, 10, 20), &cfg).unwrap();
+/// let d = ProgressiveDecoder::of_file(&file, &Limits::default()).unwrap();
+/// let info = d.info().unwrap();
+/// assert_eq!((info.coder, info.transform), (Coder::Speck, Transform::None));
+/// assert_eq!(format!("{} / {}", info.coder, info.transform), "speck / none");
+/// ```
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct FileInfo {
     /// N, the vertices of every frame.
     pub vertices: usize,
@@ -53,10 +64,10 @@ pub struct FileInfo {
     pub file_len: u64,
     /// The chunk index, in file order.
     pub chunks: Vec<ChunkRecord>,
-    /// The encoder's coefficient coder ([`coder_name`]).
-    pub coder: &'static str,
-    /// The spatial transform: "none", "sgwt" or "lifting".
-    pub transform: &'static str,
+    /// The encoder's coefficient coder.
+    pub coder: Coder,
+    /// The spatial transform and its settings, as stored.
+    pub transform: Transform,
     /// Frames per second, where the file records it (format 2.3); `None` otherwise.
     pub fps: Option<f64>,
     /// Per cluster, the key cluster it is predicted from (format 2.4), if any.
@@ -70,7 +81,7 @@ impl FileInfo {
     /// ```
     /// use dms_core::{encode, synth, EncoderConfig, Limits, ProgressiveDecoder};
     /// let seq = synth::Wander::new(50, 300, 1).sequence();
-    /// let file = encode(&seq, &EncoderConfig { max_cluster_len: 100, ..Default::default() }).unwrap();
+    /// let file = encode(&seq, &EncoderConfig::default().with_max_cluster_len(100)).unwrap();
     /// let mut d = ProgressiveDecoder::new(Limits::default());
     /// d.feed(0, &file).unwrap();
     /// let info = d.info().unwrap();
@@ -86,7 +97,7 @@ impl FileInfo {
     /// ```
     /// use dms_core::{encode, synth, EncoderConfig, Limits, ProgressiveDecoder};
     /// let seq = synth::Wander::new(300, 400, 1).sequence();
-    /// let file = encode(&seq, &EncoderConfig { max_cluster_len: 100, prediction: true, ..Default::default() }).unwrap();
+    /// let file = encode(&seq, &EncoderConfig::default().with_max_cluster_len(100).with_prediction(true)).unwrap();
     /// let mut d = ProgressiveDecoder::new(Limits::default());
     /// d.feed(0, &file).unwrap();
     /// let info = d.info().unwrap();
@@ -252,7 +263,7 @@ impl ProgressiveDecoder {
     pub fn apply_partial(&mut self) -> Vec<Event> {
         let mut events = Vec::new();
         let State::Ready(r) = &mut self.state else { return events };
-        if r.info.coder == "range" {
+        if !r.info.coder.is_embedded() {
             return events;
         }
         for i in 0..r.slots.len() {
@@ -391,7 +402,7 @@ impl ProgressiveDecoder {
     /// ```
     /// use dms_core::{encode, synth, EncoderConfig, Limits, ProgressiveDecoder, Want};
     /// let seq = synth::Wander::new(100, 300, 1).sequence();
-    /// let file = encode(&seq, &EncoderConfig { max_cluster_len: 100, ..Default::default() }).unwrap();
+    /// let file = encode(&seq, &EncoderConfig::default().with_max_cluster_len(100)).unwrap();
     /// let mut d = ProgressiveDecoder::new(Limits::default());
     /// d.feed(0, &file[..32]).unwrap();
     /// let base = d.next_wanted().unwrap();
@@ -569,24 +580,10 @@ fn file_info(pre: &Preamble, base: &BaseLayer) -> FileInfo {
         base_len: pre.base_len,
         file_len: pre.file_len,
         chunks: base.chunks.clone(),
-        coder: coder_name(h.coder),
-        transform: match h.transform {
-            container::TransformSpec::None => "none",
-            container::TransformSpec::Sgwt { .. } => "sgwt",
-            container::TransformSpec::Lifting { .. } => "lifting",
-        },
+        coder: h.coder,
+        transform: h.transform.into(),
         fps: h.fps,
         keys: (0..base.clusters.len()).map(|k| base.keys.get(k).copied().flatten()).collect(),
-    }
-}
-
-/// The coefficient coder's name as the CLI spells it.
-pub fn coder_name(id: u8) -> &'static str {
-    match id {
-        0 => "range",
-        1 => "speck",
-        2 => "speck-adaptive-2.0",
-        _ => "speck-adaptive",
     }
 }
 

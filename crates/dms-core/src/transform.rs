@@ -7,6 +7,7 @@
 //! positions in the locality order of `graph::locality_order`, so that SPECK's interval sets
 //! group mesh neighbours. A channel is one (band, signal) vector.
 
+use crate::config::SgwtConfig;
 use crate::container::TransformSpec;
 use crate::graph::{self, Laplacian};
 use crate::lifting::{Lifting, Predict};
@@ -28,7 +29,7 @@ impl Spatial {
             TransformSpec::None => Spatial::None { order },
             TransformSpec::Sgwt { scales, order: m, dual_order, k, lambda_max } => {
                 let lap = Laplacian::from_faces(n, faces);
-                let params = SgwtParams { scales: scales as usize, k, order: m as usize, dual_order: dual_order as usize };
+                let params = SgwtParams::from(SgwtConfig { scales, k, order: m, dual_order });
                 let sgwt = Sgwt::new(lambda_max, &params)?;
                 Spatial::Sgwt { lap, sgwt: Box::new(sgwt), order }
             }

@@ -12,18 +12,18 @@ fn data(name: &str) -> PathBuf {
 
 fn fixtures() -> Vec<(&'static str, EncoderConfig)> {
     vec![
-        ("cylinder-lifting.dms", EncoderConfig { trajectories: Some(Trajectories::PerAxis), ..Default::default() }),
+        ("cylinder-lifting.dms", EncoderConfig::default().with_trajectories(Trajectories::PerAxis)),
         // Written by 2.0 (coder 2: adaptive contexts); the same configuration now writes coder 3.
         ("cylinder-joint.dms", EncoderConfig::default()),
         ("cylinder-siblings.dms", EncoderConfig::default()),
-        ("cylinder-sgwt.dms", EncoderConfig { transform: Transform::Sgwt(SgwtConfig::default()), ..Default::default() }),
-        ("cylinder-range.dms", EncoderConfig { coder: dms_core::Coder::Range, quant_bits: 10, ..Default::default() }),
+        ("cylinder-sgwt.dms", EncoderConfig::default().with_transform(Transform::Sgwt(SgwtConfig::default()))),
+        ("cylinder-range.dms", EncoderConfig::default().with_coder(dms_core::Coder::Range).with_quant_bits(10)),
         // Written by 2.2: the staged lifting prediction (transform 3); earlier lifting files are 2.
         ("cylinder-staged.dms", EncoderConfig::default()),
         // Written by 2.2 before 2.3 added the frame rate: two clusters, a chunk per band.
-        ("cylinder-2.2-bands.dms", EncoderConfig { clusters: dms_core::Clusters::Fixed(2), min_cluster_len: 4, band_chunks: true, ..Default::default() }),
+        ("cylinder-2.2-bands.dms", EncoderConfig::default().with_clusters(dms_core::Clusters::Fixed(2)).with_min_cluster_len(4).with_band_chunks(true)),
         // Written by 2.4: clusters predicted from a key cluster (CLUP).
-        ("cylinder-2.4-predicted.dms", EncoderConfig { clusters: dms_core::Clusters::Fixed(3), min_cluster_len: 4, prediction: true, ..Default::default() }),
+        ("cylinder-2.4-predicted.dms", EncoderConfig::default().with_clusters(dms_core::Clusters::Fixed(3)).with_min_cluster_len(4).with_prediction(true)),
         // Written by 2.5: UVs per corner, materials, a group and a library with its text (ATTR), of
         // `textured`; `.expected.obj` is its decoded frame 0 as `write_obj_sequence` wrote it.
         ("cylinder-2.5-attributes.dms", EncoderConfig::default()),
@@ -121,12 +121,12 @@ fn v2_fixtures_decode_to_their_recorded_output() {
 /// and both lifting predictions, from even neighbours (up to 2.1) and staged (2.2).
 #[test]
 fn fixtures_cover_every_coder_and_transform() {
-    use dms_core::container::TransformSpec;
+    use dms_core::container::{self, TransformSpec};
     let header = |name: &str| {
         let bytes = std::fs::read(data(name)).unwrap();
         dms_core::container::parse_head(&bytes, &Limits::default()).unwrap().1.header
     };
-    let got: Vec<u8> = fixtures().iter().map(|(name, _)| header(name).coder).collect();
+    let got: Vec<u8> = fixtures().iter().map(|(name, _)| container::coder_id(header(name).coder)).collect();
     assert_eq!(got, [2, 2, 3, 2, 0, 3, 3, 3, 3]);
     let staged: Vec<Option<bool>> = fixtures()
         .iter()

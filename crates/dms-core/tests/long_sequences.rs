@@ -13,7 +13,7 @@ fn clusters(bytes: &[u8]) -> Vec<container::ClusterRecord> {
 #[test]
 fn a_long_sequence_gets_as_few_clusters_as_the_bound_allows() {
     let src = Wander::new(64, 1000, 5);
-    let cfg = EncoderConfig { max_cluster_len: 90, ..Default::default() };
+    let cfg = EncoderConfig::default().with_max_cluster_len(90);
     let bytes = encode_source(&src, &cfg).unwrap();
     let c = clusters(&bytes);
     assert_eq!(c.len(), 1000usize.div_ceil(90));
@@ -46,9 +46,9 @@ fn frames_read_on_demand_encode_as_the_sequence_in_memory() {
     let src = Wander::new(80, 400, 9);
     let seq = src.sequence();
     for cfg in [
-        EncoderConfig { max_cluster_len: 150, ..Default::default() },
-        EncoderConfig { max_cluster_len: 150, budget: Some(Budget::Bpfv(1.5)), ..Default::default() },
-        EncoderConfig { max_cluster_len: 150, budget: Some(Budget::Kg(0.2)), ..Default::default() },
+        EncoderConfig::default().with_max_cluster_len(150),
+        EncoderConfig::default().with_max_cluster_len(150).with_budget(Budget::Bpfv(1.5)),
+        EncoderConfig::default().with_max_cluster_len(150).with_budget(Budget::Kg(0.2)),
     ] {
         assert_eq!(encode_source(&src, &cfg).unwrap(), encode(&seq, &cfg).unwrap(), "{:?}", cfg.budget);
     }
@@ -61,9 +61,9 @@ fn chunks_kept_in_a_scratch_file_make_the_file_made_in_memory() {
     let src = Wander::new(80, 400, 4);
     let path = std::env::temp_dir().join(format!("dms-scratch-test-{}", std::process::id()));
     let scratch = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(true).open(&path).unwrap();
-    let full = encode_source(&src, &EncoderConfig { max_cluster_len: 120, ..Default::default() }).unwrap().len() as u64;
+    let full = encode_source(&src, &EncoderConfig::default().with_max_cluster_len(120)).unwrap().len() as u64;
     for budget in [None, Some(Budget::Bytes(6000)), Some(Budget::Kg(0.2))] {
-        let cfg = EncoderConfig { max_cluster_len: 120, budget, ..Default::default() };
+        let cfg = EncoderConfig::default().with_max_cluster_len(120).with_budget(budget);
         let mut out = Vec::new();
         let done = encode_to(&src, &cfg, &mut out, Some(&scratch)).unwrap();
         let mem = encode_source(&src, &cfg).unwrap();
@@ -86,7 +86,7 @@ fn budgets_hold_and_prefixes_decode_over_many_clusters() {
     let n = (60f64.sqrt().round() as usize) * (60 / 8);
     assert_eq!(src.vertex_count(), n);
     let budget = 600 * n / 8; // 1 bpfv
-    let cfg = EncoderConfig { max_cluster_len: 64, budget: Some(Budget::Bytes(budget as u64)), ..Default::default() };
+    let cfg = EncoderConfig::default().with_max_cluster_len(64).with_budget(Budget::Bytes(budget as u64));
     let bytes = encode(&seq, &cfg).unwrap();
     assert!(bytes.len() <= budget && bytes.len() as f64 >= 0.9 * budget as f64, "{} of {budget}", bytes.len());
     assert_eq!(clusters(&bytes).len(), 10);
@@ -144,7 +144,7 @@ fn fetch(file: &[u8], d: &mut dms_core::ProgressiveDecoder, want: dms_core::Want
 #[test]
 fn a_window_fetches_only_its_clusters_and_their_keys_and_decodes_as_the_whole_file() {
     let src = Wander::new(40, 3000, 4);
-    let cfg = EncoderConfig { max_cluster_len: 100, prediction: true, ..Default::default() };
+    let cfg = EncoderConfig::default().with_max_cluster_len(100).with_prediction(true);
     let file = encode_source(&src, &cfg).unwrap();
     let full = decode(&file, &Limits::default()).unwrap();
     let n = src.vertex_count();
@@ -180,8 +180,8 @@ fn one_frame_synthesized_alone_is_that_frame_of_the_whole_reconstruction() {
     // After every chunk (file order, several clusters, both band groups of a two-stream
     // cluster, per-axis and joint PCA), every frame equals its slice of `frames()` bit for bit.
     for (src, cfg) in [
-        (Wander::new(40, 240, 3), EncoderConfig { max_cluster_len: 80, ..Default::default() }),
-        (Wander::new(30, 120, 4), EncoderConfig { max_cluster_len: 60, band_chunks: true, trajectories: Some(dms_core::Trajectories::PerAxis), ..Default::default() }),
+        (Wander::new(40, 240, 3), EncoderConfig::default().with_max_cluster_len(80)),
+        (Wander::new(30, 120, 4), EncoderConfig::default().with_max_cluster_len(60).with_band_chunks(true).with_trajectories(dms_core::Trajectories::PerAxis)),
     ] {
         let file = encode_source(&src, &cfg).unwrap();
         let (pre, base) = container::parse_head(&file, &Limits::default()).unwrap();
@@ -215,8 +215,8 @@ fn one_frame_synthesized_alone_is_that_frame_of_the_whole_reconstruction() {
 fn predicted_clusters_cost_less_and_decode_as_recorded() {
     let src = Wander::new(120, 1200, 6);
     let seq = src.sequence();
-    let off = EncoderConfig { max_cluster_len: 100, prediction: false, ..Default::default() };
-    let on = EncoderConfig { prediction: true, ..off.clone() };
+    let off = EncoderConfig::default().with_max_cluster_len(100).with_prediction(false);
+    let on = off.clone().with_prediction(true);
     let (a, b) = (encode_source(&src, &on).unwrap(), encode_source(&src, &off).unwrap());
     let (pre, base) = container::parse_head(&a, &Limits::default()).unwrap();
     let predicted = base.keys.iter().filter(|p| p.is_some()).count();
@@ -238,8 +238,8 @@ fn predicted_clusters_cost_less_and_decode_as_recorded() {
         prev = rec;
     }
     // Under a KG budget too.
-    let kg_on = encode_source(&src, &EncoderConfig { budget: Some(Budget::Kg(0.3)), ..on }).unwrap();
-    let kg_off = encode_source(&src, &EncoderConfig { budget: Some(Budget::Kg(0.3)), ..off }).unwrap();
+    let kg_on = encode_source(&src, &on.with_budget(Budget::Kg(0.3))).unwrap();
+    let kg_off = encode_source(&src, &off.with_budget(Budget::Kg(0.3))).unwrap();
     assert!(kg(&kg_on) <= 0.3 && kg_on.len() < kg_off.len(), "{} against {} bytes", kg_on.len(), kg_off.len());
 }
 
@@ -249,7 +249,7 @@ fn predicted_clusters_cost_less_and_decode_as_recorded() {
 #[test]
 fn predicted_clusters_decode_the_same_whatever_the_order_of_chunks() {
     let src = Wander::new(50, 400, 2);
-    let file = encode_source(&src, &EncoderConfig { max_cluster_len: 100, prediction: true, ..Default::default() }).unwrap();
+    let file = encode_source(&src, &EncoderConfig::default().with_max_cluster_len(100).with_prediction(true)).unwrap();
     let (pre, base) = container::parse_head(&file, &Limits::default()).unwrap();
     assert!(base.keys.iter().any(Option::is_some));
     let full = decode(&file, &Limits::default()).unwrap();
@@ -272,7 +272,7 @@ fn bad_predictions_are_format_errors() {
         c.iter().map(Vec::as_slice).collect()
     }
     let src = Wander::new(40, 400, 2);
-    let file = encode_source(&src, &EncoderConfig { max_cluster_len: 100, prediction: true, ..Default::default() }).unwrap();
+    let file = encode_source(&src, &EncoderConfig::default().with_max_cluster_len(100).with_prediction(true)).unwrap();
     let (_, base) = container::parse_head(&file, &Limits::default()).unwrap();
     let chunks: Vec<Vec<u8>> = base.chunks.iter().map(|r| file[r.offset as usize..(r.offset + r.len as u64) as usize].to_vec()).collect();
     let k = base.keys.iter().rposition(Option::is_some).unwrap();

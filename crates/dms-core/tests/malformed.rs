@@ -7,7 +7,7 @@ use dms_core::{decode, decode_prefix, encode, EncoderConfig, Error, FormatErrorK
 
 fn sample() -> Vec<u8> {
     let s = twisting_cylinder(8, 10, 24);
-    encode(&s, &EncoderConfig { min_cluster_len: 6, clusters: dms_core::Clusters::Fixed(2), ..Default::default() }).unwrap()
+    encode(&s, &EncoderConfig::default().with_min_cluster_len(6).with_clusters(dms_core::Clusters::Fixed(2))).unwrap()
 }
 
 fn kind(e: Error) -> FormatErrorKind {
@@ -61,9 +61,9 @@ fn trailing_bytes_are_rejected() {
 #[test]
 fn limits_are_enforced_before_allocation() {
     let b = sample();
-    let tiny = Limits { max_positions: 10, ..Limits::default() };
+    let tiny = Limits::default().with_max_positions(10);
     assert!(matches!(decode(&b, &tiny).unwrap_err(), Error::LimitsExceeded { .. }));
-    let small_file = Limits { max_bytes: 100, ..Limits::default() };
+    let small_file = Limits::default().with_max_bytes(100);
     assert!(matches!(decode(&b, &small_file).unwrap_err(), Error::LimitsExceeded { .. }));
 }
 

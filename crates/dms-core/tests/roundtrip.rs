@@ -43,7 +43,7 @@ fn cylinder_speck_default_is_accurate() {
 fn generous_settings_reach_kg_below_001_percent() {
     let s = waving_grid(30, 20, 48);
     for coder in [Coder::Speck, Coder::Range] {
-        let cfg = EncoderConfig { coder, quant_bits: 16, components: Components::Fixed(48), ..Default::default() };
+        let cfg = EncoderConfig::default().with_coder(coder).with_quant_bits(16).with_components(Components::Fixed(48));
         let bytes = encode(&s, &cfg).unwrap();
         let e = kg(&s, &bytes);
         eprintln!("grid {coder:?} q16 p48: {} bytes, KG {e:.6}%", bytes.len());
@@ -56,7 +56,7 @@ fn kg_falls_as_rate_rises() {
     let s = twisting_cylinder(20, 16, 50);
     let mut last = (0usize, f64::INFINITY);
     for q in [4u8, 6, 8, 10, 12] {
-        let cfg = EncoderConfig { coder: Coder::Range, quant_bits: q, ..Default::default() };
+        let cfg = EncoderConfig::default().with_coder(Coder::Range).with_quant_bits(q);
         let bytes = encode(&s, &cfg).unwrap();
         let e = kg(&s, &bytes);
         eprintln!("range q={q}: {} bytes KG {e:.4}", bytes.len());
@@ -86,7 +86,7 @@ fn check_index(s: &Sequence, bytes: &[u8], what: &str) -> f64 {
 #[test]
 fn every_prefix_decodes_and_error_never_rises_at_chunk_boundaries() {
     let s = twisting_cylinder(16, 12, 40);
-    let cfg = EncoderConfig { clusters: Clusters::Fixed(3), min_cluster_len: 8, ..Default::default() };
+    let cfg = EncoderConfig::default().with_clusters(Clusters::Fixed(3)).with_min_cluster_len(8);
     let bytes = encode(&s, &cfg).unwrap();
     let mut d = dms_core::ProgressiveDecoder::new(Limits::default());
     d.feed(0, &bytes[..64.min(bytes.len())]).unwrap();
@@ -113,7 +113,7 @@ fn every_transform_round_trips_and_refines() {
         ("sgwt", Transform::Sgwt(SgwtConfig::default()), false),
         ("sgwt, band chunks", Transform::Sgwt(SgwtConfig::default()), true),
     ] {
-        let cfg = EncoderConfig { transform, band_chunks, quant_bits: 18, components: Components::Fixed(30), ..Default::default() };
+        let cfg = EncoderConfig::default().with_transform(transform).with_band_chunks(band_chunks).with_quant_bits(18).with_components(Components::Fixed(30));
         let bytes = encode(&s, &cfg).unwrap();
         let e = kg(&s, &bytes);
         eprintln!("{name}: {} bytes, KG {e:.5} %", bytes.len());
@@ -139,7 +139,7 @@ fn budgets_are_met() {
     let n = (s.vertex_count() * s.frame_count()) as f64;
     let full = encode(&s, &EncoderConfig::default()).unwrap().len() as u64;
     for budget in [Budget::Bytes(full / 2), Budget::Bpfv(2.0), Budget::Kg(0.5)] {
-        let cfg = EncoderConfig { budget: Some(budget), ..Default::default() };
+        let cfg = EncoderConfig::default().with_budget(budget);
         let bytes = encode(&s, &cfg).unwrap();
         let e = kg(&s, &bytes);
         eprintln!("{budget:?}: {} bytes, KG {e:.4}", bytes.len());
@@ -159,15 +159,15 @@ fn budgets_are_met() {
             }
         }
     }
-    let tiny = EncoderConfig { budget: Some(Budget::Bytes(100)), ..Default::default() };
+    let tiny = EncoderConfig::default().with_budget(Budget::Bytes(100));
     assert!(matches!(encode(&s, &tiny), Err(dms_core::Error::Config(_))));
     // A budget above what q allows is still used: the encoder refines the step.
-    let coarse = EncoderConfig { quant_bits: 8, ..Default::default() };
+    let coarse = EncoderConfig::default().with_quant_bits(8);
     let at_q = encode(&s, &coarse).unwrap();
-    let more = encode(&s, &EncoderConfig { budget: Some(Budget::Bytes(2 * at_q.len() as u64)), ..coarse.clone() }).unwrap();
+    let more = encode(&s, &coarse.clone().with_budget(Budget::Bytes(2 * at_q.len() as u64))).unwrap();
     eprintln!("q = 8: {} bytes, KG {:.4}; budget twice that: {} bytes, KG {:.4}", at_q.len(), kg(&s, &at_q), more.len(), kg(&s, &more));
     assert!(more.len() > at_q.len() * 19 / 10 && kg(&s, &more) < kg(&s, &at_q) / 2.0);
-    let reach = encode(&s, &EncoderConfig { budget: Some(Budget::Kg(kg(&s, &at_q) / 4.0)), ..coarse }).unwrap();
+    let reach = encode(&s, &coarse.with_budget(Budget::Kg(kg(&s, &at_q) / 4.0))).unwrap();
     assert!(kg(&s, &reach) <= kg(&s, &at_q) / 4.0 * 1.001);
 }
 
@@ -183,11 +183,11 @@ fn budgets_below_the_full_file_keep_q_at_every_lifting_depth() {
     let s = twisting_cylinder(40, 30, 60);
     let q_of = |bytes: &[u8]| dms_core::container::parse_head(bytes, &Limits::default()).unwrap().1.header.quant_bits;
     for levels in [3, 4, 6] {
-        let lifting = EncoderConfig { transform: Transform::Lifting { levels }, ..Default::default() };
+        let lifting = EncoderConfig::default().with_transform(Transform::Lifting { levels });
         let full = encode(&s, &lifting).unwrap();
         for share in [0.3, 0.9] {
             let b = (full.len() as f64 * share) as u64;
-            let bytes = encode(&s, &EncoderConfig { budget: Some(Budget::Bytes(b)), ..lifting.clone() }).unwrap();
+            let bytes = encode(&s, &lifting.clone().with_budget(Budget::Bytes(b))).unwrap();
             eprintln!("{levels} lifting levels, {share} of the full file: q = {}, KG {:.4} %", q_of(&bytes), kg(&s, &bytes));
             assert!(bytes.len() as u64 <= b && bytes.len() as f64 > 0.99 * b as f64, "{levels} levels: {} of {b} bytes", bytes.len());
             assert_eq!(q_of(&bytes), q_of(&full), "{levels} levels, {share} of the full file");
@@ -203,7 +203,7 @@ fn auto_cluster_count_is_the_best_fixed_count() {
     use dms_core::Budget;
     let s = twisting_cylinder(16, 12, 60);
     let full = encode(&s, &EncoderConfig::default()).unwrap().len() as u64;
-    let at = |clusters| EncoderConfig { clusters, min_cluster_len: 8, budget: Some(Budget::Bytes(full / 3)), ..Default::default() };
+    let at = |clusters| EncoderConfig::default().with_clusters(clusters).with_min_cluster_len(8).with_budget(Budget::Bytes(full / 3));
     let auto = encode(&s, &at(Clusters::Auto)).unwrap();
     let fixed: Vec<(usize, Vec<u8>)> = [1, 2, 3, 4, 6, 8].into_iter().map(|k| (k, encode(&s, &at(Clusters::Fixed(k))).unwrap())).collect();
     for (k, f) in &fixed {
@@ -223,11 +223,11 @@ fn auto_cluster_count_is_the_best_fixed_count() {
 fn parallel_streams_decode_as_one_chunk_at_a_time() {
     use dms_core::{ProgressiveDecoder, Transform};
     let cases = [
-        ("band chunks", twisting_cylinder(14, 12, 30), EncoderConfig { band_chunks: true, ..Default::default() }, 4),
+        ("band chunks", twisting_cylinder(14, 12, 30), EncoderConfig::default().with_band_chunks(true), 4),
         (
             "two streams",
             twisting_cylinder(128, 100, 40),
-            EncoderConfig { components: Components::Fixed(90), transform: Transform::Lifting { levels: 4 }, ..Default::default() },
+            EncoderConfig::default().with_components(Components::Fixed(90)).with_transform(Transform::Lifting { levels: 4 }),
             2,
         ),
     ];
@@ -249,4 +249,45 @@ fn parallel_streams_decode_as_one_chunk_at_a_time() {
         }
         assert_eq!(one.frames().unwrap(), &expected[..], "{name}");
     }
+}
+
+/// Every coder writes a file that says so ([`dms_core::FileInfo::coder`]) and decodes; the
+/// 2.0 adaptive coder (no sibling contexts) is one the encoder still writes.
+#[test]
+fn every_coder_round_trips_and_is_named_by_the_file() {
+    let s = twisting_cylinder(12, 10, 24);
+    for coder in [Coder::Range, Coder::Speck, Coder::SpeckAdaptive, Coder::SpeckAdaptive20] {
+        let transform = dms_core::Transform::Lifting { levels: 3 };
+        let bytes = encode(&s, &EncoderConfig::default().with_coder(coder).with_transform(transform)).unwrap();
+        let d = dms_core::ProgressiveDecoder::of_file(&bytes, &Limits::default()).unwrap();
+        let info = d.info().unwrap();
+        assert_eq!((info.coder, info.transform), (coder, transform));
+        assert_eq!(info.coder.to_string().parse::<Coder>().unwrap(), coder);
+        let e = kg(&s, &bytes);
+        assert!(e < 0.05, "{coder}: KG {e}");
+    }
+}
+
+/// An input larger than a default decoder reads is refused by the limit it exceeds, before a
+/// frame is read.
+#[test]
+fn encoder_names_the_limit_an_input_exceeds() {
+    struct Tall(Vec<[u32; 3]>);
+    impl dms_core::FrameSource for Tall {
+        fn vertex_count(&self) -> usize {
+            3
+        }
+        fn frame_count(&self) -> usize {
+            Limits::default().max_frames as usize + 1
+        }
+        fn faces(&self) -> &[[u32; 3]] {
+            &self.0
+        }
+        fn read(&self, _: std::ops::Range<usize>) -> Result<std::borrow::Cow<'_, [[f32; 3]]>, dms_core::InputError> {
+            panic!("read before the limits were checked")
+        }
+    }
+    let err = dms_core::encode_source(&Tall(vec![[0, 1, 2]]), &EncoderConfig::default()).unwrap_err();
+    let max = Limits::default().max_frames;
+    assert!(matches!(err, dms_core::Error::LimitsExceeded { what: "frames", value, limit } if value == max + 1 && limit == max), "{err}");
 }

@@ -7,7 +7,7 @@ use dms_core::{encode, ChunkProblem, Clusters, EncoderConfig, Event, Limits, Pro
 
 fn sample() -> Vec<u8> {
     let s = twisting_cylinder(12, 10, 36);
-    encode(&s, &EncoderConfig { clusters: Clusters::Fixed(3), min_cluster_len: 8, ..Default::default() }).unwrap()
+    encode(&s, &EncoderConfig::default().with_clusters(Clusters::Fixed(3)).with_min_cluster_len(8)).unwrap()
 }
 
 fn frames(d: &mut ProgressiveDecoder) -> Vec<[f32; 3]> {

@@ -58,7 +58,7 @@ fn config(bpfv: Option<f64>, kg: Option<f64>, max_bytes: Option<u64>, max_cluste
     if budgets > 1 {
         return Err(err("give at most one of bpfv, kg and max_bytes"));
     }
-    let mut cfg = EncoderConfig { budget: bpfv.map(Budget::Bpfv).or(kg.map(Budget::Kg)).or(max_bytes.map(Budget::Bytes)), ..Default::default() };
+    let mut cfg = EncoderConfig::default().with_budget(bpfv.map(Budget::Bpfv).or(kg.map(Budget::Kg)).or(max_bytes.map(Budget::Bytes)));
     if let Some(l) = max_cluster_len {
         cfg.max_cluster_len = l;
     }
@@ -188,8 +188,8 @@ impl ProgressiveDecoder {
         d.set_item("base_len", i.base_len)?;
         d.set_item("file_len", i.file_len)?;
         d.set_item("chunks", i.chunks.len())?;
-        d.set_item("coder", i.coder)?;
-        d.set_item("transform", i.transform)?;
+        d.set_item("coder", i.coder.name())?;
+        d.set_item("transform", i.transform.name())?;
         Ok(Some(d))
     }
 

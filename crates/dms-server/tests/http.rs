@@ -97,7 +97,7 @@ async fn manifest_matches_the_base_layer() {
     assert_eq!(m["base"]["length"], info.base_len);
     assert_eq!(m["base_layer"]["offset"], 32);
     assert_eq!(m["base_layer"]["length"], info.base_len - 32);
-    assert_eq!(m["coder"], info.coder);
+    assert_eq!(m["coder"], info.coder.name());
     let chunks = m["chunks"].as_array().unwrap();
     assert!(chunks.len() > 3, "fixture has several chunks");
     assert_eq!(chunks.len(), info.chunks.len());

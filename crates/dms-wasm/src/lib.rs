@@ -30,7 +30,7 @@ pub struct Decoder {
 
 /// Limits for a browser tab: up to 2^25 decoded positions (400 MB of f32) and 1 GiB of file.
 fn limits() -> Limits {
-    Limits { max_positions: 1 << 25, max_bytes: 1 << 30, ..Limits::default() }
+    Limits::default().with_max_positions(1 << 25).with_max_bytes(1 << 30)
 }
 
 /// Allocates `len` bytes in the module's memory (for [`dms_feed`] input).
@@ -447,7 +447,7 @@ mod tests {
     #[test]
     fn wanted_frames_fetches_one_cluster_and_its_key_level_by_level() {
         let seq = dms_core::synth::Wander::new(60, 300, 1).sequence();
-        let file = dms_core::encode(&seq, &dms_core::EncoderConfig { max_cluster_len: 100, ..Default::default() }).unwrap();
+        let file = dms_core::encode(&seq, &dms_core::EncoderConfig::default().with_max_cluster_len(100)).unwrap();
         let mut full = ProgressiveDecoder::new(Limits::default());
         full.feed(0, &file).unwrap();
         let info = full.info().unwrap().clone();

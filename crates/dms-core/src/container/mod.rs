@@ -15,6 +15,8 @@ mod write;
 pub use read::{parse_base, parse_head, parse_preamble};
 pub use write::{write, write_base};
 
+use crate::config::{Coder, SgwtConfig, Transform};
+
 /// First four bytes of every `.dms` file (0x89 keeps text tools from taking it for text).
 pub const MAGIC: [u8; 4] = [0x89, b'D', b'M', b'S'];
 /// The major version this build reads and writes: a file of another one is refused
@@ -99,9 +101,8 @@ pub struct Header {
     pub frames: u32,
     /// T, the number of triangles in the CONN section.
     pub triangles: u32,
-    /// 0 = range, 1 = CSPECK raw bits, 2 = CSPECK adaptive (format 2.0), 3 = CSPECK adaptive
-    /// with sibling contexts (2.1).
-    pub coder: u8,
+    /// The coefficient coder, stored as its id ([`coder_id`]).
+    pub coder: Coder,
     /// q, the encoder's quantization bits (1 to 24). Informational: decoding uses `step`.
     pub quant_bits: u8,
     /// Q: number of bit-plane levels of the whole stream (level 0 has threshold 2^(Q-1)).
@@ -121,6 +122,47 @@ pub struct Header {
     /// Frames per second (the RATE section, format 2.3), within [`FPS_RANGE`]; `None` when the
     /// input gave none (and in every earlier file).
     pub fps: Option<f64>,
+}
+
+/// A coder's id in the HEAD section (`docs/format.md`, 2.1): 0 range, 1 CSPECK raw bits,
+/// 2 CSPECK adaptive (format 2.0), 3 CSPECK adaptive with sibling contexts (2.1).
+///
+/// ```
+/// use dms_core::{container, Coder};
+/// assert_eq!(container::coder_id(Coder::SpeckAdaptive), 3);
+/// assert_eq!(container::coder_of_id(2), Some(Coder::SpeckAdaptive20));
+/// assert_eq!(container::coder_of_id(4), None);
+/// ```
+pub fn coder_id(coder: Coder) -> u8 {
+    match coder {
+        Coder::Range => 0,
+        Coder::Speck => 1,
+        Coder::SpeckAdaptive20 => 2,
+        Coder::SpeckAdaptive => 3,
+    }
+}
+
+/// The coder of a HEAD id ([`coder_id`]), `None` for an id no version wrote.
+pub fn coder_of_id(id: u8) -> Option<Coder> {
+    Coder::ALL.into_iter().find(|&c| coder_id(c) == id)
+}
+
+impl From<TransformSpec> for Transform {
+    /// The transform a stored one is, without what only the container needs (SGWT's
+    /// lambda_max, lifting's prediction variant).
+    ///
+    /// ```
+    /// use dms_core::{container::TransformSpec, Transform};
+    /// let t = Transform::from(TransformSpec::Lifting { levels: 3, staged: true });
+    /// assert_eq!(t, Transform::Lifting { levels: 3 });
+    /// ```
+    fn from(spec: TransformSpec) -> Transform {
+        match spec {
+            TransformSpec::None => Transform::None,
+            TransformSpec::Sgwt { scales, order, dual_order, k, .. } => Transform::Sgwt(SgwtConfig { scales, k, order, dual_order }),
+            TransformSpec::Lifting { levels, .. } => Transform::Lifting { levels },
+        }
+    }
 }
 
 /// One row of the CLUS section.

@@ -2,7 +2,7 @@
 //! against the bytes present and the caller's [`Limits`] before anything is allocated by it.
 
 use super::*;
-use crate::config::Limits;
+use crate::config::{within, Limits};
 use crate::error::{Error, FormatError, FormatErrorKind};
 
 /// A bounds-checked little-endian cursor; `at` is the absolute file offset of `data[0]`.
@@ -66,14 +66,6 @@ impl<'a> Cursor<'a> {
     }
 }
 
-fn limit(what: &'static str, value: u64, limit: u64) -> Result<(), Error> {
-    if value > limit {
-        Err(Error::LimitsExceeded { what, value, limit })
-    } else {
-        Ok(())
-    }
-}
-
 /// Checks the first [`PREAMBLE_LEN`] bytes of a file (more may be passed; they are ignored).
 ///
 /// # Errors
@@ -101,7 +93,7 @@ pub fn parse_preamble(bytes: &[u8], limits: &Limits) -> Result<Preamble, Error> 
     if base_len < PREAMBLE_LEN as u64 || file_len < base_len {
         return Err(FormatError::invalid(8, format!("base length {base_len}, file length {file_len}")).into());
     }
-    limit("file bytes", file_len, limits.max_bytes)?;
+    within("file bytes", file_len, limits.max_bytes)?;
     Ok(Preamble { major, minor, base_len, file_len, base_crc })
 }
 
@@ -215,13 +207,10 @@ fn head(c: &mut Cursor, limits: &Limits) -> Result<Header, Error> {
     if vertices == 0 || frames == 0 {
         return Err(FormatError::invalid(at, format!("{vertices} vertices, {frames} frames (expected >= 1)")).into());
     }
-    limit("vertices", vertices as u64, limits.max_vertices)?;
-    limit("frames", frames as u64, limits.max_frames)?;
-    limit("triangles", triangles as u64, limits.max_triangles)?;
-    limit("positions (vertices x frames)", vertices as u64 * frames as u64, limits.max_positions)?;
-    if coder > 3 || levels > 32 || !(1..=24).contains(&quant_bits) {
+    limits.check_counts(vertices.into(), frames.into(), triangles.into())?;
+    let Some(coder) = super::coder_of_id(coder).filter(|_| levels <= 32 && (1..=24).contains(&quant_bits)) else {
         return Err(FormatError::invalid(at + 12, format!("coder {coder}, levels {levels}, quant bits {quant_bits}")).into());
-    }
+    };
     if !(step.is_finite() && step > 0.0 && side_step.is_finite() && side_step >= step && bbox_diagonal.is_finite() && bbox_diagonal >= 0.0) {
         return Err(FormatError::invalid(at + 16, format!("step {step}, diagonal {bbox_diagonal}")).into());
     }
@@ -325,7 +314,7 @@ fn clus(c: &mut Cursor, h: &Header, predicted: bool) -> Result<(Vec<ClusterRecor
                 key => {
                     let key = key - 1;
                     // A key is an earlier cluster that is not predicted itself (one hop at most).
-                    let ok = (key as usize) < k && matches!(keys.get(key as usize), Some(None)) && h.coder != 0;
+                    let ok = (key as usize) < k && matches!(keys.get(key as usize), Some(None)) && h.coder.is_embedded();
                     if !ok {
                         return Err(FormatError::invalid(at + 16, format!("cluster {k} predicted from cluster {key}, which is not an earlier key cluster")));
                     }

@@ -19,7 +19,7 @@ fn head(h: &Header) -> Vec<u8> {
         TransformSpec::Lifting { staged: false, .. } => 2,
         TransformSpec::Lifting { staged: true, .. } => 3,
     };
-    b.extend_from_slice(&[transform, h.coder, h.quant_bits, h.levels]);
+    b.extend_from_slice(&[transform, coder_id(h.coder), h.quant_bits, h.levels]);
     b.extend_from_slice(&h.step.to_le_bytes());
     b.extend_from_slice(&h.side_step.to_le_bytes());
     b.extend_from_slice(&h.bbox_diagonal.to_le_bytes());

@@ -180,14 +180,9 @@ pub(super) fn cluster(
     if stream_planes > levels {
         return Err(stream_planes);
     }
-    let planes: Vec<Vec<Vec<u8>>> = match cfg.coder {
-        Coder::Speck => group_coefs.iter().zip(&group_channels).map(|(q, ch)| speck::encode(q, ch, nbp)).collect(),
-        Coder::SpeckAdaptive => group_coefs
-            .iter()
-            .zip(&group_channels)
-            .map(|(q, ch)| speck::encode_coded(q, ch, nbp, speck::Coder::Siblings))
-            .collect(),
-        Coder::Range => group_coefs.iter().zip(&group_channels).map(|(q, ch)| vec![plain::encode(q, ch)]).collect(),
+    let planes: Vec<Vec<Vec<u8>>> = match cfg.coder.bit_coder() {
+        Some(coder) => group_coefs.iter().zip(&group_channels).map(|(q, ch)| speck::encode_coded(q, ch, nbp, coder)).collect(),
+        None => group_coefs.iter().zip(&group_channels).map(|(q, ch)| vec![plain::encode(q, ch)]).collect(),
     };
     let nbp = stream_planes;
     // The columns are complete at the design's last level (the step side_step stands for).

@@ -67,7 +67,7 @@ pub fn encode(seq: &Sequence, cfg: &EncoderConfig) -> Result<Vec<u8>, Error> {
 /// ```
 /// use dms_core::{encode_source, synth, EncoderConfig, FrameSource};
 /// let src = synth::Wander::new(200, 300, 7);
-/// let bytes = encode_source(&src, &EncoderConfig { max_cluster_len: 120, ..Default::default() }).unwrap();
+/// let bytes = encode_source(&src, &EncoderConfig::default().with_max_cluster_len(120)).unwrap();
 /// let (_, base) = dms_core::container::parse_head(&bytes, &Default::default()).unwrap();
 /// assert_eq!(base.clusters.len(), 3); // 300 frames, at most 120 per cluster
 /// ```
@@ -103,7 +103,7 @@ pub struct Encoded {
 /// ```
 /// use dms_core::{encode_source, encode_to, synth, EncoderConfig};
 /// let src = synth::Wander::new(200, 300, 7);
-/// let cfg = EncoderConfig { max_cluster_len: 100, ..Default::default() };
+/// let cfg = EncoderConfig::default().with_max_cluster_len(100);
 /// let scratch = std::env::temp_dir().join(format!("dms-doctest-{}.scratch", std::process::id()));
 /// let file = std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(true).open(&scratch).unwrap();
 /// let mut out = Vec::new();
@@ -133,19 +133,8 @@ fn encode_with(
     out: &mut dyn std::io::Write,
 ) -> Result<Encoded, Error> {
     cfg.validate()?;
-    let limits = Limits::default();
-    let (n, f) = (src.vertex_count(), src.frame_count());
-    if f as u64 > limits.max_frames
-        || src.faces().len() as u64 > limits.max_triangles
-        || n as u64 > limits.max_vertices
-        || (n as u64).saturating_mul(f as u64) > limits.max_positions
-    {
-        return Err(InputError::new(InputErrorKind::Parse(format!(
-            "{n} vertices x {f} frames, {} triangles exceed the decoder's default limits",
-            src.faces().len()
-        )))
-        .into());
-    }
+    // Every file is one a decoder with the default limits reads.
+    Limits::default().check_counts(src.vertex_count() as u64, src.frame_count() as u64, src.faces().len() as u64)?;
     // A budget the design cannot use (the file at the finest step q allows is smaller, or its
     // error is above the target) gets a finer step: q + 2 until it can, or q = 24.
     let mut ctx = Context::new(src, cfg, Store::new(scratch))?;
@@ -351,11 +340,7 @@ impl<'a> Context<'a> {
             vertices: self.src.vertex_count() as u32,
             frames: self.src.frame_count() as u32,
             triangles: self.src.faces().len() as u32,
-            coder: match self.cfg.coder {
-                Coder::Range => 0,
-                Coder::Speck => 1,
-                Coder::SpeckAdaptive => 3,
-            },
+            coder: self.cfg.coder,
             quant_bits: self.quant_bits,
             levels,
             step: design.step,

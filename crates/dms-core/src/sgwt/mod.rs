@@ -28,6 +28,7 @@ pub use cheby::{coefficients as chebyshev_coefficients, evaluate as chebyshev_ev
 #[allow(unused_imports)]
 pub use kernel::{abspline3, log_scales, scaling_kernel, GAMMA};
 
+use crate::config::SgwtConfig;
 use crate::error::ConfigError;
 
 /// Transform settings. `Default` is the seed paper's setting (J = 4) with the toolbox's K and
@@ -46,8 +47,15 @@ pub struct SgwtParams {
 }
 
 impl Default for SgwtParams {
+    /// [`SgwtConfig`]'s defaults, written there only.
     fn default() -> Self {
-        SgwtParams { scales: 4, k: 20.0, order: 50, dual_order: 150 }
+        SgwtConfig::default().into()
+    }
+}
+
+impl From<SgwtConfig> for SgwtParams {
+    fn from(c: SgwtConfig) -> Self {
+        SgwtParams { scales: c.scales.into(), k: c.k, order: c.order.into(), dual_order: c.dual_order.into() }
     }
 }
 

@@ -8,13 +8,13 @@
 
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)]
 
-use super::{sibling_bits, AdaptiveReader, BitSource, Coder, Ctx, Layout, Lists, Models, RawReader, Run, Set, ALL_SIBLINGS};
+use super::{sibling_bits, AdaptiveReader, BitCoder, BitSource, Ctx, Layout, Lists, Models, RawReader, Run, Set, ALL_SIBLINGS};
 
 /// How a plane's data ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PlaneStatus {
     /// The plane's sorting and refinement passes ended inside the data (any bytes after
-    /// the pass, padding included, are ignored). With [`Coder::Adaptive`] this can also be
+    /// the pass, padding included, are ignored). With [`BitCoder::Adaptive`] this can also be
     /// the answer for a chunk missing some of its final flush bytes, when every symbol of the
     /// plane was still decodable from real data: the plane is then exactly decoded.
     Complete,
@@ -47,8 +47,8 @@ pub struct Decoder {
     nbp: u8,
     decoded: u8,
     cut: bool,
-    coder: Coder,
-    /// Adaptive probabilities (used by [`Coder::Adaptive`] only).
+    coder: BitCoder,
+    /// Adaptive probabilities (used by [`BitCoder::Adaptive`] only).
     models: Models,
 }
 
@@ -61,17 +61,17 @@ impl Decoder {
     /// If the lengths add up to more than [`super::MAX_COEFFICIENTS`].
     #[cfg(any(test, feature = "bench"))] // the codec's streams name their coder (`with_coder`)
     pub fn new(channels: &[usize], nbp: u8) -> Decoder {
-        Decoder::with_coder(channels, nbp, Coder::Raw)
+        Decoder::with_coder(channels, nbp, BitCoder::Raw)
     }
 
     /// [`Decoder::new`] for a stream written by [`super::encode_coded`] with `coder`.
     ///
     /// # Panics
     /// As [`Decoder::new`].
-    pub fn with_coder(channels: &[usize], nbp: u8, coder: Coder) -> Decoder {
+    pub fn with_coder(channels: &[usize], nbp: u8, coder: BitCoder) -> Decoder {
         let layout = Layout::new(channels);
         Decoder {
-            lists: Lists::new(&layout, coder == Coder::Siblings),
+            lists: Lists::new(&layout, coder == BitCoder::Siblings),
             est: vec![0.0; layout.total],
             nbp,
             decoded: 0,
@@ -91,8 +91,8 @@ impl Decoder {
     /// `nbp` complete planes. Nothing is changed then.
     pub fn decode_plane(&mut self, bytes: &[u8]) -> Result<PlaneStatus, DecodeError> {
         match self.coder {
-            Coder::Raw => self.decode_plane_with(&mut RawReader::new(bytes)),
-            Coder::Adaptive | Coder::Siblings => {
+            BitCoder::Raw => self.decode_plane_with(&mut RawReader::new(bytes)),
+            BitCoder::Adaptive | BitCoder::Siblings => {
                 // The models live in the decoder across planes; lend them to the reader.
                 let mut models = std::mem::take(&mut self.models);
                 let status = self.decode_plane_with(&mut AdaptiveReader::new(bytes, &mut models));

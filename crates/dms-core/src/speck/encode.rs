@@ -5,7 +5,7 @@
 //! distinct split point, so `N` bytes hold the whole tree); a single coefficient is tested on
 //! its magnitude directly.
 
-use super::{bit_len, plane_count, sibling_bits, AdaptiveWriter, BitMask, BitSink, Coder, Ctx, Layout, Lists, RawWriter, Run, Set, ALL_SIBLINGS};
+use super::{bit_len, plane_count, sibling_bits, AdaptiveWriter, BitCoder, BitMask, BitSink, Ctx, Layout, Lists, RawWriter, Run, Set, ALL_SIBLINGS};
 
 /// Encodes `coefs` (all channels concatenated, lengths `channels`) into `nbp` bit planes.
 ///
@@ -22,16 +22,16 @@ pub fn encode(coefs: &[i32], channels: &[usize], nbp: u8) -> Vec<Vec<u8>> {
     encode_with(coefs, channels, nbp, RawWriter::new()).0
 }
 
-/// [`encode`] with a choice of bit coder ([`Coder::Raw`] gives exactly [`encode`]'s output).
+/// [`encode`] with a choice of bit coder ([`BitCoder::Raw`] gives exactly [`encode`]'s output).
 /// Decode with [`super::Decoder::with_coder`] and the same `coder`.
 ///
 /// # Panics
 /// As [`encode`].
-pub fn encode_coded(coefs: &[i32], channels: &[usize], nbp: u8, coder: Coder) -> Vec<Vec<u8>> {
+pub fn encode_coded(coefs: &[i32], channels: &[usize], nbp: u8, coder: BitCoder) -> Vec<Vec<u8>> {
     match coder {
-        Coder::Raw => encode(coefs, channels, nbp),
-        Coder::Adaptive => encode_with(coefs, channels, nbp, AdaptiveWriter::default()).0,
-        Coder::Siblings => encode_with(coefs, channels, nbp, AdaptiveWriter { siblings: true, ..Default::default() }).0,
+        BitCoder::Raw => encode(coefs, channels, nbp),
+        BitCoder::Adaptive => encode_with(coefs, channels, nbp, AdaptiveWriter::default()).0,
+        BitCoder::Siblings => encode_with(coefs, channels, nbp, AdaptiveWriter { siblings: true, ..Default::default() }).0,
     }
 }
 

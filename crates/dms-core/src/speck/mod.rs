@@ -45,8 +45,8 @@
 //! are scanned in index order at N/64 words per plane, with O(1) insertion and removal. LIS
 //! and the new-significant list are `Vec`s reused from plane to plane.
 //!
-//! Bits go raw by default; [`Coder::Adaptive`] sends the same symbols through the adaptive
-//! range coder of `entropy.rs` (opt-in; see its measurements), and [`Coder::Siblings`] also
+//! Bits go raw by default; [`BitCoder::Adaptive`] sends the same symbols through the adaptive
+//! range coder of `entropy.rs` (opt-in; see its measurements), and [`BitCoder::Siblings`] also
 //! conditions the sets' significance bits on the sibling channels (see [`Lists::siblings`]).
 
 mod decode;
@@ -343,7 +343,7 @@ pub fn sibling_bits(ctx: u8) -> u8 {
 }
 
 /// What a coded bit means, for a context-adaptive coder (raw coders ignore it). `sib` is the
-/// sibling context ([`Lists::siblings`]; always 0 unless [`Coder::Siblings`]).
+/// sibling context ([`Lists::siblings`]; always 0 unless [`BitCoder::Siblings`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Ctx {
     /// Significance of a coefficient waiting in the LIP since an earlier plane (no sibling
@@ -485,10 +485,10 @@ impl BitSource for RawReader<'_> {
     }
 }
 
-/// Which bit coder a stream uses. Both code the same symbols in the same order; the choice is
-/// the caller's (it must be known to the decoder, e.g. from the container).
+/// Which bit coder a stream uses. All code the same symbols in the same order; the choice is
+/// the caller's (it must be known to the decoder: files name it by their [`crate::Coder`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum Coder {
+pub enum BitCoder {
     /// Raw bits ([`RawWriter`]): the reference, bit-exact truncation, fastest.
     #[default]
     Raw,
@@ -498,7 +498,7 @@ pub enum Coder {
     /// decaying multi-channel vectors of 50K-300K coefficients, ~1% at N = 4096 (see
     /// `tests::adaptive_context_gain`). A cut loses the symbols of the last ~4 bytes.
     Adaptive,
-    /// [`Coder::Adaptive`] with the significance bits of sets also conditioned on the sibling
+    /// [`BitCoder::Adaptive`] with the significance bits of sets also conditioned on the sibling
     /// channels ([`Lists::siblings`]): the default since format 2.1 (container coder 3).
     Siblings,
 }
@@ -547,7 +547,7 @@ impl Models {
 pub struct AdaptiveWriter {
     enc: RangeEncoder,
     models: Models,
-    /// [`Coder::Siblings`] (else [`Coder::Adaptive`]).
+    /// [`BitCoder::Siblings`] (else [`BitCoder::Adaptive`]).
     pub siblings: bool,
 }
 

@@ -303,7 +303,7 @@ fn fuzz_random_bytes_never_panic() {
         let n = rng.below(700) as usize;
         let ch = layout(&mut rng, n);
         let nbp = rng.below(48) as u8;
-        let coder = [Coder::Raw, Coder::Adaptive, Coder::Siblings][round % 3];
+        let coder = [BitCoder::Raw, BitCoder::Adaptive, BitCoder::Siblings][round % 3];
         let mut d = Decoder::with_coder(&ch, nbp, coder);
         for _ in 0..usize::from(nbp) + 2 {
             let cap = if rng.below(4) == 0 { 2000 } else { 40 };
@@ -375,9 +375,9 @@ fn adaptive_context_gain() {
     for (name, v, ch) in &sources {
         let nbp = plane_count(v);
         let raw: usize = encode(v, ch, nbp).iter().map(Vec::len).sum();
-        let planes = encode_coded(v, ch, nbp, Coder::Adaptive);
+        let planes = encode_coded(v, ch, nbp, BitCoder::Adaptive);
         let ac: usize = planes.iter().map(Vec::len).sum();
-        let mut d = Decoder::with_coder(ch, nbp, Coder::Adaptive);
+        let mut d = Decoder::with_coder(ch, nbp, BitCoder::Adaptive);
         for p in &planes {
             assert_eq!(d.decode_plane(p), Ok(PlaneStatus::Complete));
         }
@@ -425,7 +425,7 @@ fn sibling_contexts_pay_on_shared_positions() {
         let (coefs, ch) = bands(&mut rng, &[700, 2100, 6300], 16, shared);
         let nbp = plane_count(&coefs);
         let size = |coder| encode_coded(&coefs, &ch, nbp, coder).iter().map(Vec::len).sum::<usize>() as f64;
-        let gain = size(Coder::Siblings) / size(Coder::Adaptive) - 1.0;
+        let gain = size(BitCoder::Siblings) / size(BitCoder::Adaptive) - 1.0;
         println!("shared {shared}: siblings {:+.2} % against adaptive", 100.0 * gain);
         if shared {
             assert!(gain < -0.02, "{gain}");
@@ -449,11 +449,11 @@ fn adaptive_lossless_and_every_byte_prefix() {
             2 => (sparse_clustered(&mut rng, n, 0.1, 20.0), layout(&mut rng, n)),
             _ => bands(&mut rng, &[1 + n / 40, n / 10], 8, true),
         };
-        let coder = if round % 2 == 0 { Coder::Siblings } else { Coder::Adaptive };
+        let coder = if round % 2 == 0 { BitCoder::Siblings } else { BitCoder::Adaptive };
         let nbp = plane_count(&coefs) + (round as u8 % 3).min(1);
         let planes = encode_coded(&coefs, &ch, nbp, coder);
         assert_eq!(planes, encode_coded(&coefs, &ch, nbp, coder));
-        assert_eq!(encode_coded(&coefs, &ch, nbp, Coder::Raw), encode(&coefs, &ch, nbp));
+        assert_eq!(encode_coded(&coefs, &ch, nbp, BitCoder::Raw), encode(&coefs, &ch, nbp));
         let mut dec = Decoder::with_coder(&ch, nbp, coder);
         for buf in &planes {
             let before = sq_err(&estimate(&dec), &coefs);

@@ -27,14 +27,12 @@ pub fn large() -> &'static [u8] {
     static B: OnceLock<Vec<u8>> = OnceLock::new();
     B.get_or_init(|| {
         // Near-lossless so that the file stays several blocks long whatever the codec's gains.
-        let cfg = EncoderConfig {
-            quant_bits: 24,
-            components: dms_core::Components::Fixed(120),
-            trajectories: Some(dms_core::Trajectories::PerAxis),
-            transform: dms_core::Transform::None,
-            coder: dms_core::Coder::Speck,
-            ..EncoderConfig::default()
-        };
+        let cfg = EncoderConfig::default()
+            .with_quant_bits(24)
+            .with_components(dms_core::Components::Fixed(120))
+            .with_trajectories(dms_core::Trajectories::PerAxis)
+            .with_transform(dms_core::Transform::None)
+            .with_coder(dms_core::Coder::Speck);
         dms_core::encode(&dms_core::synth::twisting_cylinder(80, 64, 120), &cfg).expect("encode")
     })
 }
