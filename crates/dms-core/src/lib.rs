@@ -43,7 +43,7 @@
 #![cfg_attr(not(feature = "bench"), deny(missing_docs))]
 
 mod config;
-mod decode;
+mod model;
 mod encode;
 mod error;
 mod plain;
@@ -82,7 +82,7 @@ pub mod fuzzing;
 struct ReadmeDoctests;
 
 pub use config::{Budget, Clusters, Coder, Components, EncoderConfig, Limits, SgwtConfig, Trajectories, Transform};
-pub use decode::ChunkProblem;
+pub use model::ChunkProblem;
 pub use encode::{encode, encode_source, encode_to, Encoded};
 pub use progressive::{decode, decode_prefix, ChunkId, Event, FileInfo, ProgressiveDecoder, Want};
 pub use error::{

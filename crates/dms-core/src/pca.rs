@@ -380,7 +380,7 @@ pub fn synthesize_range(
     }
     let live = live_groups(bases, coefs, m, joint);
     // A thread costs tens of microseconds: a small range is synthesized here.
-    let threads = if b * n < PARALLEL_POSITIONS { 1 } else { crate::decode::cores().min(b) };
+    let threads = if b * n < PARALLEL_POSITIONS { 1 } else { crate::model::cores().min(b) };
     let per = b.div_ceil(threads);
     let run = |f0: usize, out: &mut [[f32; 3]]| {
         let f0 = frames.start + f0;

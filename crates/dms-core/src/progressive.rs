@@ -13,7 +13,7 @@
 use crate::attributes::Attributes;
 use crate::config::{Coder, Limits, Transform};
 use crate::container::{self, BaseLayer, ChunkRecord, Preamble, PREAMBLE_LEN};
-use crate::decode::{ChunkProblem, Job, Model};
+use crate::model::{ChunkProblem, Job, Model};
 use crate::error::{Error, FormatError, FormatErrorKind};
 use crate::sequence::Sequence;
 use crate::sparse::SparseBytes;

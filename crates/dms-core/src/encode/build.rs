@@ -7,7 +7,7 @@ use super::reference::{Chosen, Keys};
 use super::Context;
 use crate::config::{Coder, Components};
 use crate::container::ClusterRecord;
-use crate::decode::KeyCoefs;
+use crate::model::KeyCoefs;
 use crate::transform::group_bands;
 use crate::{pca, plain, side, speck};
 use nalgebra::DMatrix;

@@ -26,7 +26,7 @@ mod replay;
 use crate::cluster;
 use crate::config::{Clusters, Coder, EncoderConfig, Limits, Trajectories, Transform, MAX_QUANT_BITS};
 use crate::container::{BaseLayer, ChunkRecord, ClusterRecord, Header, TransformSpec};
-use crate::decode::{KeyCoefs, Model};
+use crate::model::{KeyCoefs, Model};
 use crate::error::{ConfigError, Error, InputError, InputErrorKind};
 use crate::sequence::{Bounds, Sequence};
 use crate::source::{self, FrameSource};

@@ -5,7 +5,7 @@
 //! Workers take clusters in index order, so cluster i waits only for clusters already being
 //! built, and only for the step after their PCA (their coefficients), not for their CSPECK.
 
-use crate::decode::KeyCoefs;
+use crate::model::KeyCoefs;
 use crate::predict;
 use nalgebra::{DMatrix, DMatrixView};
 use std::sync::{Arc, Condvar, Mutex};

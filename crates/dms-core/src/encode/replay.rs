@@ -1,5 +1,5 @@
 //! The KG error a decoder shows after each chunk, measured with the decoder's own model
-//! (`decode::Model`), one cluster at a time.
+//! (`model::Model`), one cluster at a time.
 //!
 //! KG is additive over clusters: its numerator is a sum of squared errors over frames, its
 //! denominator the whole sequence's centred energy. So each cluster is replayed on its own,
@@ -9,7 +9,7 @@
 
 use super::build::Truth;
 use crate::container::{ChunkRecord, ClusterRecord, Header};
-use crate::decode::{ClusterState, KeyCoefs, Model};
+use crate::model::{ClusterState, KeyCoefs, Model};
 use crate::error::{Error, FormatError};
 use nalgebra::DMatrix;
 use std::sync::Arc;
