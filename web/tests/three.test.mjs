@@ -228,7 +228,10 @@ test('DMSLoader rejects with the reason: a stream the server does not have, a de
 
 test("the README's smallest page, as written (only the server's address changed), loads and refines to the whole file", async () => {
   const readme = readFileSync(join(repo, 'README.md'), 'utf8');
-  const section = readme.slice(readme.indexOf('\n## three.js\n'), readme.indexOf('\n## Serving\n'));
+  const start = readme.indexOf('\n## three.js\n');
+  assert.ok(start >= 0, 'the README has a three.js section');
+  const end = readme.indexOf('\n## ', start + 1);
+  const section = readme.slice(start, end < 0 ? undefined : end);
   const html = /```html\n([\s\S]*?)```/.exec(section)[1];
   assert.ok(html.includes("'http://127.0.0.1:8080/v1/sequences/cylinder/stream'"));
   const page = await browser.newPage({ viewport: { width: 640, height: 480 } });
