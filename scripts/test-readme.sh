@@ -24,7 +24,8 @@ for port in 8080 8081; do
     fi
 done
 
-# The blocks, as numbered shell files with their cwd and the README line they start at.
+# The blocks, as numbered shell files, listed in blocks.tsv with the README line they start at,
+# where they run and why they are skipped (if they are).
 python3 - "$repo/README.md" "$work" <<'EOF'
 import re, sys
 readme, work = sys.argv[1], sys.argv[2]
@@ -54,7 +55,9 @@ while i < len(lines):
             text = "\n".join(body)
             where = "repo" if re.search(r"\bcargo\b|(^|[\s(])(scripts|web)/", text, re.M) else "work"
             with open(f"{work}/block{n:02}.sh", "w") as f:
-                f.write(f"# README.md line {start + 1}, {where}, skip={skip}\n{text}\n")
+                f.write(f"{text}\n")
+            with open(f"{work}/blocks.tsv", "a") as f:
+                f.write(f"{work}/block{n:02}.sh\t{start + 1}\t{where}\t{skip}\n")
         marker = None
     elif lines[i].strip():
         marker = None
@@ -66,11 +69,9 @@ export CARGO_INSTALL_ROOT=$work/cargo CARGO_TARGET_DIR=$repo/target CARGO_NET_OF
 export PATH=$work/cargo/bin:$PATH
 mkdir -p "$work/user"
 count=0
-for block in "$work"/block*.sh; do
-    read -r _ _ _ line where skip < <(head -1 "$block" | tr ',' ' ')
-    skip=${skip#skip=}
+while IFS=$'\t' read -r block line where skip <&3; do
     if [ -n "$skip" ]; then echo "== README line $line: skipped $skip"; fi
-    [ "$(tail -n +2 "$block" | grep -c .)" -gt 0 ] || continue
+    grep -q . "$block" || continue
     echo "== README line $line (from $([ "$where" = repo ] && echo the repository || echo a user folder))"
     dir=$repo
     [ "$where" = work ] && dir=$work/user
@@ -85,5 +86,5 @@ for block in "$work"/block*.sh; do
         exit 1
     fi
     count=$((count + 1))
-done
+done 3< "$work/blocks.tsv"
 echo "test-readme: $count blocks of README.md ran as written"
