@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Streaming as a user sees it (issue 23): the viewer in headless Chromium against dms-server on
 # loopback, full-quality cow, samba and jump (from ../shared/data, unpacked into target/data; or
-# the .dms files given), at 1, 5 and 50 Mbit/s (the viewer's limit) and unthrottled. For each:
-# the first drawn frame, the first frame drawn at the index's KG <= 1 %, full quality, the bytes
-# on the wire (decoder asset included), the longest gap between drawn frames, the longest task
-# on the page, the least share of the link's bytes received, and the in-page whole-file decode.
+# the .dms files given), over a link of 1, 5 and 50 Mbit/s (web/tests/link.mjs, a shaping proxy
+# that every request shares) and unthrottled. For each: the first drawn frame and its goal, the
+# first frame drawn at the index's KG <= 1 %, full quality, the bytes on the wire (decoder asset
+# included), the longest gap between drawn frames, the longest task on the page, the least share
+# of what the link could carry that it carried, and the in-page whole-file decode.
 # Medians of RUNS runs (default 3); web/tests/stream-bench.mjs does the work.
 #
 #   scripts/stream-bench.sh [FILE.dms...]        WEB=DIR scripts/stream-bench.sh  (another viewer)

@@ -154,10 +154,10 @@ test('a corrupt file, a corrupt chunk and an HTTP error are shown on the page in
   }
 });
 
-test('with --web DIR, a missing worker script and a missing or broken decoder asset are shown on the page in words', async () => {
+test('with --web DIR, a missing worker script, a missing network module and a missing or broken decoder asset are shown on the page in words', async () => {
   const web = join(work, 'web');
   mkdirSync(web);
-  for (const f of ['index.html', 'viewer.js', 'dms.js']) copyFileSync(join(repo, 'web/viewer', f), join(web, f));
+  for (const f of ['index.html', 'viewer.js', 'dms.js', 'net.js']) copyFileSync(join(repo, 'web/viewer', f), join(web, f));
   const base = await serve('--web', web);
   {
     // Without the worker's script the page cannot stream, and says so.
@@ -167,6 +167,15 @@ test('with --web DIR, a missing worker script and a missing or broken decoder as
     await page.close();
   }
   copyFileSync(join(repo, 'web/viewer/stream.js'), join(web, 'stream.js'));
+  rmSync(join(web, 'net.js'));
+  {
+    // Nor without the network's worker beside it.
+    const { page } = await open(base, '?seq=cyl&autoplay=1');
+    const text = await shownError(page);
+    assert.match(text, /^The viewer's network \(net\.js\) could not be loaded/);
+    await page.close();
+  }
+  copyFileSync(join(repo, 'web/viewer/net.js'), join(web, 'net.js'));
   {
     const { page, responses } = await open(base, '?seq=cyl&autoplay=1');
     const text = await shownError(page);

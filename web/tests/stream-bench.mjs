@@ -1,25 +1,28 @@
-// Streaming measured as a user sees it: the viewer in headless Chromium against dms-server on
-// loopback, each file at each rate (the page's `limit`, which paces the .dms ranges; the
-// decoder asset and the page come at loopback speed, and their transfer time at the rate is
-// added to the first-frame goal, not to the figure). Run by scripts/stream-bench.sh:
+// Streaming measured as a user sees it: the viewer in headless Chromium against dms-server, each
+// file over a link of 1, 5 and 50 Mbit/s (link.mjs: a proxy on loopback that releases the
+// server's bytes at that rate, every request sharing it: the page, its scripts and the decoder
+// asset too) and unthrottled. Run by scripts/stream-bench.sh:
 //
 //   node stream-bench.mjs [--web DIR] [--runs N] FILE.dms...
 //
-// For each file and rate, from navigation: the first drawn frame, the first frame drawn once the
-// index's KG error of the levels in is at most 1 %, the first frame drawn with the whole file
-// in; the bytes on the wire (every response's body as sent, the decoder asset included); the
-// longest gap between drawn frames from the first to the last; the least, over the stream, of
-// the longest task on the page's main thread (the long-task API: 0 when none passed 50 ms); the
-// bytes of the responses arrived (the viewer's `arrived`; fed to the decoder for a viewer
-// without it) against what the link could have delivered since the first range request
-// (after its first eighth of a second; sampled at each draw); and the whole file decoded in the page (`feed` of all
-// bytes, then `frames()`) for the unthrottled goal. Medians over --runs (default 3).
+// For each file and rate, from navigation: the first drawn frame, and its goal (300 ms plus the
+// decoder asset and the base layer at the link's rate); the first frame drawn once the index's
+// KG error of the levels in is at most 1 %; the first frame drawn with the whole file in; the
+// bytes on the wire (every response's body as sent, the decoder asset included); the longest
+// gap between drawn frames from the first to full quality; the longest task on the page's main
+// thread in that time (the long-task API: 0 when none passed 50 ms); the least share, over the
+// stream, of the bytes the link carried against what it could have carried since the first
+// range request (from the link's own log, sampled at every release after the first eighth of a
+// second, up to the file's last byte; 1 when the whole file came within it); and the whole file
+// decoded in the page (`feed` of all bytes, then `frames()`) for the unthrottled goal. Medians
+// over --runs (default 3).
 
 import { readFileSync, mkdtempSync, mkdirSync, copyFileSync, rmSync } from 'node:fs';
 import { basename, dirname, join, resolve } from 'node:path';
 import { tmpdir } from 'node:os';
 import { fileURLToPath } from 'node:url';
 import { startServer, launchBrowser } from './lib.mjs';
+import { startLink } from './link.mjs';
 
 const repo = resolve(dirname(fileURLToPath(import.meta.url)), '../..');
 const args = process.argv.slice(2);
@@ -51,7 +54,7 @@ function hookDraws() {
   const draw = WebGL2RenderingContext.prototype.drawElements;
   WebGL2RenderingContext.prototype.drawElements = function (...a) {
     const s = window.dmsViewer && window.dmsViewer.state;
-    window.__draws.push([performance.now(), s ? s.received : 0, s && s.kg != null ? s.kg : null, s ? s.status : null, s ? s.arrived ?? s.received : 0]);
+    window.__draws.push([performance.now(), s ? s.received : 0, s && s.kg != null ? s.kg : null, s ? s.status : null]);
     return draw.apply(this, a);
   };
 }
@@ -61,44 +64,58 @@ const median = (xs) => {
   return v.length ? v[Math.floor((v.length - 1) / 2)] : null;
 };
 
-async function once(browser, base, id, bps) {
+async function once(browser, server, id, bps, baseLen) {
+  const link = await startLink(new URL(server).host, bps);
   const page = await browser.newPage({ viewport: { width: 900, height: 640 } });
   await page.addInitScript(hookDraws);
   const bodies = [];
+  let wasm = 0;
   let firstRange = null;
   page.on('request', (r) => {
     if (firstRange === null && r.headers().range) firstRange = Date.now();
   });
   page.on('requestfinished', async (r) => {
-    try { bodies.push((await r.sizes()).responseBodySize); } catch { /* gone */ }
+    try {
+      const n = (await r.sizes()).responseBodySize;
+      bodies.push(n);
+      if (/\.wasm$/.test(new URL(r.url()).pathname)) wasm = n;
+    } catch { /* gone */ }
   });
-  await page.goto(`${base}/?seq=${encodeURIComponent(id)}&autoplay=1${bps ? `&limit=${bps}` : ''}`);
-  await page.waitForFunction(() => window.dmsViewer && ['done', 'error'].includes(window.dmsViewer.state.status), null, { timeout: 600000 });
-  await page.waitForTimeout(300); // the last level's frame drawn
-  const r = await page.evaluate(() => ({ draws: window.__draws, long: window.__long, st: { ...window.dmsViewer.state } }));
-  // `firstRange` is ms since the epoch; the page's times count from its navigation.
-  const origin = await page.evaluate(() => performance.timeOrigin);
-  await page.close();
-  if (r.st.status !== 'done') throw new Error(`${id}: ${r.st.error}`);
-  const d = r.draws.filter(([, received]) => received > 0); // not the viewer's warm-up draw
-  const first = d.length ? d[0][0] : null;
-  const kg1 = d.find(([, , kg]) => kg !== null && kg <= 1);
-  const full = d.find(([, , , status]) => status === 'done');
-  let gap = 0;
-  for (let i = 1; i < d.length && d[i - 1][0] <= (full ? full[0] : Infinity); i++) gap = Math.max(gap, d[i][0] - d[i - 1][0]);
-  // The longest main-thread task from the first draw to full quality.
-  const longest = r.long.filter(([t, ms]) => t + ms >= (first ?? 0) && t <= (full ? full[0] : Infinity)).reduce((m, [, ms]) => Math.max(m, ms), 0);
-  // Received against the link since the first range request (its first 1/8 s excluded: one piece).
-  let link = null;
-  if (bps && firstRange !== null) {
-    const t0 = firstRange - origin;
-    for (const [t, , , status, arrived] of d) {
-      if (status === 'done' || t - t0 < 125) continue;
-      const could = (bps * (t - t0)) / 1000;
-      link = Math.min(link ?? Infinity, Math.min(1, arrived / could));
+  try {
+    await page.goto(`${link.url}/?seq=${encodeURIComponent(id)}&autoplay=1`);
+    await page.waitForFunction(() => window.dmsViewer && ['done', 'error'].includes(window.dmsViewer.state.status), null, { timeout: 600000 });
+    await page.waitForTimeout(300); // the last level's frame drawn
+    const r = await page.evaluate(() => ({ draws: window.__draws, long: window.__long, st: { ...window.dmsViewer.state } }));
+    if (r.st.status !== 'done') throw new Error(`${id}: ${r.st.error}`);
+    const d = r.draws.filter(([, received]) => received > 0); // not the viewer's warm-up draw
+    const first = d.length ? d[0][0] : null;
+    const kg1 = d.find(([, , kg]) => kg !== null && kg <= 1);
+    const full = d.find(([, , , status]) => status === 'done');
+    let gap = 0;
+    for (let i = 1; i < d.length && d[i - 1][0] <= (full ? full[0] : Infinity); i++) gap = Math.max(gap, d[i][0] - d[i - 1][0]);
+    // The longest main-thread task from the first draw to full quality.
+    const longest = r.long.filter(([t, ms]) => t + ms >= (first ?? 0) && t <= (full ? full[0] : Infinity)).reduce((m, [, ms]) => Math.max(m, ms), 0);
+    // What the link carried against what it could have, since the first range request (its
+    // first 1/8 s excluded: a round trip), just before each release, up to the last.
+    let share = null;
+    if (bps && firstRange !== null) {
+      const log = link.released;
+      const t0 = firstRange;
+      const at0 = (log.filter(([t]) => t <= t0).pop() || [0, 0])[1];
+      for (let i = 1; i < log.length; i++) {
+        const [t] = log[i];
+        if (t - t0 < 125) continue;
+        share = Math.min(share ?? Infinity, Math.min(1, (log[i - 1][1] - at0) / ((bps * (t - t0)) / 1000)));
+      }
     }
+    // Nothing came after the first eighth of a second: the link carried the whole file in it.
+    if (bps && firstRange !== null && share === null) share = 1;
+    const goal = bps ? 300 + (1000 * (wasm + baseLen)) / bps : 300;
+    return { first, goal, kg1: kg1 ? kg1[0] : null, full: full ? full[0] : null, wire: bodies.reduce((a, b) => a + b, 0), gap, longest, link: share };
+  } finally {
+    await page.close();
+    link.close();
   }
-  return { first, kg1: kg1 ? kg1[0] : null, full: full ? full[0] : null, wire: bodies.reduce((a, b) => a + b, 0), gap, longest, link };
 }
 
 // The whole file decoded in the page: feed all bytes, then every frame.
@@ -130,7 +147,7 @@ const browser = await launchBrowser();
 try {
   const list = (await (await fetch(`${base}/v1/sequences`)).json()).sequences;
   console.log(`viewer: ${web || 'built in'}; medians of ${runs} runs; times in ms from navigation`);
-  console.log('| file | bytes | base layer | rate | first frame | KG <= 1 % | full | bytes on the wire | longest gap between draws | longest task on the page | received / link (least) | in-page decode (feed + frames) |');
+  console.log('| file | bytes | base layer | rate | first frame (goal) | KG <= 1 % | full | bytes on the wire | longest gap between draws | longest task on the page | carried / link (least) | in-page decode (feed + frames) |');
   console.log('|---|---|---|---|---|---|---|---|---|---|---|---|');
   for (const f of files) {
     const id = basename(f, '.dms');
@@ -141,12 +158,12 @@ try {
     const dec = `${median(decode.map((x) => x[0] + x[1])).toFixed(0)} (${median(decode.map((x) => x[0])).toFixed(0)} + ${median(decode.map((x) => x[1])).toFixed(0)})`;
     for (const [bps, name] of RATES) {
       const rs = [];
-      for (let i = 0; i < runs; i++) rs.push(await once(browser, base, id, bps));
+      for (let i = 0; i < runs; i++) rs.push(await once(browser, base, id, bps, e.base_len));
       const m = (k, digits = 0) => {
         const v = median(rs.map((r) => r[k]));
         return v === null ? '-' : v.toFixed(digits);
       };
-      console.log(`| ${id} | ${size} | ${e.base_len} | ${name} | ${m('first')} | ${m('kg1')} | ${m('full')} | ${m('wire')} | ${m('gap')} | ${m('longest')} | ${bps ? m('link', 2) : '-'} | ${bps ? '' : dec} |`);
+      console.log(`| ${id} | ${size} | ${e.base_len} | ${name} | ${m('first')} (${m('goal')}) | ${m('kg1')} | ${m('full')} | ${m('wire')} | ${m('gap')} | ${m('longest')} | ${bps ? m('link', 2) : '-'} | ${bps ? '' : dec} |`);
     }
   }
 } finally {

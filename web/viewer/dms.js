@@ -5,11 +5,30 @@
 const utf8 = new TextDecoder();
 
 export class Decoder {
-  static async load(url = new URL('dms.wasm', import.meta.url)) {
+  static async load(url) {
+    return Decoder.instantiate(await Decoder.compile(url));
+  }
+
+  // Where the decoder's wasm is, beside this file.
+  static url() {
+    return new URL('dms.wasm', import.meta.url);
+  }
+
+  // The compiled decoder (a WebAssembly.Module, which can be posted to a worker), from `url`.
+  static async compile(url = Decoder.url()) {
+    return WebAssembly.compile(await Decoder.fetch(url));
+  }
+
+  // The decoder's wasm bytes, from `url`.
+  static async fetch(url = Decoder.url()) {
     const res = await fetch(url);
     if (!res.ok) throw new Error(`${url}: HTTP ${res.status} (build it with scripts/build-wasm.sh)`);
-    const { instance } = await WebAssembly.instantiate(await res.arrayBuffer(), {});
-    return new Decoder(instance.exports);
+    return res.arrayBuffer();
+  }
+
+  // A decoder of a compiled module (its instance's exports serve further decoders: new Decoder(d.x)).
+  static async instantiate(module) {
+    return new Decoder((await WebAssembly.instantiate(module, {})).exports);
   }
 
   constructor(x) {

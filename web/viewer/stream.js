@@ -1,17 +1,20 @@
-// The viewer's stream, in a Web Worker: it owns the network and the decoder, so that fetching,
-// feeding chunks and synthesizing frames never hold up the page's drawing. It lists the
-// server's sequences and streams one by range requests: the preamble and base layer with a
-// guess at the bytes after them (the first levels), then the lowest missing levels of every
+// The viewer's stream, in a Web Worker: it owns the decoder and the plan of what to fetch, so
+// that feeding chunks and synthesizing frames never hold up the page's drawing; the fetching is
+// in a worker of its own (net.js, started by the page beside this one), which reads the link
+// while this one decodes. It streams a sequence by range requests: the preamble and base layer,
+// a guess at the bytes after them (the first levels), then the lowest missing levels of every
 // cluster, as many at once as the measured link carries in PLAN_MS; a seek fetches the cluster
 // holding the frame first. DEPTH requests are in the air while the decoder works on what has
 // arrived, a slice at a time. It decodes in wasm and answers the page's requests for a frame
 // with that frame's positions, synthesized alone (`Decoder.frame`).
 //
-// Messages from the page: {type: 'list', url} | {type: 'stream', url, baseLen, levels, limit,
-// seek} | {type: 'seek', frame} | {type: 'limit', bps} | {type: 'frame', t} | {type: 'ask', id,
-// what: 'positions' | 'snapshot', frame}. To the page: {type: 'list', entries | error} | {type: 'state',
-// state} (after every change; `fetched` only in snapshots) | {type: 'begin', faces, uv}
-// (the base layer is in; uv: the textured mesh, Decoder.uvMesh) | {type: 'frame', t, version, positions} | {type: 'answer', id, value}.
+// Messages from the page: {type: 'net', port} (the channel to net.js) | {type: 'rate', rate}
+// (bytes/ms the decoder asset came at) | {type: 'decoder', module | error} | {type: 'stream',
+// url, baseLen, bytes, levels, limit, seek} | {type: 'seek', frame} | {type: 'limit', bps} |
+// {type: 'frame', t} | {type: 'ask', id, what: 'positions' | 'snapshot', frame}. To the page:
+// {type: 'state', state} (after every change; `fetched` only in snapshots) | {type: 'begin',
+// faces, uv} (the base layer is in; uv: the textured mesh, Decoder.uvMesh) | {type: 'frame', t,
+// version, positions} | {type: 'answer', id, value}.
 // A failure of any kind comes as a state whose status is 'error' and whose error says what
 // went wrong, in words.
 
@@ -24,7 +27,6 @@ const state = {
   status: 'idle', // idle | streaming | done | error
   error: null,
   received: 0, // bytes fed to the decoder
-  arrived: 0, // bytes of responses arrived (fed or waiting to be)
   requests: 0,
   levelsDone: 0, // levels complete in every cluster
   levelsTotal: 0,
@@ -42,6 +44,11 @@ let run = 0; // increments on every stream; an old stream stops when it sees a n
 let retries = new Map(); // chunk index -> times it failed its checksum
 let pendingSeek = null; // a seek asked for before the base layer could place it
 let startedMs = 0;
+let assetRate = 0; // bytes per ms the decoder asset came at (0: cached, or not yet known)
+let wake = null; // the running stream's `issue`, run when the page gives the asset's rate
+let fileLen = 0; // the file's size, as the list gave it (0: not given)
+let wantedLevels = 0; // levels=N (0: all)
+let guessed = false; // the guess after the base layer was asked for (or not wanted)
 
 function publish() {
   const { fetched, ...rest } = state;
@@ -55,44 +62,31 @@ function fail(e) {
   publish();
 }
 
-// The server's words for an HTTP error: its JSON {"error": ...} or text body, if any.
-async function httpError(what, r) {
-  let why = '';
-  try {
-    const text = (await r.text()).trim();
-    try { why = JSON.parse(text).error || text; } catch { why = text; }
-  } catch { /* no body */ }
-  return new Error(`${what}: HTTP ${r.status}${r.statusText ? ` ${r.statusText}` : ''}${why ? ` (${why.slice(0, 300)})` : ''}`);
+// --- the network: a worker of its own (net.js), which reads responses off the link while this
+// one decodes. Each order is a promise of its answer: { offset, bytes, whole }, or null when
+// cancelled; a failure rejects it with the error in words.
+let net = null; // the port to net.js, from the page ({type: 'net', port}); orders wait for it
+let netGiven = null;
+const netReady = new Promise((resolve) => { netGiven = resolve; });
+const orders = new Map(); // id -> { resolve, reject }
+let orderId = 0;
+function onAnswer({ data: m }) {
+  const o = orders.get(m.id);
+  if (!o) return;
+  orders.delete(m.id);
+  if (m.type === 'got') {
+    link.add(m.bytes.length, m.ms);
+    o.resolve({ offset: m.offset, bytes: m.bytes, whole: m.whole });
+  } else if (m.type === 'cancelled') o.resolve(null);
+  else o.reject(new Error(m.error));
 }
 
-// fetch, with a network failure put in words.
-async function get(url, what, init) {
-  try {
-    return await fetch(url, init);
-  } catch (e) {
-    throw new Error(`${what}: the server could not be reached (${e.message || e})`);
-  }
-}
-
-// The server's list of sequences.
-async function list(url) {
-  const what = 'The list of sequences could not be loaded';
-  const r = await get(url, what);
-  if (!r.ok) throw await httpError(what, r);
-  try {
-    return (await r.json()).sequences;
-  } catch (e) {
-    throw new Error(`${what}: the answer is not the server's JSON list (${e.message || e})`);
-  }
-}
-
-// The wasm decoder, or an error that says it could not be loaded and why.
-async function loadDecoder() {
-  try {
-    return await Decoder.load();
-  } catch (e) {
-    throw new Error(`The decoder (dms.wasm) could not be loaded: ${e.message || e}`);
-  }
+function send(msg) {
+  const id = ++orderId;
+  return new Promise((resolve, reject) => {
+    orders.set(id, { resolve, reject });
+    netReady.then(() => net.postMessage({ ...msg, id }));
+  });
 }
 
 // --- byte spans: sorted, disjoint [start, end) pairs -----------------------------------------
@@ -127,7 +121,8 @@ const throttle = {
   },
 };
 
-// Bytes per millisecond over the last responses (each one's bytes over its request's time).
+// Bytes per millisecond over the last responses, as net.js saw them arrive (each one's bytes
+// over the time the link spent on it alone).
 const link = {
   rate: 0,
   add(bytes, ms) {
@@ -145,26 +140,6 @@ const PLAN_MS = 250;
 // is fetched ahead of it, up to UNFED bytes; a seek's answers are fed before them).
 const DEPTH = 2;
 const UNFED = 32 << 20;
-
-async function getRange(url, start, end) {
-  state.requests++;
-  const what = `Bytes ${start}-${end - 1} of ${url} could not be fetched`;
-  const t = performance.now();
-  const r = await get(url, what, { headers: { Range: `bytes=${start}-${end - 1}` } });
-  let got;
-  if (r.status === 206) {
-    const m = /bytes (\d+)-(\d+)/.exec(r.headers.get('Content-Range') || '');
-    if (!m) throw new Error(`${what}: the server answered 206 without a Content-Range`);
-    got = { offset: Number(m[1]), bytes: new Uint8Array(await r.arrayBuffer()), whole: false };
-  } else if (r.status === 200) {
-    got = { offset: 0, bytes: new Uint8Array(await r.arrayBuffer()), whole: true };
-  } else {
-    throw await httpError(what, r);
-  }
-  link.add(got.bytes.length, performance.now() - t);
-  state.arrived += got.bytes.length;
-  return got;
-}
 
 // Bytes fed to the decoder at once: between two slices the worker answers the page (a frame
 // to draw), so a large response does not stall playback while it decodes.
@@ -206,7 +181,9 @@ function feed(offset, bytes) {
   for (const e of events) if ('rejected' in e) refetch(e.rejected);
   if (events.some((e) => !('rejected' in e))) state.version++;
   state.info = dec.info();
-  publish();
+  // The levels complete so far, and their KG, after every slice (a large response is many).
+  if (state.levelsTotal) progress();
+  else publish();
 }
 
 function refetch(i) {
@@ -241,25 +218,49 @@ function levelsUpTo(wanted, budget) {
 // The preamble and the base layer in one request where the list gave their length, else a
 // first block that holds typical base layers (what follows them is the file's first levels,
 // which every plan fetches first anyway), then whatever of the base layer is still missing:
-// one round trip to the first drawn frame. Then the seeked cluster's lowest missing levels
-// while it has any, so it sharpens first; else the lowest missing levels of the whole file.
+// one round trip to the first drawn frame, and the guess after it (`guess`). Then the seeked
+// cluster's lowest missing levels while it has any, so it sharpens first; else the lowest
+// missing levels of the whole file.
 // Empty when all is asked for.
 const FIRST_BLOCK = 16384;
 function nextRanges(baseLen) {
-  if (!state.levelsTotal) return asked.length ? unasked(dec.wanted('all')) : first(baseLen);
+  if (!state.levelsTotal) {
+    if (!asked.length) return first(baseLen);
+    // The guess goes out once the page has said at what rate the decoder asset came, or once
+    // the decoder is in (from the cache, the asset says nothing).
+    if (!guessed && (dec || assetRate > 0)) {
+      guessed = true;
+      const g = guess(baseLen);
+      if (g.length) return g;
+    }
+    return dec ? unasked(dec.wanted('all')) : [];
+  }
   const budget = link.rate * PLAN_MS;
   const s = state.seek;
   const seeking = s ? levelsUpTo((L) => dec.wantedFrames(s.frame, s.frame + 1, L), budget) : [];
   return seeking.length ? seeking : levelsUpTo((L) => dec.wanted('levels', L), budget);
 }
 
-// The first request, and with it (unless a seek waits) a guess at the next: the bytes after the
-// base layer are the first levels of every cluster, which the first plan would ask for once the
-// base layer is decoded; asked for now, they keep the link busy while it decodes.
+// The first request goes out while the decoder still loads: it needs none.
 function first(baseLen) {
-  if (!(baseLen > 0)) return [[0, FIRST_BLOCK]];
-  const guess = Math.min(throttle.piece(), 1 << 18);
-  return pendingSeek === null ? [[0, baseLen], [baseLen, baseLen + guess]] : [[0, baseLen]];
+  return baseLen > 0 ? [[0, baseLen]] : [[0, FIRST_BLOCK]];
+}
+
+// Once the link's rate is known (or the decoder is in), before the base layer is fed to the
+// decoder (unless a seek waits), a guess at the next request: the bytes after the base layer
+// are the first levels of every cluster, which the first plan would ask for once the base layer
+// is decoded; asked for now, they keep the link busy while it decodes. The guess is what the link carries in FIRST_MS at the rate of the
+// limit, else of the decoder asset, else of the responses so far, so that a fast link is not
+// left idle while a large base layer decodes and a slow one is not given half the file at once;
+// 256 KB when none tells, and when levels=N stops the stream early (the levels past N would be
+// fetched for nothing).
+const FIRST_MS = 500;
+function guess(baseLen) {
+  if (!(baseLen > 0) || pendingSeek !== null) return [];
+  const rate = throttle.bps > 0 ? throttle.bps / 1000 : assetRate || link.rate;
+  let n = rate > 0 && !wantedLevels ? rate * FIRST_MS : 1 << 18;
+  if (fileLen > baseLen) n = Math.min(n, fileLen - baseLen);
+  return unasked([[baseLen, baseLen + Math.max(FIRST_BLOCK, Math.round(n))]]);
 }
 
 // The pieces of `ranges` (at most throttle.piece() bytes each), in order.
@@ -275,8 +276,8 @@ function pieces(ranges) {
 // Requests waiting for the limit to allow them: a seek cancels them (`cancelWaiting`).
 const waiting = new Set();
 
-// Asks for [a, b) once the limit allows; null if a seek or a newer stream cancelled it first.
-// `plan` is state.seeks when it was planned (the answer's `seeks`).
+// Asks net.js for [a, b) once the limit allows; null if a seek or a newer stream cancelled it
+// first. `plan` is state.seeks when it was planned (the answer's `seeks`).
 function request(url, me, a, b, plan) {
   asked = addSpan(asked, a, b);
   const w = { a, b, cancelled: false };
@@ -285,8 +286,10 @@ function request(url, me, a, b, plan) {
     await throttle.pace(b - a);
     waiting.delete(w);
     if (me !== run || w.cancelled) return null;
+    state.requests++;
     try {
-      return { ...(await getRange(url, a, b)), seeks: plan };
+      const r = await send({ type: 'get', url, start: a, end: b });
+      return me !== run || !r ? null : { ...r, seeks: plan };
     } catch (e) {
       if (me !== run) return null; // a newer stream dropped this one
       throw e;
@@ -305,9 +308,16 @@ function cancelWaiting() {
   waiting.clear();
 }
 
+// A new stream: the old one's requests are dropped, sent or not.
+function dropAll() {
+  cancelWaiting();
+  const ids = [...orders.keys()];
+  if (ids.length) netReady.then(() => net.postMessage({ type: 'cancel', ids }));
+}
+
 // Fetches and feeds until every wanted level is in: requests go out as the link and UNFED allow
 // and are fed in the order they were asked for.
-async function pump(url, me, baseLen, levels, shown) {
+async function pump(url, me, baseLen, levels, shown, decReady) {
   const flight = []; // requests asked for and not yet fed: { p, n (bytes), plan }
   let queue = [];
   let queued = state.seeks;
@@ -334,6 +344,8 @@ async function pump(url, me, baseLen, levels, shown) {
       flight.push({ p, n: b - a, plan: queued });
     }
   };
+  decReady.then(issue, () => {}); // the guess goes out as soon as it can be sized
+  wake = issue;
   try {
     for (;;) {
       issue();
@@ -345,6 +357,10 @@ async function pump(url, me, baseLen, levels, shown) {
       const { n } = flight.splice(k, 1)[0];
       if (me !== run) return;
       if (!r) continue;
+      if (!dec) { // the first answer came before the decoder
+        await decReady;
+        if (me !== run) return;
+      }
       await take(r.offset, r.bytes, r.seeks, me);
       unfed -= n;
       if (me !== run) return;
@@ -357,6 +373,7 @@ async function pump(url, me, baseLen, levels, shown) {
       if (state.levelsTotal) progress();
     }
   } finally {
+    if (wake === issue) wake = null;
     for (const f of flight) f.p.catch(() => {}); // failed or dropped: their ends are not news
   }
 }
@@ -394,32 +411,42 @@ function progress() {
   publish();
 }
 
-// The decoder, compiled once as the worker starts (while the page asks for the list); each
-// stream gets a decoder of its own in that instance.
-const decoderLoad = loadDecoder();
+// The decoder, compiled by the page while this worker starts and posted here ({type:
+// 'decoder', module | error}); each stream gets a decoder of its own in its instance.
+let decoderGiven = null;
+const decoderLoad = new Promise((resolve, reject) => {
+  const words = (e) => new Error(`The decoder (dms.wasm) could not be loaded: ${(e && e.message) || e}`);
+  decoderGiven = (m) => {
+    if (m.module) Decoder.instantiate(m.module).then(resolve, (e) => reject(words(e)));
+    else reject(words(m.error));
+  };
+});
 decoderLoad.catch(() => {}); // reported by the first stream that needs it
 
-async function stream(url, baseLen, levels, seekTo) {
+async function stream(url, baseLen, bytes, levels, seekTo) {
   const me = ++run;
+  fileLen = bytes || 0;
+  wantedLevels = levels || 0;
+  guessed = false;
   // The old stream's decoder goes now; that stream notices `run` and stops before using it.
   if (dec) dec.free();
   dec = null;
   asked = [];
-  cancelWaiting();
+  dropAll();
   retries = new Map();
   pendingSeek = seekTo;
   Object.assign(state, {
-    status: 'streaming', error: null, received: 0, arrived: 0, requests: 0, levelsDone: 0, levelsTotal: 0, rejected: 0, info: null, kg: null, fetched: [], seek: null,
+    status: 'streaming', error: null, received: 0, requests: 0, levelsDone: 0, levelsTotal: 0, rejected: 0, info: null, kg: null, fetched: [], seek: null,
   });
   state.version++;
   startedMs = performance.now();
   throttle.set(throttle.bps);
   publish();
   try {
-    const first = await decoderLoad;
-    if (me !== run) return;
-    dec = new Decoder(first.x);
-    await pump(url, me, baseLen, levels, seekTo ?? 0);
+    // The first request goes out now; the decoder is made when its asset is in.
+    const decReady = decoderLoad.then((first) => { if (me === run) dec = new Decoder(first.x); });
+    decReady.catch(() => {}); // reported where pump awaits it
+    await pump(url, me, baseLen, levels, seekTo ?? 0, decReady);
     if (me !== run) return;
     if (!state.levelsTotal) throw new Error('The file has no complete base layer (is it a .dms file?)');
     state.status = 'done';
@@ -487,8 +514,10 @@ const answers = {
 
 self.onmessage = ({ data: m }) => {
   try {
-    if (m.type === 'list') list(m.url).then((entries) => post({ type: 'list', entries }), (e) => post({ type: 'list', error: String(e.message || e) }));
-    else if (m.type === 'stream') { throttle.bps = m.limit || 0; stream(m.url, m.baseLen, m.levels, m.seek ?? null); }
+    if (m.type === 'net') { net = m.port; net.onmessage = onAnswer; netGiven(); }
+    else if (m.type === 'decoder') decoderGiven(m);
+    else if (m.type === 'rate') { assetRate = m.rate; if (wake) wake(); }
+    else if (m.type === 'stream') { throttle.bps = m.limit || 0; stream(m.url, m.baseLen, m.bytes, m.levels, m.seek ?? null); }
     else if (m.type === 'seek') seek(m.frame);
     else if (m.type === 'limit') throttle.set(m.bps);
     else if (m.type === 'frame') sendFrame(m.t); else if (m.type === 'ask') post({ type: 'answer', id: m.id, value: answers[m.what](m.frame) });

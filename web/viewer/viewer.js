@@ -1,8 +1,8 @@
 // dms viewer: lists the server's sequences, streams one by range requests (level by level, so
 // the whole animation refines together while it plays), decodes in wasm, draws with WebGL2.
-// The network and the decoder are in a Web Worker (`stream.js`); this page keeps the controls,
-// the camera and the drawing, and asks the worker for the frame it shows, so it stays
-// responsive while chunks arrive and decode. The frame slider seeks: the temporal cluster
+// The decoder is in a Web Worker (`stream.js`), the network in another (`net.js`); this page
+// keeps the controls, the camera and the drawing, and asks the worker for the frame it shows,
+// so it stays responsive while chunks arrive and decode. The frame slider seeks: the temporal cluster
 // holding the frame is fetched first, a level at a time (it shows at once, coarse, and sharpens
 // while it plays), then the rest of the file in the usual order. Space or the Pause button
 // pauses. Drag orbits, shift-drag or right-drag pans, the wheel zooms, a double-click resets
@@ -55,12 +55,17 @@ const state = {
   textured: false, // the last draw used the texture
 };
 
-// The stream: network and decoder in a worker, so that drawing never waits on them.
+// The stream: the decoder in a worker and the network in another (net.js), so that drawing
+// never waits on them. Both take a while to start, so they start together, now, before the
+// WebGL context (software GL takes a while to set up); meanwhile this page fetches the list of
+// sequences and compiles the decoder, which it hands to the stream's worker.
 let worker = null;
 let questions = 0;
 const answers = new Map(); // id -> resolve, for the test hooks' questions
-let entriesWaiting = null; // the list's resolve
-function startWorker() {
+const netModule = import('./net.js');
+const netWords = (e) => new Error(`The viewer's network (net.js) could not be loaded: ${(e && e.message) || e || 'its worker failed'}`);
+const dmsModule = import('./dms.js');
+function startWorkers() {
   try {
     worker = new Worker(new URL('./stream.js', import.meta.url), { type: 'module' });
   } catch (e) {
@@ -70,11 +75,41 @@ function startWorker() {
     if (m.type === 'state') onState(m.state);
     else if (m.type === 'begin') begin(m.faces, m.uv);
     else if (m.type === 'frame') onFrame(m);
-    else if (m.type === 'list') entriesWaiting && entriesWaiting(m);
     else if (m.type === 'answer') { answers.get(m.id)(m.value); answers.delete(m.id); }
   };
-  worker.onerror = (e) => { e.preventDefault(); fail(new Error(`The viewer's stream (stream.js) failed: ${e.message || 'it could not be loaded'}`)); };
+  worker.onerror = (e) => { e.preventDefault(); broken(new Error(`The viewer's stream (stream.js) failed: ${e.message || 'it could not be loaded'}`)); };
+  netModule.then(({ startNet }) => {
+    const net = startNet();
+    net.onerror = (e) => { e.preventDefault(); broken(netWords(e.message)); };
+    const { port1, port2 } = new MessageChannel();
+    net.postMessage({ type: 'port', port: port2 }, [port2]);
+    worker.postMessage({ type: 'net', port: port1 }, [port1]);
+  }, (e) => broken(netWords(e)));
+  // The decoder, and first the rate its asset came at, which measures the link: the stream sizes
+  // its first guess by it (from the cache it says nothing).
+  dmsModule.then(async ({ Decoder }) => {
+    const url = Decoder.url().href;
+    const bytes = await Decoder.fetch(url);
+    const t = performance.getEntriesByName(url).pop();
+    if (t && t.transferSize > 0) worker.postMessage({ type: 'rate', rate: t.encodedBodySize / Math.max(t.responseEnd - t.responseStart, 1) });
+    worker.postMessage({ type: 'decoder', module: await WebAssembly.compile(bytes) });
+  }).catch((e) => worker.postMessage({ type: 'decoder', error: String((e && e.message) || e) }));
 }
+let workerError = null;
+function broken(e) {
+  workerError = workerError || e;
+  fail(workerError);
+}
+try {
+  startWorkers();
+} catch (e) {
+  workerError = e;
+}
+const listed = params.get('src') || workerError ? null : netModule.then(({ list }) => list(new URL('v1/sequences', location.href.replace(/[^/]*$/, '')).href), (e) => { throw netWords(e); });
+if (listed) listed.catch(() => {}); // reported by list(), which awaits it
+// The list's request and the decoder's go out before the WebGL context is made (it holds this
+// thread for a while on software GL); a module that failed is reported above.
+await Promise.allSettled([netModule, dmsModule]);
 const ask = (what, frame) => new Promise((resolve) => {
   const id = ++questions;
   answers.set(id, resolve);
@@ -442,15 +477,12 @@ function readout(info) {
 // --- UI ---------------------------------------------------------------------------------------
 let entries = [];
 
-// The server's list of sequences (fetched by the worker), into the sequence menu.
+// The server's list of sequences (fetched as the page starts), into the sequence menu.
 async function list() {
   if (params.get('src')) {
     entries = [{ id: params.get('src'), stream: params.get('src') }];
   } else {
-    entries = await new Promise((resolve, reject) => {
-      entriesWaiting = (m) => (m.error ? reject(new Error(m.error)) : resolve(m.entries));
-      worker.postMessage({ type: 'list', url: new URL('v1/sequences', location.href.replace(/[^/]*$/, '')).href });
-    });
+    entries = await listed;
     if (!entries.length) $('readout').textContent = 'the server has no sequences: put .dms files in the folder it serves (--root)';
   }
   $('seq').replaceChildren(...entries.map((e, i) => new Option(`${e.id}${e.frames ? ` (${e.vertices} v x ${e.frames} f)` : ''}`, i)));
@@ -471,6 +503,7 @@ $('limit').addEventListener('change', () => {
 function play() {
   const e = entries[Number($('seq').value)];
   if (!e) return;
+  if (workerError) return fail(workerError);
   state.fps = e.fps;
   Object.assign(state, { status: 'streaming', error: null, info: null, levelsTotal: 0, seek: null });
   dropMesh();
@@ -483,6 +516,7 @@ function play() {
     type: 'stream',
     url: new URL(e.stream, location.href).href,
     baseLen: e.base_len,
+    bytes: e.bytes,
     levels: Number(params.get('levels') || 0),
     limit: throttle.bps,
     seek: params.has('frame') ? Number(params.get('frame')) : null,
@@ -547,7 +581,7 @@ addEventListener('error', (e) => fail(new Error(`Unexpected error: ${e.message}`
 addEventListener('unhandledrejection', (e) => fail(new Error(`Unexpected error: ${(e.reason && e.reason.message) || e.reason}`)));
 
 try {
-  startWorker();
+  if (workerError) throw workerError;
   list()
     .then(() => { if (params.get('autoplay')) play(); })
     .catch(fail);

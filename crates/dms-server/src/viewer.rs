@@ -1,7 +1,7 @@
-//! The browser viewer at `/`: the page, its three scripts (the page's, the stream's Web Worker and
-//! the decoder's) and the wasm decoder.
+//! The browser viewer at `/`: the page, its four scripts (the page's, the stream's Web Worker, the
+//! network's module and Web Worker, and the decoder's) and the wasm decoder.
 //!
-//! Built in (the default): the five files of `web/viewer` are compiled into the binary with
+//! Built in (the default): the six files of `web/viewer` are compiled into the binary with
 //! `include_bytes!`, so `cargo install` gives a server whose `/` plays any sequence it serves.
 //! `web/viewer/dms.wasm` is a committed build of `crates/dms-wasm`; `scripts/build-wasm.sh
 //! --check` (run by `.ci/run`) rebuilds it from the source and fails if the bytes differ (the
@@ -11,14 +11,14 @@
 //! new server version is picked up on the next load and an unchanged one costs one 304. The
 //! references are rewritten at startup (each must occur exactly once in its file, or the server
 //! refuses to build the table: a test catches an edit that breaks it). The unhashed names
-//! (`/dms.wasm`, `/dms.js`, `/stream.js`, `/viewer.js`) are served too, revalidated, for pages of one's own.
+//! (`/dms.wasm`, `/dms.js`, `/net.js`, `/stream.js`, `/viewer.js`) are served too, revalidated, for pages of one's own.
 //! Every file is also held compressed, brotli (quality 11) and gzip (level 9), and sent so to
 //! clients that accept either, brotli first: the wasm is 325 KB, 131 KB gzipped and 110 KB with
 //! brotli. The wasm's compressed forms are made at build time (`build.rs`: brotli at quality 11
 //! takes over a second), the rest at startup, once per distinct body (about 0.1 s). (binaryen's `wasm-opt -Oz` makes the wasm 12 % smaller but its
 //! compressed forms 2 % larger, so it is not used; `docs/experiments.md`, 2026-12-24.)
 //!
-//! `dms-server --web DIR` (development) serves the same five names from DIR instead, read on each
+//! `dms-server --web DIR` (development) serves the same six names from DIR instead, read on each
 //! request with `no-cache`, so an edited script or a rebuilt `dms.wasm` shows on reload.
 
 use axum::extract::State;
@@ -32,19 +32,21 @@ use std::path::PathBuf;
 use std::sync::{Arc, OnceLock};
 
 /// The files of the viewer and their media types.
-const FILES: [(&str, &str); 5] = [
+const FILES: [(&str, &str); 6] = [
     ("index.html", "text/html; charset=utf-8"),
     ("viewer.js", "text/javascript; charset=utf-8"),
     ("stream.js", "text/javascript; charset=utf-8"),
+    ("net.js", "text/javascript; charset=utf-8"),
     ("dms.js", "text/javascript; charset=utf-8"),
     ("dms.wasm", "application/wasm"),
 ];
 
-/// The viewer as compiled in: (index.html, viewer.js, stream.js, dms.js, dms.wasm).
+/// The viewer as compiled in: (index.html, viewer.js, stream.js, net.js, dms.js, dms.wasm).
 pub const EMBEDDED: Sources = Sources {
     page: include_bytes!("../../../web/viewer/index.html"),
     viewer_js: include_bytes!("../../../web/viewer/viewer.js"),
     stream_js: include_bytes!("../../../web/viewer/stream.js"),
+    net_js: include_bytes!("../../../web/viewer/net.js"),
     dms_js: include_bytes!("../../../web/viewer/dms.js"),
     wasm: include_bytes!("../../../web/viewer/dms.wasm"),
     wasm_br: Some(include_bytes!(concat!(env!("OUT_DIR"), "/dms.wasm.br"))),
@@ -54,12 +56,13 @@ pub const EMBEDDED: Sources = Sources {
 const IMMUTABLE: &str = "public, max-age=31536000, immutable";
 const REVALIDATE: &str = "no-cache";
 
-/// The viewer's five source files.
+/// The viewer's six source files.
 #[derive(Clone, Copy)]
 pub struct Sources {
     pub page: &'static [u8],
     pub viewer_js: &'static [u8],
     pub stream_js: &'static [u8],
+    pub net_js: &'static [u8],
     pub dms_js: &'static [u8],
     pub wasm: &'static [u8],
     /// `wasm` brotli-compressed and gzipped, if done beforehand (else at [`Assets::build`]).
@@ -152,12 +155,15 @@ impl Assets {
         let wasm_name = hashed("dms", "wasm", src.wasm);
         let dms_js = replace_once(src.dms_js, "dms.js", "'dms.wasm'", &format!("'{wasm_name}'"))?;
         let dms_name = hashed("dms", "js", &dms_js);
+        let net_name = hashed("net", "js", src.net_js);
         let stream_js = replace_once(src.stream_js, "stream.js", "'./dms.js'", &format!("'./{dms_name}'"))?;
         let stream_name = hashed("stream", "js", &stream_js);
         let viewer_js = replace_once(src.viewer_js, "viewer.js", "'./stream.js'", &format!("'./{stream_name}'"))?;
+        let viewer_js = replace_once(&viewer_js, "viewer.js", "'./net.js'", &format!("'./{net_name}'"))?;
+        let viewer_js = replace_once(&viewer_js, "viewer.js", "'./dms.js'", &format!("'./{dms_name}'"))?;
         let viewer_name = hashed("viewer", "js", &viewer_js);
         let page = replace_once(src.page, "index.html", "src=\"viewer.js\"", &format!("src=\"{viewer_name}\""))?;
-        let [(_, html), (_, js), _, _, (_, wasm)] = FILES;
+        let [(_, html), (_, js), _, _, _, (_, wasm)] = FILES;
         // The wasm's compressed forms come from the build script where given (smaller only).
         let smaller = |z: &'static [u8]| (z.len() < src.wasm.len()).then(|| Bytes::from_static(z));
         let wasm_forms = match (src.wasm_br, src.wasm_gz) {
@@ -170,10 +176,12 @@ impl Assets {
             Asset::new("/index.html".into(), html, Forms::of(page, &mut made), REVALIDATE),
             Asset::new(format!("/{viewer_name}"), js, Forms::of(viewer_js, &mut made), IMMUTABLE),
             Asset::new(format!("/{stream_name}"), js, Forms::of(stream_js, &mut made), IMMUTABLE),
+            Asset::new(format!("/{net_name}"), js, Forms::of(src.net_js.to_vec(), &mut made), IMMUTABLE),
             Asset::new(format!("/{dms_name}"), js, Forms::of(dms_js, &mut made), IMMUTABLE),
             Asset::new(format!("/{wasm_name}"), wasm, wasm_forms.clone(), IMMUTABLE),
             Asset::new("/viewer.js".into(), js, Forms::of(src.viewer_js.to_vec(), &mut made), REVALIDATE),
             Asset::new("/stream.js".into(), js, Forms::of(src.stream_js.to_vec(), &mut made), REVALIDATE),
+            Asset::new("/net.js".into(), js, Forms::of(src.net_js.to_vec(), &mut made), REVALIDATE),
             Asset::new("/dms.js".into(), js, Forms::of(src.dms_js.to_vec(), &mut made), REVALIDATE),
             Asset::new("/dms.wasm".into(), wasm, wasm_forms, REVALIDATE),
         ];
@@ -340,6 +348,11 @@ mod tests {
         assert_eq!(st.header(header::CACHE_CONTROL), IMMUTABLE);
         let dms = reference(&st.body, "from './", '\'');
         assert!(dms.starts_with("dms.") && dms.ends_with(".js"), "{dms}");
+        let net = reference(&v.body, "import('./net", '\'');
+        assert_eq!(format!("net{net}"), format!("net.{:016x}.js", fnv64(EMBEDDED.net_js)));
+        let n = get_with(app.clone(), &format!("/net{net}"), &[]).await;
+        assert_eq!((n.status, n.header(header::CACHE_CONTROL), n.body.as_slice()), (StatusCode::OK, IMMUTABLE, EMBEDDED.net_js));
+        assert_eq!(format!("dms{}", reference(&v.body, "import('./dms", '\'')), dms, "the page compiles the decoder the worker imports");
         let d = get_with(app.clone(), &format!("/{dms}"), &[]).await;
         assert_eq!((d.status, d.header(header::CACHE_CONTROL)), (StatusCode::OK, IMMUTABLE));
         let wasm = reference(&d.body, "new URL('", '\'');
@@ -349,7 +362,7 @@ mod tests {
         assert_eq!(w.body, EMBEDDED.wasm, "the committed web/viewer/dms.wasm");
         assert_eq!(&w.body[..4], b"\0asm");
         // The unhashed names: the original files, revalidated.
-        for (path, want) in [("/viewer.js", EMBEDDED.viewer_js), ("/stream.js", EMBEDDED.stream_js), ("/dms.js", EMBEDDED.dms_js), ("/dms.wasm", EMBEDDED.wasm)] {
+        for (path, want) in [("/viewer.js", EMBEDDED.viewer_js), ("/stream.js", EMBEDDED.stream_js), ("/net.js", EMBEDDED.net_js), ("/dms.js", EMBEDDED.dms_js), ("/dms.wasm", EMBEDDED.wasm)] {
             let g = get_with(app.clone(), path, &[]).await;
             assert_eq!((g.status, g.header(header::CACHE_CONTROL), g.body.as_slice()), (StatusCode::OK, "no-cache", want), "{path}");
         }
@@ -373,7 +386,7 @@ mod tests {
         assert_eq!(gunzip(&z.body), plain.body);
         // Brotli first where accepted: the build script's wasm, and the scripts rewritten at
         // startup, decompress to what is served plain.
-        for path in ["/dms.wasm", "/", "/viewer.js", "/stream.js", "/dms.js"] {
+        for path in ["/dms.wasm", "/", "/viewer.js", "/stream.js", "/net.js", "/dms.js"] {
             let b = get_with(app.clone(), path, &[(header::ACCEPT_ENCODING, "gzip, deflate, br")]).await;
             assert_eq!((b.header(header::CONTENT_ENCODING), b.header(header::VARY)), ("br", "accept-encoding"), "{path}");
             assert_eq!(unbrotli(&b.body), get_with(app.clone(), path, &[]).await.body, "{path}");
@@ -402,6 +415,9 @@ mod tests {
         assert!(e.contains("dms.js") && e.contains("found 0"), "{e}");
         let broken = Sources { stream_js: b"import { Decoder } from './other.js';", ..EMBEDDED };
         assert!(Assets::build(broken).unwrap_err().contains("stream.js"));
+        let lost = String::from_utf8(EMBEDDED.viewer_js.to_vec()).unwrap().replace("'./net.js'", "'./other.js'");
+        let e = Assets::build(Sources { viewer_js: Box::leak(lost.into_bytes().into_boxed_slice()), ..EMBEDDED }).unwrap_err();
+        assert!(e.contains("viewer.js") && e.contains("net.js"), "{e}");
         let twice = Sources { page: b"<script src=\"viewer.js\"></script><script src=\"viewer.js\"></script>", ..EMBEDDED };
         assert!(Assets::build(twice).unwrap_err().contains("found 2"));
     }
