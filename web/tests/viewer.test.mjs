@@ -143,8 +143,10 @@ test('the page refines while it plays under a bandwidth limit and ends at the fu
   await page.evaluate(() => window.dmsViewer.pause(60));
   await page.waitForTimeout(200);
   await page.screenshot({ path: join(shots, 'viewer-done.png') });
-  const webgl = await page.evaluate(() => window.dmsViewer.webgl);
-  console.log(`# webgl2: ${webgl}; screenshots in ${shots}`);
+  const { webgl, renderer, antialias } = await page.evaluate(() => ({ webgl: window.dmsViewer.webgl, renderer: window.dmsViewer.renderer, antialias: window.dmsViewer.antialias }));
+  console.log(`# webgl2: ${webgl} (${renderer}, antialias ${antialias}); screenshots in ${shots}`);
+  // Multisampled only where a GPU draws: a software renderer spends no CPU on it.
+  if (webgl && renderer) assert.equal(antialias, !/SwiftShader|llvmpipe|softpipe|Software|Microsoft Basic Render/i.test(renderer), renderer);
   assert.deepEqual(errors, []);
   await page.close();
 });

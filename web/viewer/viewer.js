@@ -161,8 +161,27 @@ function seek(frame) {
 }
 
 // --- WebGL2 ---------------------------------------------------------------------------------
-const canvas = $('view');
-const gl = canvas.getContext('webgl2', { antialias: true });
+// Multisampled where a GPU draws; on a software renderer without (on a fresh canvas, since a
+// canvas keeps the attributes of its first context): there 4x MSAA takes the CPU the decoder
+// needs, and drawn frames came up to 270 ms apart while a file streamed, against under 80 ms
+// without (docs/experiments.md, 2026-12-25).
+const SOFTWARE = /SwiftShader|llvmpipe|softpipe|Software|Microsoft Basic Render/i;
+function context() {
+  let c = $('view');
+  let g = c.getContext('webgl2', { antialias: true });
+  const info = g && g.getExtension('WEBGL_debug_renderer_info');
+  if (info && SOFTWARE.test(g.getParameter(info.UNMASKED_RENDERER_WEBGL))) {
+    const lose = g.getExtension('WEBGL_lose_context');
+    if (lose) lose.loseContext();
+    const fresh = c.cloneNode();
+    c.replaceWith(fresh);
+    c = fresh;
+    g = c.getContext('webgl2', { antialias: false });
+  }
+  return [c, g];
+}
+const [canvas, gl] = context();
+
 let mesh = null; // { vao, vbo, ibo, count, radius }
 let prog = null;
 
@@ -564,6 +583,9 @@ window.dmsViewer = {
   // floats; null without f), read at one instant.
   snapshot: (f) => ask('snapshot', f),
   webgl: !!gl,
+  // The renderer's name (where the browser tells it) and whether it draws multisampled.
+  renderer: (() => { const i = gl && gl.getExtension('WEBGL_debug_renderer_info'); return i ? gl.getParameter(i.UNMASKED_RENDERER_WEBGL) : null; })(),
+  antialias: !!(gl && gl.getContextAttributes().antialias),
   // The texture in use: its name and size (null name: none).
   texture: () => ({ name: texture.name, width: texture.width, height: texture.height }),
   // The camera: yaw and pitch (radians), zoom (distance factor), pan (in view radii).
