@@ -1,6 +1,7 @@
-//! Whole-codec benches: encode and full-quality decode (default settings: every bit plane), and
-//! the decoder's two halves (feeding chunks = parsing + CSPECK; `frames()` = inverse transform +
-//! trajectory PCA + rotation).
+//! Whole-codec benches: encode and full-quality decode (default settings: every bit plane), the
+//! decode of a 1.21 bpfv file, and the decoder's two halves (feeding chunks = parsing + CSPECK;
+//! `frames()` = inverse transform + trajectory PCA + rotation). Stage by stage against Draco:
+//! `scripts/decode-speed.sh`.
 //! Synthetic always; cow, samba and jump from ../shared/data when present.
 //!
 //! cargo bench --bench codec            (all)
@@ -29,20 +30,35 @@ fn bench_sequence(c: &mut Criterion, name: &str, seq: &Sequence, with_encode: bo
             let budget = cfg.clone().with_budget(Budget::Bpfv(1.21));
             g.bench_function("encode-1.21bpfv/lifting", |b| b.iter(|| encode(seq, &budget).unwrap()));
         }
-        let bytes = encode(seq, &cfg).unwrap();
-        g.bench_function(format!("decode/{mode}"), |b| b.iter(|| decode(&bytes, &Limits::default()).unwrap()));
+        // Encoded the first time a bench that decodes it runs (a filtered run skips the rest).
+        let full = std::cell::OnceCell::new();
+        let bytes = || full.get_or_init(|| encode(seq, &cfg).unwrap()).as_slice();
+        g.bench_function(format!("decode/{mode}"), |b| {
+            let bytes = bytes();
+            b.iter(|| decode(bytes, &Limits::default()).unwrap())
+        });
+        if mode == "lifting" {
+            let small = std::cell::OnceCell::new();
+            let cfg = cfg.clone().with_budget(Budget::Bpfv(1.21));
+            g.bench_function("decode-1.21bpfv/lifting", |b| {
+                let bytes = small.get_or_init(|| encode(seq, &cfg).unwrap());
+                b.iter(|| decode(bytes, &Limits::default()).unwrap())
+            });
+        }
         g.bench_function(format!("decode-feed/{mode}"), |b| {
+            let bytes = bytes();
             b.iter(|| {
                 let mut d = ProgressiveDecoder::new(Limits::default());
-                d.feed(0, &bytes).unwrap();
+                d.feed(0, bytes).unwrap();
                 d
             })
         });
         g.bench_function(format!("decode-frames/{mode}"), |b| {
+            let bytes = bytes();
             b.iter_batched(
                 || {
                     let mut d = ProgressiveDecoder::new(Limits::default());
-                    d.feed(0, &bytes).unwrap();
+                    d.feed(0, bytes).unwrap();
                     d
                 },
                 |mut d| d.frames().map(<[[f32; 3]]>::len),

@@ -9,6 +9,7 @@
 # Medians of RUNS runs (default 3); web/tests/stream-bench.mjs does the work.
 #
 #   scripts/stream-bench.sh [FILE.dms...]        WEB=DIR scripts/stream-bench.sh  (another viewer)
+#   RATES=0 scripts/stream-bench.sh              (only unthrottled: link rates in Mbit/s, 0 = none)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q -p dms-cli -p dms-server
@@ -28,4 +29,4 @@ fi
 [ ${#files[@]} -gt 0 ] || { echo "no files to stream"; exit 1; }
 abs=(); for f in "${files[@]}"; do abs+=("$(realpath "$f")"); done
 cd web/tests
-exec node stream-bench.mjs --runs "${RUNS:-3}" ${WEB:+--web "$(realpath "../../$WEB" 2>/dev/null || realpath "$WEB")"} "${abs[@]}"
+exec node stream-bench.mjs --runs "${RUNS:-3}" ${RATES:+--rates "$RATES"} ${WEB:+--web "$(realpath "../../$WEB" 2>/dev/null || realpath "$WEB")"} "${abs[@]}"

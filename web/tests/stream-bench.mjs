@@ -35,14 +35,16 @@ const opt = (name, dflt) => {
 };
 const web = opt('--web', null);
 const runs = Number(opt('--runs', 3));
+// Link rates in Mbit/s, 0 for none: 1, 5, 50 and 0 unless given (`--rates 0`: only unthrottled).
+const rates = opt('--rates', '1,5,50,0').split(',').map(Number);
 const files = args;
-if (!files.length) {
-  console.error('usage: node stream-bench.mjs [--web DIR] [--runs N] FILE.dms...');
+if (!files.length || rates.some((r) => !(r >= 0))) {
+  console.error('usage: node stream-bench.mjs [--web DIR] [--runs N] [--rates MBITS,...] FILE.dms...');
   process.exit(2);
 }
 
-// Bytes per second: 1, 5 and 50 Mbit/s and no limit.
-const RATES = [[125000, '1 Mbit/s'], [625000, '5 Mbit/s'], [6250000, '50 Mbit/s'], [0, 'unthrottled']];
+// Bytes per second and name.
+const RATES = rates.map((r) => [r * 125000, r ? `${r} Mbit/s` : 'unthrottled']);
 
 // Every drawElements call, with what the viewer's state said then (installed before the page).
 function hookDraws() {

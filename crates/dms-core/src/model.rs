@@ -28,6 +28,9 @@ pub(crate) fn cores() -> usize {
 /// Chunk bytes from which [`Model::apply_all`] spreads its streams over threads.
 const PARALLEL_BYTES: usize = 16 << 10;
 
+/// Channels per block of [`Model::signals`] (N x 32 f64: 4 MB for 16k vertices).
+const SIGNAL_BLOCK: usize = 32;
+
 /// Why a chunk could not be applied.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum ChunkProblem {
@@ -473,7 +476,7 @@ impl Model {
                 }
                 let cl = self.clusters.get_mut(k)?;
                 let bases = cl.columns.matrices().each_ref().map(|b| b.map(|v| v as f32));
-                let made = Arc::new(Synthesis { bases, coefs: x.iter().map(|&v| v as f32).collect() });
+                let made = Arc::new(Synthesis { bases, coefs: x });
                 if keep {
                     cl.synthesis = Some(made.clone());
                 }
@@ -529,30 +532,48 @@ impl Model {
         out
     }
 
-    /// The current estimate of cluster `k`'s PCA coefficient signals: N x c, vertex-major
-    /// (`x[v * c + j]`, j over the components of group 0, then 1, then 2).
-    pub fn signals(&self, k: usize) -> Vec<f64> {
+    /// The current estimate of cluster `k`'s PCA coefficient signals in f32, as synthesis takes
+    /// them: N x c, vertex-major (`x[v * c + j]`, j over the components of group 0, then 1,
+    /// then 2).
+    ///
+    /// Computed [`SIGNAL_BLOCK`] channels at a time, the blocks shared out to the threads as
+    /// they come free, each block rounded to f32 into its columns as soon as it is done: the
+    /// lifting steps read every vertex's neighbours' rows, so a block's rows should stay in
+    /// cache across the steps, and no f64 N x c whole is made.
+    pub fn signals(&self, k: usize) -> Vec<f32> {
         let n = self.header.vertices as usize;
         self.with_signal_blocks(k, false, |c, block| {
-            let threads = cores().min(c / 32).max(1);
-            if threads == 1 {
-                return block(0, c);
-            }
-            let per = c.div_ceil(threads);
-            let parts: Vec<(usize, Vec<f64>)> = std::thread::scope(|s| {
-                let handles: Vec<_> = (per..c).step_by(per).map(|j0| s.spawn(move || (j0, block(j0, (j0 + per).min(c))))).collect();
-                let mut parts = vec![(0, block(0, per))];
-                parts.extend(handles.into_iter().map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))));
-                parts
-            });
-            let mut x = vec![0.0; n * c];
-            for (j0, part) in &parts {
-                let w = part.len() / n.max(1);
-                for (row, from) in x.chunks_exact_mut(c).zip(part.chunks_exact(w.max(1))) {
-                    row[*j0..*j0 + w].copy_from_slice(from);
+            let x = std::sync::Mutex::new(vec![0.0f32; n * c]);
+            let next = std::sync::atomic::AtomicUsize::new(0);
+            let work = || loop {
+                let j0 = next.fetch_add(SIGNAL_BLOCK, std::sync::atomic::Ordering::Relaxed);
+                if j0 >= c {
+                    break;
                 }
+                let j1 = (j0 + SIGNAL_BLOCK).min(c);
+                let part = block(j0, j1);
+                // A worker that panicked holding the lock poisoned it: keep going, its panic
+                // is re-raised below.
+                let mut x = x.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+                for (row, from) in x.chunks_exact_mut(c).zip(part.chunks_exact(j1 - j0)) {
+                    for (to, &v) in row[j0..j1].iter_mut().zip(from) {
+                        *to = v as f32;
+                    }
+                }
+            };
+            let threads = cores().min(c.div_ceil(SIGNAL_BLOCK)).max(1);
+            if threads == 1 {
+                work();
+            } else {
+                std::thread::scope(|s| {
+                    let handles: Vec<_> = (1..threads).map(|_| s.spawn(work)).collect();
+                    work();
+                    for h in handles {
+                        h.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+                    }
+                });
             }
-            x
+            x.into_inner().unwrap_or_else(std::sync::PoisonError::into_inner)
         })
     }
 
@@ -662,6 +683,23 @@ impl Model {
     }
 }
 
+
+/// Probes of the decoder's stages for `examples/decode_stages.rs` (the `bench` feature only).
+#[cfg(feature = "bench")]
+impl Model {
+    /// Every CSPECK stream: its channel lengths, plane count and the decoder itself.
+    pub fn speck_streams(&self) -> Vec<(Vec<usize>, speck::Decoder)> {
+        let mut out = Vec::new();
+        for cl in &self.clusters {
+            for (g, ch) in cl.groups.iter().zip(&cl.channels) {
+                if let GroupState::Speck { dec, .. } = g {
+                    out.push((ch.clone(), dec.clone()));
+                }
+            }
+        }
+        out
+    }
+}
 
 /// A predicted cluster's prediction applied a block of channels at a time
 /// ([`Model::for_signal_blocks`]): per band, the key's estimates and the cluster's threshold

@@ -513,6 +513,37 @@ impl ProgressiveDecoder {
         let pos = self.frames()?.to_vec();
         Some(Sequence::new(n, faces, pos).map(|s| s.with_attributes(attributes.unwrap_or_default()).with_frame_rate(fps)).map_err(Error::from))
     }
+
+    /// [`ProgressiveDecoder::sequence`] of a decoder that is done: the positions are moved out,
+    /// not copied (F x N x 12 bytes, and as many fresh pages to fault in).
+    fn into_sequence(mut self) -> Result<Sequence, Error> {
+        self.frames().ok_or_else(|| Error::from(FormatError::invalid(0, "no base layer")))?;
+        let State::Ready(r) = self.state else { return Err(FormatError::invalid(0, "no base layer").into()) };
+        let Ready { info, model, positions, .. } = *r;
+        let attributes = model.attributes.unwrap_or_default();
+        Ok(Sequence::new(info.vertices, model.faces, positions)?.with_attributes(attributes).with_frame_rate(info.fps))
+    }
+}
+
+/// Probes of the decoder's stages for `examples/decode_stages.rs` (the `bench` feature only).
+#[cfg(feature = "bench")]
+impl ProgressiveDecoder {
+    /// Every CSPECK stream of the file: its channel lengths and its decoder.
+    pub fn speck_streams(&self) -> Vec<(Vec<usize>, crate::speck::Decoder)> {
+        match &self.state {
+            State::Ready(r) => r.model.speck_streams(),
+            _ => Vec::new(),
+        }
+    }
+
+    /// The inverse spatial transform of every cluster (the first half of [`ProgressiveDecoder::frames`]),
+    /// its output's length summed.
+    pub fn inverse_transform_all(&self) -> usize {
+        match &self.state {
+            State::Ready(r) => (0..r.model.clusters.len()).map(|k| r.model.signals(k).len()).sum(),
+            _ => 0,
+        }
+    }
 }
 
 fn chunk_id(index: usize, rec: &ChunkRecord) -> ChunkId {
@@ -602,7 +633,7 @@ fn clone_error(e: &Error) -> Error {
 /// # Errors
 /// Any format error, a chunk failing its checksum, or a file with chunks missing.
 pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Sequence, Error> {
-    ProgressiveDecoder::of_file(bytes, limits)?.sequence().unwrap_or_else(|| Err(FormatError::invalid(0, "no base layer").into()))
+    ProgressiveDecoder::of_file(bytes, limits)?.into_sequence()
 }
 
 /// Decodes whatever a prefix of a file holds (at least the base layer), the last chunk cut
@@ -611,7 +642,7 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Sequence, Error> {
 /// # Errors
 /// As [`decode`], except that missing chunks are not an error.
 pub fn decode_prefix(bytes: &[u8], limits: &Limits) -> Result<Sequence, Error> {
-    ProgressiveDecoder::of_prefix(bytes, limits)?.sequence().unwrap_or_else(|| Err(FormatError::invalid(0, "no base layer").into()))
+    ProgressiveDecoder::of_prefix(bytes, limits)?.into_sequence()
 }
 
 impl ProgressiveDecoder {

@@ -251,6 +251,31 @@ fn parallel_streams_decode_as_one_chunk_at_a_time() {
     }
 }
 
+/// `decode` and `decode_prefix` move the decoder's positions out instead of copying them: the
+/// sequence must be the one `ProgressiveDecoder::sequence` gives, attributes and rate included.
+#[test]
+fn decode_gives_the_progressive_decoders_sequence() {
+    use dms_core::{synth::textured_cylinder, ProgressiveDecoder};
+    let s = textured_cylinder(12, 10, 24).with_frame_rate(Some(30.0));
+    let bytes = encode(&s, &EncoderConfig::default()).unwrap();
+    let cut = bytes.len() * 2 / 3;
+    for (what, got, mut from) in [
+        ("whole", decode(&bytes, &Limits::default()).unwrap(), ProgressiveDecoder::of_file(&bytes, &Limits::default()).unwrap()),
+        (
+            "prefix",
+            decode_prefix(&bytes[..cut], &Limits::default()).unwrap(),
+            ProgressiveDecoder::of_prefix(&bytes[..cut], &Limits::default()).unwrap(),
+        ),
+    ] {
+        let want = from.sequence().unwrap().unwrap();
+        assert_eq!(got.positions(), want.positions(), "{what}");
+        assert_eq!(got.faces(), want.faces(), "{what}");
+        assert_eq!(got.attributes(), want.attributes(), "{what}");
+        assert!(got.attributes().is_some(), "{what}: the cylinder's UVs are kept");
+        assert_eq!(got.frame_rate(), Some(30.0), "{what}");
+    }
+}
+
 /// Every coder writes a file that says so ([`dms_core::FileInfo::coder`]) and decodes; the
 /// 2.0 adaptive coder (no sibling contexts) is one the encoder still writes.
 #[test]
