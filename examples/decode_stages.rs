@@ -1,4 +1,4 @@
-//! Full-quality decode of `.dms` files in memory, whole and by stage, best of 5 each:
+//! The decode of whole `.dms` files in memory, all of it and by stage, best of 5 each:
 //!
 //! - `decode`: `dms_core::decode` (bytes in, every frame's positions out);
 //! - `feed`: parsing and CSPECK, every chunk applied (`ProgressiveDecoder::of_file`), and of it
@@ -56,8 +56,12 @@ fn main() {
             eprintln!("{path}: {e}");
             std::process::exit(1)
         });
-        let of_file = || ProgressiveDecoder::of_file(&bytes, &limits).expect("a whole, valid file");
-        let total = best(|| (), |()| decode(&bytes, &limits).expect("a whole, valid file"));
+        if let Err(e) = ProgressiveDecoder::of_file(&bytes, &limits) {
+            eprintln!("{path}: {e}");
+            std::process::exit(1);
+        }
+        let of_file = || ProgressiveDecoder::of_file(&bytes, &limits).expect("decoded once already");
+        let total = best(|| (), |()| decode(&bytes, &limits).expect("decoded once already"));
         let feed = best(|| (), |()| of_file());
         // The base layer alone: connectivity, attributes, the spatial transform's structure.
         let base_len = of_file().info().map_or(0, |i| i.base_len as usize);
@@ -77,9 +81,7 @@ fn main() {
         let streams: Vec<(Vec<usize>, u8, u8, Vec<i32>)> = of_file()
             .speck_streams()
             .into_iter()
-            .map(|(ch, dec)| {
-                (ch, dec.nbp(), dec.planes_decoded(), known(&dec))
-            })
+            .map(|(ch, dec)| (ch, dec.nbp(), dec.planes_decoded(), known(&dec)))
             .collect();
         let coded = |coder| -> Vec<(Vec<usize>, u8, Vec<Vec<u8>>)> {
             streams
