@@ -29,10 +29,9 @@ for s in "$@"; do
     if [ ! -f "$f" ]; then
       if [ $q = full ]; then ./target/release/dms encode "$dir" -q -o "$f"; else ./target/release/dms encode "$dir" --bpfv $q -q -o "$f"; fi
     fi
-    for cores in 0 0,1; do
-      n=$(( ${#cores} / 2 + 1 ))
-      mem=$(taskset -c $cores ./target/release/examples/decode_stages "$f" | sed 's/^[^:]*: //')
-      pc2=$(best taskset -c $cores ./target/release/dms decode -q "$f" -o "$out/$s.pc2")
+    for n in 1 2; do
+      mem=$(taskset -c 0-$((n - 1)) ./target/release/examples/decode_stages "$f" | sed 's/^[^:]*: //')
+      pc2=$(best taskset -c 0-$((n - 1)) ./target/release/dms decode -q "$f" -o "$out/$s.pc2")
       echo "$s $q ($(stat -c %s "$f") bytes), $n core(s): in memory $mem; dms decode to PC2 $pc2 ms"
     done
   done

@@ -249,11 +249,11 @@ function first(baseLen) {
 // Once the link's rate is known (or the decoder is in), before the base layer is fed to the
 // decoder (unless a seek waits), a guess at the next request: the bytes after the base layer
 // are the first levels of every cluster, which the first plan would ask for once the base layer
-// is decoded; asked for now, they keep the link busy while it decodes. The guess is what the link carries in FIRST_MS at the rate of the
-// limit, else of the decoder asset, else of the responses so far, so that a fast link is not
-// left idle while a large base layer decodes and a slow one is not given half the file at once;
-// 256 KB when none tells, and when levels=N stops the stream early (the levels past N would be
-// fetched for nothing).
+// is decoded; asked for now, they keep the link busy while it decodes. The guess is what the
+// link carries in FIRST_MS at the rate of the limit, else of the decoder asset, else of the
+// responses so far, so that a fast link is not left idle while a large base layer decodes and a
+// slow one is not given half the file at once; 256 KB when none tells, and when levels=N stops
+// the stream early (the levels past N would be fetched for nothing).
 const FIRST_MS = 500;
 function guess(baseLen) {
   if (!(baseLen > 0) || pendingSeek !== null) return [];

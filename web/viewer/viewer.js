@@ -166,11 +166,15 @@ function seek(frame) {
 // needs, and drawn frames came up to 270 ms apart while a file streamed, against under 80 ms
 // without (docs/experiments.md, 2026-12-25).
 const SOFTWARE = /SwiftShader|llvmpipe|softpipe|Software|Microsoft Basic Render/i;
+// The renderer's name, where the browser tells it (else null).
+function rendererName(g) {
+  const info = g && g.getExtension('WEBGL_debug_renderer_info');
+  return info ? g.getParameter(info.UNMASKED_RENDERER_WEBGL) : null;
+}
 function context() {
   let c = $('view');
   let g = c.getContext('webgl2', { antialias: true });
-  const info = g && g.getExtension('WEBGL_debug_renderer_info');
-  if (info && SOFTWARE.test(g.getParameter(info.UNMASKED_RENDERER_WEBGL))) {
+  if (SOFTWARE.test(rendererName(g) || '')) {
     const lose = g.getExtension('WEBGL_lose_context');
     if (lose) lose.loseContext();
     const fresh = c.cloneNode();
@@ -584,7 +588,7 @@ window.dmsViewer = {
   snapshot: (f) => ask('snapshot', f),
   webgl: !!gl,
   // The renderer's name (where the browser tells it) and whether it draws multisampled.
-  renderer: (() => { const i = gl && gl.getExtension('WEBGL_debug_renderer_info'); return i ? gl.getParameter(i.UNMASKED_RENDERER_WEBGL) : null; })(),
+  renderer: rendererName(gl),
   antialias: !!(gl && gl.getContextAttributes().antialias),
   // The texture in use: its name and size (null name: none).
   texture: () => ({ name: texture.name, width: texture.width, height: texture.height }),

@@ -517,7 +517,7 @@ impl ProgressiveDecoder {
     /// [`ProgressiveDecoder::sequence`] of a decoder that is done: the positions are moved out,
     /// not copied (F x N x 12 bytes, and as many fresh pages to fault in).
     fn into_sequence(mut self) -> Result<Sequence, Error> {
-        self.frames().ok_or_else(|| Error::from(FormatError::invalid(0, "no base layer")))?;
+        self.frames(); // fills the positions of a decoder that is ready, and only of one
         let State::Ready(r) = self.state else { return Err(FormatError::invalid(0, "no base layer").into()) };
         let Ready { info, model, positions, .. } = *r;
         let attributes = model.attributes.unwrap_or_default();
