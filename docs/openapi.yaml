@@ -189,13 +189,14 @@ components:
         stream: { type: string }
     Chunk:
       type: object
-      required: [offset, length, crc32, cluster, band, plane]
+      required: [offset, length, crc32, cluster, band, stream, plane]
       properties:
         offset: { type: integer }
         length: { type: integer }
         crc32: { type: integer, description: CRC-32 (IEEE) of the chunk bytes. }
         cluster: { type: integer }
         band: { type: integer, description: Band group (0 when all bands share one stream). }
+        stream: { type: integer, description: "The cluster's CSPECK stream: the band group, or with split streams (format 2.6) band group stream / split." }
         plane: { type: integer, description: Bit-plane level, 0 = most significant. }
         kg_after: { type: [number, 'null'], description: KG error (%) after this chunk and all before it in file order. }
     Manifest:
@@ -227,7 +228,8 @@ components:
               start_frame: { type: integer }
               frames: { type: integer }
               planes: { type: integer }
-              bands: { type: integer }
+              bands: { type: integer, description: Band groups. }
+              split: { type: integer, description: CSPECK streams per band group (format 2.6; 1 before). }
         chunks:
           type: array
           items: { $ref: '#/components/schemas/Chunk' }

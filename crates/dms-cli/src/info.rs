@@ -65,7 +65,7 @@ pub fn run(a: Args) -> Result<()> {
             .enumerate()
             .map(|(k, c)| {
                 let key = base.keys.get(k).copied().flatten();
-                serde_json::json!({"start": c.start, "frames": c.len, "components": c.components, "planes": c.planes, "groups": c.groups, "key": key})
+                serde_json::json!({"start": c.start, "frames": c.len, "components": c.components, "planes": c.planes, "groups": c.groups, "split": c.split, "key": key})
             })
             .collect();
         let mut v = serde_json::json!({
@@ -124,7 +124,8 @@ pub fn run(a: Args) -> Result<()> {
     say!("  clusters      {}", base.clusters.len());
     for (k, c) in base.clusters.iter().enumerate() {
         let key = base.keys.get(k).copied().flatten().map_or(String::new(), |key| format!(", predicted from {key}"));
-        say!("    {k:>3}: frames {:>5}..{:<5} p = {:?}, {} planes{key}", c.start, c.start + c.len, c.components, c.planes);
+        let streams = if c.streams() > 1 { format!(", {} streams", c.streams()) } else { String::new() };
+        say!("    {k:>3}: frames {:>5}..{:<5} p = {:?}, {} planes{streams}{key}", c.start, c.start + c.len, c.components, c.planes);
     }
     if a.chunks {
         say!("  chunks (offset, bytes, cluster, group, level, KG after)");

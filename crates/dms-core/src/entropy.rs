@@ -172,12 +172,10 @@ impl<'a> Decoder<'a> {
         let mut v = 0u32;
         for _ in 0..n {
             self.range >>= 1;
-            let b = if self.code >= self.range {
-                self.code -= self.range;
-                1
-            } else {
-                0
-            };
+            // Branch-free: direct bits are 50/50 (signs), so a branch on them mispredicts half
+            // the time.
+            let b = u32::from(self.code >= self.range);
+            self.code -= self.range & b.wrapping_neg();
             v = (v << 1) | b;
             while self.range < TOP {
                 self.range <<= 8;

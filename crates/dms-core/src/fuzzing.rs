@@ -258,7 +258,9 @@ fn mutate(base: &mut BaseLayer, chunks: &mut [Vec<u8>], op: &[u8]) {
                     1 => c.len = c.len.wrapping_add((pos >> 3) as u32 % 5).wrapping_sub(2),
                     2 => c.components[(pos >> 3) % 3] ^= 1 + (pos >> 5) as u16,
                     3 => c.planes ^= 1 + (pos >> 3) as u8 % 31,
-                    4 => c.groups ^= 1 + (pos >> 3) as u8 % 3,
+                    4 if pos & 8 == 0 => c.groups ^= 1 + (pos >> 4) as u8 % 3,
+                    // Streams per band group: any power of two the byte holds (1 to 128).
+                    4 => c.split = 1 << ((pos >> 4) % 8),
                     _ => c.components[0] = c.components[0].wrapping_add(pos as u16 >> 3),
                 }
             }
@@ -331,7 +333,7 @@ pub fn seed_files() -> Vec<(&'static str, Vec<u8>)> {
         .into_iter()
         .map(|(name, seq, cfg)| {
             let file = if name == "two-streams" {
-                crate::encode::encode_two_streams_from(seq, &cfg, 0)
+                crate::encode::encode_streams_from(seq, &cfg, crate::encode::Streams { from: 0, split: 2 })
             } else {
                 crate::encode::encode(seq, &cfg)
             };

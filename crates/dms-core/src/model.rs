@@ -1,5 +1,5 @@
 //! The decoder's model of a stream: everything derived from the base layer, the coefficient
-//! state of every (cluster, band group), and reconstruction (the encoder's pipeline inverted:
+//! state of every (cluster, stream), and reconstruction (the encoder's pipeline inverted:
 //! CSPECK -> dequantize -> inverse spatial transform -> t_i = B s_i + t_a -> V = U_k^T V').
 //! The encoder runs the same model over its own chunks to measure the KG error after each one.
 
@@ -11,7 +11,7 @@ use crate::error::{Error, FormatError};
 use crate::pca::Rotation;
 use crate::side;
 use crate::speck::{self, PlaneStatus};
-use crate::transform::{group_bands, Spatial};
+use crate::transform::{group_bands, stream_channels, Spatial};
 use crate::attributes::{self, Attributes};
 use crate::{connectivity, pca, plain, predict};
 use nalgebra::DMatrix;
@@ -44,7 +44,7 @@ pub enum ChunkProblem {
     Corrupt,
 }
 
-// One per (cluster, band group): the size difference does not matter.
+// One per (cluster, stream): the size difference does not matter.
 #[allow(clippy::large_enum_variant)]
 #[derive(Clone)]
 enum GroupState {
@@ -64,14 +64,14 @@ impl GroupState {
     }
 }
 
-/// What one chunk changes: its (cluster, band group) stream's state, and for band group 0 the
+/// What one chunk changes: its (cluster, stream) state, and for stream 0 the
 /// cluster's basis columns. Streams borrow disjoint parts of the model, so they can be applied
 /// on separate threads ([`Model::apply_all`]).
 struct Stream<'a> {
     state: &'a mut GroupState,
-    /// Only band group 0's units carry columns; `None` for the other groups.
+    /// Only stream 0's units carry columns; `None` for the other streams.
     columns: Option<&'a mut side::Columns>,
-    /// A predicted cluster's prediction, for band group 0 (its first unit carries the weights).
+    /// A predicted cluster's prediction, for stream 0 (its first unit carries the weights).
     prediction: Option<&'a mut Pred>,
     channels: &'a [usize],
     first: u8,
@@ -159,7 +159,7 @@ struct Pred {
     key: KeySource,
     /// The key's signals c_key and the cluster's c: W's shape.
     shape: (usize, usize),
-    /// W, c_key x c, row-major, once the cluster's first unit of band group 0 brought it.
+    /// W, c_key x c, row-major, once the cluster's first unit of stream 0 brought it.
     weights: Option<Arc<Vec<f64>>>,
 }
 
@@ -249,9 +249,9 @@ impl Model {
             let m = rec.len as usize;
             let (rotation, means) = side::decode_frame(blob, m, h.step, 0)?;
             let c: usize = p.iter().sum();
-            let channels: Vec<Vec<usize>> = group_bands(rec.groups as usize, bands)
+            let channels: Vec<Vec<usize>> = stream_channels(rec.groups as usize, rec.split as usize, bands, c)
                 .iter()
-                .map(|bs| bs.iter().flat_map(|&b| std::iter::repeat_n(band_lens[b], c)).collect())
+                .map(|ch| ch.iter().map(|&(b, _)| band_lens.get(b).copied().unwrap_or(0)).collect())
                 .collect();
             let groups = channels
                 .iter()
@@ -313,10 +313,10 @@ impl Model {
     /// stream, each stream's in level order, and returns the outcome of each job tried, by id.
     /// Jobs that are not next (a predecessor is missing or was rejected) are not tried.
     ///
-    /// The (cluster, band group) streams are independent, so they run on up to
+    /// The (cluster, stream) streams are independent, so they run on up to
     /// `available_parallelism` threads (one where that is unknown, as on wasm32, or when the
-    /// jobs hold less than [`PARALLEL_BYTES`]): a file with
-    /// two streams per cluster (`encode::TWO_STREAMS`) decodes on two cores.
+    /// jobs hold less than [`PARALLEL_BYTES`]): a cluster of a million coefficients has four
+    /// streams of about equal work (`encode::build::Streams`), which keep two cores busy.
     pub fn apply_all(&mut self, jobs: &[Job<'_>]) -> Vec<(usize, Result<(), ChunkProblem>)> {
         let mut per_stream: Vec<(Stream<'_>, Vec<Job<'_>>)> = Vec::new();
         let mut by_cluster: Vec<Vec<Job<'_>>> = vec![Vec::new(); self.clusters.len()];
@@ -490,44 +490,79 @@ impl Model {
     /// predicted from it.
     pub fn key_coefs(&self, k: usize) -> KeyCoefs {
         let Some(cl) = self.clusters.get(k) else { return KeyCoefs::default() };
-        let bands = self.band_estimates(cl).into_iter().map(|o| o.map(|(e, _)| e.into_owned())).collect();
+        let bands = self.band_estimates(cl).into_iter().map(|o| o.map(|(e, _)| e.whole().into_owned())).collect();
         KeyCoefs { bands, signals: cl.rec.components.iter().map(|&c| c as usize).sum() }
     }
 
     /// Cluster `cl`'s coefficient estimates per band (its c signals' channels of that band, one
     /// after another) with the threshold of the last plane its stream has begun (1 for the
     /// range coder), `None` for a band whose stream has no plane yet.
-    fn band_estimates<'a>(&self, cl: &'a ClusterState) -> Vec<Option<(Cow<'a, [f64]>, f64)>> {
+    ///
+    /// A band of split streams (format 2.6) is a view of its signals in its group's streams
+    /// ([`Band::Signals`]), with the coarsest threshold begun (thresholds only matter to a
+    /// predicted cluster's own bands, and those are never split); a stream that has not begun
+    /// gives its zeros.
+    fn band_estimates<'a>(&self, cl: &'a ClusterState) -> Vec<Option<(Band<'a>, f64)>> {
         let bands = self.spatial.bands();
         let c: usize = cl.rec.components.iter().map(|&p| p as usize).sum();
         let mut out = vec![None; bands];
-        for (g, bs) in group_bands(cl.rec.groups as usize, bands).iter().enumerate() {
-            let (est, t): (Cow<'a, [f64]>, f64) = match cl.groups.get(g) {
-                Some(GroupState::Speck { dec, .. }) if dec.planes_decoded() > 0 || dec.is_cut() => {
+        if c == 0 {
+            return out;
+        }
+        // Each stream's estimates and threshold (0: no plane begun; its estimates are zeros).
+        let streams = cl.groups.iter().zip(&cl.channels).map(|(g, ch)| {
+            let (est, t): (Cow<'a, [f64]>, f64) = match g {
+                GroupState::Speck { dec, .. } => {
                     let begun = dec.planes_decoded() + dec.is_cut() as u8;
-                    (dec.estimates().into(), f64::powi(2.0, dec.nbp() as i32 - begun as i32))
+                    (dec.estimates().into(), if begun > 0 { f64::powi(2.0, dec.nbp() as i32 - begun as i32) } else { 0.0 })
                 }
-                Some(GroupState::Plain { coefs: Some(q) }) => (q.iter().map(|&k| k as f64).collect::<Vec<_>>().into(), 1.0),
-                _ => continue,
+                GroupState::Plain { coefs: Some(q) } => (q.iter().map(|&k| k as f64).collect::<Vec<_>>().into(), 1.0),
+                GroupState::Plain { coefs: None } => (Cow::Borrowed(&[][..]), 0.0),
             };
-            let Some(ch) = cl.channels.get(g) else { continue };
-            let total: usize = ch.iter().sum();
-            let needed: usize = bs.iter().map(|&b| self.band_lens.get(b).copied().unwrap_or(0) * c).sum();
-            if c == 0 || est.len() < total.max(needed) {
-                continue;
-            }
-            let mut at = 0;
-            for &b in bs {
-                let len = self.band_lens.get(b).copied().unwrap_or(0);
-                if let Some(slot) = out.get_mut(b) {
-                    let part: Cow<'a, [f64]> = match &est {
-                        Cow::Borrowed(e) => Cow::Borrowed(&e[at..at + len * c]),
-                        Cow::Owned(e) => Cow::Owned(e[at..at + len * c].to_vec()),
+            (est.len() >= ch.iter().sum::<usize>() && t > 0.0).then_some((est, t))
+        });
+        let split = usize::from(cl.rec.split.max(1));
+        if split == 1 {
+            // Each band's channels are consecutive in its group's stream: borrowed, not copied.
+            for (bs, stream) in group_bands(cl.rec.groups as usize, bands).iter().zip(streams) {
+                let Some((est, t)) = stream else { continue };
+                let mut at = 0;
+                for &b in bs {
+                    let len = self.band_lens.get(b).copied().unwrap_or(0);
+                    let whole = match &est {
+                        Cow::Borrowed(e) => e.get(at..at + len * c).map(Cow::Borrowed),
+                        Cow::Owned(e) => e.get(at..at + len * c).map(|p| Cow::Owned(p.to_vec())),
                     };
-                    *slot = Some((part, t));
+                    if let (Some(slot), Some(whole)) = (out.get_mut(b), whole) {
+                        *slot = Some((Band::Whole(whole), t));
+                    }
+                    at += len * c;
                 }
-                at += len * c;
             }
+            return out;
+        }
+        // Split streams are CSPECK's (the reader refuses others): their estimates are borrowed.
+        let layout = stream_channels(cl.rec.groups as usize, split, bands, c);
+        // Per band: a slice per signal, and the coarsest threshold begun.
+        type Views<'a> = Vec<Option<(Vec<&'a [f64]>, f64)>>;
+        let mut views: Views<'a> = vec![None; bands];
+        for (chans, stream) in layout.iter().zip(streams) {
+            let Some((Cow::Borrowed(est), t)) = stream else { continue };
+            let mut at = 0;
+            for &(b, j) in chans {
+                let len = self.band_lens.get(b).copied().unwrap_or(0);
+                let (Some(slot), Some(from)) = (views.get_mut(b), est.get(at..at + len)) else { break };
+                let (signals, bt) = slot.get_or_insert_with(|| (vec![&[][..]; c], 0.0));
+                if let Some(to) = signals.get_mut(j) {
+                    *to = from;
+                }
+                *bt = bt.max(t);
+                at += len;
+            }
+        }
+        // The signals of a stream not begun are empty slices, which readers take as zeros.
+        for (slot, v) in out.iter_mut().zip(views) {
+            *slot = v.map(|(signals, t)| (Band::Signals(signals), t));
         }
         out
     }
@@ -605,12 +640,12 @@ impl Model {
         let bands = self.spatial.bands();
         let step = self.header.step;
         let own = self.band_estimates(cl);
-        let mut ests: Vec<Option<Cow<[f64]>>> = own.iter().map(|o| o.as_ref().map(|(e, _)| Cow::Borrowed(e.as_ref()))).collect();
+        let mut ests: Vec<Option<Band>> = own.iter().map(|o| o.as_ref().map(|(e, _)| e.view())).collect();
         let mut per_block = BlockPrediction { keyed: Vec::new(), weights: &[], c };
         if let Some((pred, w)) = cl.prediction.as_ref().and_then(|p| Some((p, p.weights.as_ref()?))) {
             let key: Vec<Option<Cow<[f64]>>> = match &pred.key {
                 KeySource::Cluster(j) => {
-                    self.clusters.get(*j).map(|kc| self.band_estimates(kc).into_iter().map(|o| o.map(|(e, _)| e)).collect()).unwrap_or_default()
+                    self.clusters.get(*j).map(|kc| self.band_estimates(kc).into_iter().map(|o| o.map(|(e, _)| e.whole())).collect()).unwrap_or_default()
                 }
                 KeySource::Fixed(f) => f.bands.iter().map(|b| b.as_deref().map(Cow::Borrowed)).collect(),
             };
@@ -620,15 +655,17 @@ impl Model {
             } else {
                 for (b, est) in ests.iter_mut().enumerate() {
                     let (Some(Some((key, t))), Some(est)) = (keyed.get(b), est.as_mut()) else { continue };
-                    predict::add_prediction(est.to_mut(), key, w, c, *t);
+                    let mut whole = est.view().whole().into_owned();
+                    predict::add_prediction(&mut whole, key, w, c, *t);
+                    *est = Band::Whole(Cow::Owned(whole));
                 }
             }
         }
-        // Per band: its estimates (c channels one after another) and dequantization scale.
-        let sources: Vec<Option<(&[f64], f64)>> = ests
+        // Per band: its estimates and dequantization scale.
+        let sources: Vec<Option<(&Band, f64)>> = ests
             .iter()
             .enumerate()
-            .map(|(b, e)| e.as_deref().map(|e| (e, step / self.weights.get(b).copied().unwrap_or(1.0))))
+            .map(|(b, e)| e.as_ref().map(|e| (e, step / self.weights.get(b).copied().unwrap_or(1.0))))
             .collect();
         debug_assert_eq!(sources.len(), bands);
         let any = sources.iter().any(Option::is_some);
@@ -652,13 +689,18 @@ impl Model {
                 .enumerate()
                 .map(|(b, (src, &len))| {
                     src.map(|(est, scale)| {
-                        let own = per_block.channels(b, est, len, j0..j1);
+                        let predicted = per_block.channels(b, est, len, j0..j1);
+                        let chans: Vec<&[f64]> = match &predicted {
+                            Some(own) => (0..w).map(|j| own.get(j * len..(j + 1) * len).unwrap_or_default()).collect(),
+                            None => (j0..j1).map(|j| est.channel(j, len)).collect(),
+                        };
                         let mut x = vec![0.0f64; len * w];
                         // Channel-major to vertex-major, a tile of vertices at a time (cache lines).
+                        // An empty channel (a split stream not begun) stays zero.
                         for p0 in (0..len).step_by(64) {
                             let p1 = (p0 + 64).min(len);
-                            for j in 0..w {
-                                let from = &own[j * len + p0..j * len + p1];
+                            for (j, ch) in chans.iter().enumerate() {
+                                let from = ch.get(p0..p1).unwrap_or_default();
                                 for (pos, &e) in (p0..p1).zip(from) {
                                     x[pos * w + j] = e * scale;
                                 }
@@ -711,22 +753,72 @@ struct BlockPrediction<'k> {
 }
 
 impl BlockPrediction<'_> {
-    /// Band `b`'s channels `js` of its estimates `est` (channel-major: contiguous), predicted.
-    fn channels<'e>(&self, b: usize, est: &'e [f64], len: usize, js: std::ops::Range<usize>) -> Cow<'e, [f64]> {
-        let own = est.get(js.start * len..js.end * len).unwrap_or_default();
-        let Some(Some((key, t))) = self.keyed.get(b) else { return Cow::Borrowed(own) };
-        let c = self.c;
-        let w = predict::weight_columns(self.weights, c, js.clone(), 1.0);
-        let mut own = own.to_vec();
+    /// Band `b`'s channels `js` of its estimates `est`, predicted, one after another; `None`
+    /// when no prediction applies there (read the channels from `est`).
+    fn channels(&self, b: usize, est: &Band, len: usize, js: std::ops::Range<usize>) -> Option<Vec<f64>> {
+        let (key, t) = self.keyed.get(b)?.as_ref()?;
+        let w = predict::weight_columns(self.weights, self.c, js.clone(), 1.0);
+        let mut own = vec![0.0; js.len() * len];
+        for (to, j) in own.chunks_exact_mut(len.max(1)).zip(js.clone()) {
+            let from = est.channel(j, len);
+            if from.len() == to.len() {
+                to.copy_from_slice(from);
+            }
+        }
         predict::add_prediction(&mut own, key, &w, js.len(), *t);
-        Cow::Owned(own)
+        Some(own)
+    }
+}
+
+/// One band's estimates of a cluster's c signals, `len` each.
+#[derive(Clone, Debug)]
+enum Band<'a> {
+    /// The c channels one after another.
+    Whole(Cow<'a, [f64]>),
+    /// Channel j is `signals[j]`, in the split streams of format 2.6 (empty: zeros, a stream
+    /// with no plane yet).
+    Signals(Vec<&'a [f64]>),
+}
+
+impl<'a> Band<'a> {
+    /// Channel `j` (empty if it is not there).
+    fn channel(&self, j: usize, len: usize) -> &[f64] {
+        match self {
+            Band::Whole(e) => e.get(j * len..(j + 1) * len).unwrap_or_default(),
+            Band::Signals(s) => s.get(j).copied().unwrap_or_default(),
+        }
+    }
+
+    /// The same band, borrowed.
+    fn view(&self) -> Band<'_> {
+        match self {
+            Band::Whole(e) => Band::Whole(Cow::Borrowed(e)),
+            Band::Signals(s) => Band::Signals(s.clone()),
+        }
+    }
+
+    /// The c channels one after another (gathered from split streams).
+    fn whole(self) -> Cow<'a, [f64]> {
+        match self {
+            Band::Whole(e) => e,
+            Band::Signals(s) => {
+                let len = s.iter().map(|x| x.len()).max().unwrap_or(0);
+                let mut out = vec![0.0; len * s.len()];
+                for (to, from) in out.chunks_exact_mut(len.max(1)).zip(&s) {
+                    if from.len() == to.len() {
+                        to.copy_from_slice(from);
+                    }
+                }
+                Cow::Owned(out)
+            }
+        }
     }
 }
 
 /// Reads a chunk unit's column blob (format.md, section 3) into `columns` and returns the
 /// plane bytes that follow, or `None` if the header or the columns are damaged or cut. Only the
-/// units of band group 0 carry columns (`columns` is `None` for the others, whose blob must be
-/// empty). The first unit of a predicted cluster's band group 0 (`prediction` given) ends its
+/// units of stream 0 carry columns (`columns` is `None` for the others, whose blob must be
+/// empty). The first unit of a predicted cluster's stream 0 (`prediction` given) ends its
 /// column region with the prediction weights and their u32 length (format.md, section 2.3a).
 fn take_columns<'a>(unit: &'a [u8], columns: Option<&mut side::Columns>, prediction: Option<&mut Pred>) -> Option<&'a [u8]> {
     let (head, rest) = unit.split_first_chunk::<10>()?;

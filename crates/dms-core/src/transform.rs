@@ -144,9 +144,49 @@ pub(crate) fn group_bands(groups: usize, bands: usize) -> Vec<Vec<usize>> {
     std::iter::once((0..split).collect()).chain((split..bands).map(|b| vec![b])).collect()
 }
 
+/// The channels of each of a cluster's CSPECK streams, as `(band, signal)`, for `groups` band
+/// groups ([`group_bands`]) each split into `split` streams by signal (format 2.6): stream `s`
+/// holds band group `s / split` and, of the cluster's `c` signals, those `j` with
+/// `j % split == s % split`; within a stream, band by band, signals in order. `split = 1` is
+/// every earlier version's layout (a band's signals one after another).
+///
+/// Split by residue, not by range, because the signals' work falls with their index (PCA
+/// order): every stream of a group gets about the same share of every band, so the streams of
+/// a group are balanced without the encoder sending where to cut. Measured on jump's full-quality
+/// file (`docs/experiments.md`, 2026-12-25, "balanced streams"): its two streams' CSPECK work
+/// 121 / 255 ms became 54 + 57 / 97 + 98 ms (smaller streams also stay in cache better), for
+/// 0.09 % more bytes.
+pub(crate) fn stream_channels(groups: usize, split: usize, bands: usize, c: usize) -> Vec<Vec<(usize, usize)>> {
+    let split = split.max(1);
+    group_bands(groups, bands)
+        .into_iter()
+        .flat_map(|bs| (0..split).map(move |r| bs.iter().flat_map(|&b| (r..c).step_by(split).map(move |j| (b, j))).collect()))
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
-    use super::group_bands;
+    use super::{group_bands, stream_channels};
+
+    #[test]
+    fn split_streams_cover_every_channel_once_in_band_then_signal_order() {
+        assert_eq!(stream_channels(1, 1, 2, 2), vec![vec![(0, 0), (0, 1), (1, 0), (1, 1)]]);
+        assert_eq!(
+            stream_channels(2, 2, 3, 3),
+            vec![vec![(0, 0), (0, 2), (1, 0), (1, 2)], vec![(0, 1), (1, 1)], vec![(2, 0), (2, 2)], vec![(2, 1)]]
+        );
+        for (groups, split, bands, c) in [(1, 1, 4, 5), (2, 2, 4, 5), (3, 4, 4, 9), (2, 8, 2, 3)] {
+            let s = stream_channels(groups, split, bands, c);
+            assert_eq!(s.len(), groups * split);
+            let mut all: Vec<(usize, usize)> = s.concat();
+            all.sort();
+            assert_eq!(all, (0..bands).flat_map(|b| (0..c).map(move |j| (b, j))).collect::<Vec<_>>());
+            // A stream's channels of one band are consecutive and in signal order, stride `split`.
+            for ch in &s {
+                assert!(ch.windows(2).all(|w| w[0].0 < w[1].0 || (w[0].0 == w[1].0 && w[1].1 == w[0].1 + split)));
+            }
+        }
+    }
 
     #[test]
     fn band_groups_cover_every_band_once_finest_alone() {

@@ -114,7 +114,7 @@ fn obj_attributes_survive_encode_decode_and_write() {
 
     let file = dms_core::encode_source(lazy.as_ref(), &EncoderConfig::default()).unwrap();
     let (pre, base) = container::parse_head(&file, &Limits::default()).unwrap();
-    assert_eq!(pre.minor, container::MINOR);
+    assert_eq!(pre.minor, 5, "attributes need 2.5, nothing of 2.6");
     assert!(!base.attributes.is_empty());
 
     // Whole file, and the base layer alone: the same attributes on the decoded triangles.

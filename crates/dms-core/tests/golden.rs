@@ -153,6 +153,24 @@ fn fixtures_cover_every_coder_and_transform() {
     }
 }
 
+/// Written by 2.6 from the fuzz seeds (`dms_core::fuzzing::seed_files`'s
+/// `two-streams`, whose streams rule starts at 0 coefficients, since the public encoder splits
+/// only clusters of a million): a 5 x 5 grid of 20 frames, its two band groups each split by
+/// signal into two CSPECK streams. `grid-faces/` holds its triangles for the PC2.
+#[test]
+fn split_streams_of_2_6_decode_to_their_recorded_output() {
+    let name = "grid-2.6-split.dms";
+    let bytes = std::fs::read(data(name)).unwrap();
+    let (pre, base) = dms_core::container::parse_head(&bytes, &Limits::default()).unwrap();
+    assert_eq!((pre.minor, base.clusters[0].groups, base.clusters[0].split), (6, 2, 2));
+    let streams: std::collections::BTreeSet<u8> = base.chunks.iter().map(|c| c.group).collect();
+    assert_eq!(streams.into_iter().collect::<Vec<_>>(), [0, 1, 2, 3]);
+    let dec = decode(&bytes, &Limits::default()).unwrap();
+    let want = io::read_pc2(&data("grid-2.6-split.expected.pc2"), &data("grid-faces/frame_00001.obj")).unwrap();
+    let worst = dec.positions().iter().zip(want.positions()).flat_map(|(a, b)| (0..3).map(move |k| (a[k] - b[k]).abs())).fold(0.0f32, f32::max);
+    assert!(dec.positions().len() == want.positions().len() && worst < 1e-5, "{name}: decoded output moved by {worst}");
+}
+
 #[test]
 fn encoding_is_deterministic() {
     let seq = synth::twisting_cylinder(10, 12, 20);

@@ -75,3 +75,41 @@ fn failed_decoder_stays_failed() {
     assert!(d.feed(0, &b).is_err());
     assert!(d.feed(0, &sample()).is_err());
 }
+
+/// The cluster table's streams per band group (format 2.6, `CLUS` byte 15 bits 5-7), rewritten
+/// with valid checksums: more than 8, more than the cluster's signals, with the range coder or in
+/// a predicted cluster are format errors naming the field.
+#[test]
+fn split_streams_out_of_range_are_refused() {
+    use dms_core::container;
+    let rewrite = |bytes: &[u8], split: u8| {
+        let (_, mut base) = container::parse_head(bytes, &Limits::default()).unwrap();
+        base.clusters[0].split = split;
+        let chunks: Vec<&[u8]> = base.chunks.iter().map(|c| &bytes[c.offset as usize..(c.offset + c.len as u64) as usize]).collect();
+        container::write(&base, &chunks)
+    };
+    let plain = sample();
+    let signals: u16 = container::parse_head(&plain, &Limits::default()).unwrap().1.clusters[0].components.iter().sum();
+    assert!(signals >= 2 && signals < 32);
+    for (split, why) in [(16, "16 streams per band group"), (32, "32 streams per band group")] {
+        let e = decode(&rewrite(&plain, split), &Limits::default()).unwrap_err().to_string();
+        assert!(e.contains(why), "split {split}: {e}");
+    }
+    let too_many = (signals as u32 + 1).next_power_of_two().min(8) as u8;
+    if u16::from(too_many) > signals {
+        let e = decode(&rewrite(&plain, too_many), &Limits::default()).unwrap_err().to_string();
+        assert!(e.contains(&format!("for {signals} signals")), "{e}");
+    }
+    let range = encode(&twisting_cylinder(8, 10, 24), &EncoderConfig::default().with_coder(dms_core::Coder::Range)).unwrap();
+    let e = decode(&rewrite(&range, 2), &Limits::default()).unwrap_err().to_string();
+    assert!(e.contains("coder range"), "{e}");
+    let cfg = EncoderConfig::default().with_clusters(dms_core::Clusters::Fixed(3)).with_min_cluster_len(4).with_prediction(true);
+    let predicted = encode(&twisting_cylinder(8, 10, 24), &cfg).unwrap();
+    let (_, base) = container::parse_head(&predicted, &Limits::default()).unwrap();
+    let k = base.keys.iter().position(Option::is_some).expect("a predicted cluster");
+    let (_, mut base) = container::parse_head(&predicted, &Limits::default()).unwrap();
+    base.clusters[k].split = 2;
+    let chunks: Vec<&[u8]> = base.chunks.iter().map(|c| &predicted[c.offset as usize..(c.offset + c.len as u64) as usize]).collect();
+    let e = decode(&container::write(&base, &chunks), &Limits::default()).unwrap_err().to_string();
+    assert!(e.contains("predicted and split"), "{e}");
+}

@@ -217,8 +217,8 @@ fn auto_cluster_count_is_the_best_fixed_count() {
 /// The decoder applies independent (cluster, band group) streams on several threads when it
 /// holds their chunks at once (`feed` of a whole file). That must give exactly what applying
 /// the chunks one at a time gives: one CSPECK stream per band (band
-/// chunks), and the two streams (coarse bands, finest band) the encoder writes for a cluster of
-/// more than 2^20 coefficients.
+/// chunks), and the four streams (coarse bands, finest band, each split by signal) the encoder
+/// writes for a cluster of more than 2^20 coefficients.
 #[test]
 fn parallel_streams_decode_as_one_chunk_at_a_time() {
     use dms_core::{ProgressiveDecoder, Transform};
@@ -228,7 +228,7 @@ fn parallel_streams_decode_as_one_chunk_at_a_time() {
             "two streams",
             twisting_cylinder(128, 100, 40),
             EncoderConfig::default().with_components(Components::Fixed(90)).with_transform(Transform::Lifting { levels: 4 }),
-            2,
+            4,
         ),
     ];
     for (name, s, cfg, streams) in cases {

@@ -55,7 +55,10 @@ pub struct ClusterRow {
     pub start_frame: u32,
     pub frames: u32,
     pub planes: u8,
+    /// Band groups.
     pub bands: u8,
+    /// CSPECK streams per band group (format 2.6; 1 before).
+    pub split: u8,
 }
 
 /// Reads and checks the preamble and base layer of `obj`, through `obj` (so the summary and ETag
@@ -103,7 +106,7 @@ pub async fn load(id: &str, obj: &dyn Object, max_base: u64) -> Result<Summary, 
         clusters: base
             .clusters
             .iter()
-            .map(|c| ClusterRow { start_frame: c.start, frames: c.len, planes: c.planes, bands: c.groups })
+            .map(|c| ClusterRow { start_frame: c.start, frames: c.len, planes: c.planes, bands: c.groups, split: c.split })
             .collect(),
         chunks: base.chunks,
         fps: h.fps,

@@ -104,6 +104,8 @@ struct Chunk {
     cluster: u16,
     /// Band group (0 when all bands share one stream).
     band: u8,
+    /// Its cluster's CSPECK stream: the band group when the cluster's `split` is 1.
+    stream: u8,
     /// Bit-plane level (0 = most significant).
     plane: u8,
     /// KG error (%) after this chunk and every one before it in file order; null if unknown.
@@ -169,7 +171,8 @@ pub async fn manifest(State(s): State<AppState>, id: Result<Path<String>, PathRe
                 length: c.len,
                 crc32: c.crc,
                 cluster: c.cluster,
-                band: c.group,
+                band: c.group / sum.clusters.get(c.cluster as usize).map_or(1, |r| r.split.max(1)),
+                stream: c.group,
                 plane: c.level,
                 kg_after: c.kg_after.is_finite().then_some(c.kg_after),
             })

@@ -106,7 +106,9 @@ async fn manifest_matches_the_base_layer() {
         assert_eq!(c["length"], r.len);
         assert_eq!(c["crc32"], r.crc);
         assert_eq!(c["cluster"], r.cluster);
-        assert_eq!(c["band"], r.group);
+        assert_eq!(c["stream"], r.group);
+        let split = m["cluster_table"][r.cluster as usize]["split"].as_u64().unwrap();
+        assert_eq!(c["band"], r.group as u64 / split);
         assert_eq!(c["plane"], r.level);
         let b = &small()[r.offset as usize..(r.offset + r.len as u64) as usize];
         assert_eq!(crc32fast::hash(b), r.crc);

@@ -1,4 +1,4 @@
-//! The `.dms` container, version 2.5 (`MAJOR`.`MINOR`; byte layout: `docs/format.md`).
+//! The `.dms` container, version 2.6 (`MAJOR`.`MINOR`; byte layout: `docs/format.md`).
 //!
 //! A file is a fixed 32-byte preamble, a base layer of tagged sections (header, connectivity,
 //! cluster table, side info, chunk index) and then the chunks: byte-aligned, individually
@@ -26,7 +26,7 @@ pub const MAJOR: u16 = 2;
 /// 2.4: predicted clusters (the CLUP section in place of CLUS); files without any are 2.3 files.
 /// 2.5: the optional ATTR section (UVs, face labels: `attributes`); readers before it skip it
 /// and decode the positions as before.
-pub const MINOR: u16 = 5;
+pub const MINOR: u16 = 6;
 /// Size of the preamble in bytes (`docs/format.md`, 1).
 pub const PREAMBLE_LEN: usize = 32;
 /// Size of one INDX record in bytes (`docs/format.md`, 2.5).
@@ -176,8 +176,25 @@ pub struct ClusterRecord {
     pub components: [u16; 3],
     /// Bit planes of this cluster's coefficients (its first level is `levels - planes`).
     pub planes: u8,
-    /// Band groups, 1 to the band count (`transform::group_bands`): one CSPECK stream each.
+    /// Band groups, 1 to the band count (`transform::group_bands`).
     pub groups: u8,
+    /// CSPECK streams per band group, 1, 2, 4 or 8 (format 2.6; 1 before): each group's
+    /// signals split by residue (`transform::stream_channels`), so that the streams a decoder
+    /// runs on its cores hold about the same work. A cluster has `groups * split` streams.
+    pub split: u8,
+}
+
+impl ClusterRecord {
+    /// The cluster's CSPECK streams: `groups * split`. A chunk's `group` is its stream.
+    ///
+    /// ```
+    /// use dms_core::container::ClusterRecord;
+    /// let c = ClusterRecord { start: 0, len: 10, components: [4, 0, 0], planes: 12, groups: 2, split: 2 };
+    /// assert_eq!(c.streams(), 4);
+    /// ```
+    pub fn streams(&self) -> usize {
+        usize::from(self.groups) * usize::from(self.split)
+    }
 }
 
 /// One row of the INDX section.

@@ -295,7 +295,10 @@ fn clus(c: &mut Cursor, h: &Header, predicted: bool) -> Result<(Vec<ClusterRecor
         let len = c.u32()?;
         let components = [c.u16()?, c.u16()?, c.u16()?];
         let planes = c.u8()?;
-        let groups = c.u8()?;
+        // Format 2.6: the band groups in bits 0-4, log2 of the streams per group in bits 5-7
+        // (0 before: a 2.5 reader refuses a split cluster by its group count).
+        let byte = c.u8()?;
+        let (groups, split) = (byte & 0x1f, 1u8 << (byte >> 5));
         if start as u64 != next || len == 0 {
             return Err(FormatError::invalid(at, format!("cluster starts at frame {start} with {len} frames (expected start {next})")));
         }
@@ -306,6 +309,11 @@ fn clus(c: &mut Cursor, h: &Header, predicted: bool) -> Result<(Vec<ClusterRecor
         }
         if planes > h.levels || groups == 0 || groups as usize > bands.max(1) {
             return Err(FormatError::invalid(at + 14, format!("planes {planes} (levels {}), groups {groups}", h.levels)));
+        }
+        // Streams split by signal: at most 8, each with a signal, and only of CSPECK coders.
+        let signals: u32 = components.iter().map(|&p| u32::from(p)).sum();
+        if split > 8 || (split > 1 && (u32::from(split) > signals || !h.coder.is_embedded())) {
+            return Err(FormatError::invalid(at + 15, format!("{split} streams per band group for {signals} signals, coder {}", h.coder.name())));
         }
         if predicted {
             let k = out.len();
@@ -321,9 +329,14 @@ fn clus(c: &mut Cursor, h: &Header, predicted: bool) -> Result<(Vec<ClusterRecor
                     Some(key)
                 }
             });
+            // A predicted cluster's prediction is applied per band at one threshold: its band
+            // groups are not split.
+            if split > 1 && keys.last().is_some_and(Option::is_some) {
+                return Err(FormatError::invalid(at + 15, format!("cluster {k}: predicted and split into {split} streams per band group")));
+            }
         }
         next += len as u64;
-        out.push(ClusterRecord { start, len, components, planes, groups });
+        out.push(ClusterRecord { start, len, components, planes, groups, split });
     }
     if next != h.frames as u64 {
         return Err(FormatError::invalid(at, format!("clusters cover {next} frames, header says {}", h.frames)));
@@ -363,7 +376,7 @@ fn index(c: &mut Cursor, pre: &Preamble, h: &Header, cl: &[ClusterRecord]) -> Re
         let valid = offset == next
             && span >= 1
             && rec.is_some_and(|r| {
-                group < r.groups && level >= h.levels - r.planes && level as u16 + span as u16 <= h.levels as u16
+                (group as usize) < r.streams() && level >= h.levels - r.planes && level as u16 + span as u16 <= h.levels as u16
             });
         if !valid {
             return Err(FormatError::invalid(

@@ -75,7 +75,7 @@ pub fn write_base(base: &BaseLayer, chunks: &[(u32, u32)]) -> Vec<u8> {
         for p in c.components {
             clus.extend_from_slice(&p.to_le_bytes());
         }
-        clus.extend_from_slice(&[c.planes, c.groups]);
+        clus.extend_from_slice(&[c.planes, c.groups | (c.split.max(1).trailing_zeros() as u8) << 5]);
         if predicted {
             let key = base.keys.get(k).copied().flatten().map_or(0, |key| key + 1);
             clus.extend_from_slice(&key.to_le_bytes());
@@ -107,9 +107,17 @@ pub fn write_base(base: &BaseLayer, chunks: &[(u32, u32)]) -> Vec<u8> {
     let mut out = Vec::with_capacity(base_len as usize);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&MAJOR.to_le_bytes());
-    // The lowest version that has what the file uses: without attributes or a predicted
-    // cluster it is exactly a 2.3 file, and says so.
-    let minor = if !base.attributes.is_empty() { MINOR } else if predicted { 4 } else { 3 };
+    // The lowest version that has what the file uses: without split streams, attributes or a
+    // predicted cluster it is exactly a 2.3 file, and says so.
+    let minor = if base.clusters.iter().any(|c| c.split > 1) {
+        MINOR
+    } else if !base.attributes.is_empty() {
+        5
+    } else if predicted {
+        4
+    } else {
+        3
+    };
     out.extend_from_slice(&minor.to_le_bytes());
     out.extend_from_slice(&base_len.to_le_bytes());
     out.extend_from_slice(&file_len.to_le_bytes());

@@ -1,6 +1,6 @@
 //! Step 2 of a candidate, per cluster: p, side info, coefficients against the decoder's
 //! quantized mean and basis, spatial transform, quantization, CSPECK (or the plain range
-//! coder), and the basis columns put into the units of band group 0 (format.md, section 3).
+//! coder), and the basis columns put into the units of stream 0 (format.md, section 3).
 
 use super::analysis::{signals, Analyses, Analysis, Motion};
 use super::reference::{Chosen, Keys};
@@ -8,17 +8,29 @@ use super::Context;
 use crate::config::{Coder, Components};
 use crate::container::ClusterRecord;
 use crate::model::KeyCoefs;
-use crate::transform::group_bands;
+use crate::transform::stream_channels;
 use crate::{pca, plain, side, speck};
 use nalgebra::DMatrix;
 use std::sync::Arc;
 
-/// From this many coefficients (N x c) on, a cluster of a file without a budget is coded as two
-/// CSPECK streams, its finest band on its own (`transform::group_bands`), which decoders run on
-/// two cores. Below it the decode time saved is worth less than the second stream's index
-/// records; a file cut to a budget decodes fast anyway, and there the second stream's cut costs
-/// error (`docs/experiments.md`, the pipeline's coefficients entry, has the figures).
-pub(super) const TWO_STREAMS: usize = 1 << 20;
+/// Which clusters are coded as several CSPECK streams, so that decoders run them on several
+/// cores: from `from` coefficients (N x c) on, a cluster of a file without a budget has two band
+/// groups, its finest band on its own (`transform::group_bands`), each split into `split`
+/// streams by signal (`transform::stream_channels`, format 2.6), unless it is predicted.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Streams {
+    pub from: usize,
+    pub split: u8,
+}
+
+impl Streams {
+    /// A million coefficients, two streams per band group. Below a million the decode time
+    /// saved is worth less than the extra streams' index records; a file cut to a budget
+    /// decodes fast anyway, and there a second stream's cut costs error (`docs/experiments.md`,
+    /// the pipeline's coefficients entry). Two per group: jump's full-quality file's CSPECK
+    /// work on two cores 255 -> about 155 ms for 0.09 % more bytes (`transform::stream_channels`).
+    pub const DEFAULT: Streams = Streams { from: 1 << 20, split: 2 };
+}
 
 /// What every cluster of one candidate shares.
 pub(super) struct Design {
@@ -64,8 +76,8 @@ impl Truth {
     }
 }
 
-/// One cluster's stream: its record, side info and units (per band group, per plane; units of
-/// group 0 carry the basis columns), its truth, and its prediction if it has one.
+/// One cluster's coded data: its record, side info and units (per stream, per plane; units of
+/// stream 0 carry the basis columns), its truth, and its prediction if it has one.
 pub(super) struct ClusterStream {
     pub record: ClusterRecord,
     pub side: Vec<u8>,
@@ -113,9 +125,10 @@ pub(super) fn cluster(
     let band_data = ctx.spatial.forward(x, c);
     let band_lens = ctx.spatial.band_lens();
     let bands = band_lens.len();
+    let several = n * c >= ctx.streams.from && cfg.coder.is_embedded() && cfg.budget.is_none();
     let groups = if cfg.band_chunks {
         bands
-    } else if n * c >= ctx.two_streams && cfg.coder.is_embedded() && cfg.budget.is_none() {
+    } else if several {
         bands.min(2)
     } else {
         1
@@ -163,11 +176,23 @@ pub(super) fn cluster(
             None
         }
     };
-    let by_group = |per_band: &[Vec<i32>]| -> Vec<Vec<i32>> {
-        group_bands(groups, bands).iter().map(|bs| bs.iter().flat_map(|&b| per_band[b].iter().copied()).collect()).collect()
+    // A predicted cluster's prediction is applied per band at one threshold: not split.
+    // A power of two (the format stores its log), at most 8 and at most c.
+    let split = match (several, &prediction) {
+        (true, None) => {
+            let most = ctx.streams.split.clamp(1, 8).min(c.clamp(1, 8) as u8);
+            1 << (u8::BITS - 1 - most.leading_zeros())
+        }
+        _ => 1,
     };
-    let group_channels: Vec<Vec<usize>> =
-        group_bands(groups, bands).iter().map(|bs| bs.iter().flat_map(|&b| std::iter::repeat_n(band_lens[b], c)).collect()).collect();
+    let layout = stream_channels(groups, split as usize, bands, c);
+    let by_group = |per_band: &[Vec<i32>]| -> Vec<Vec<i32>> {
+        layout
+            .iter()
+            .map(|ch| ch.iter().flat_map(|&(b, j)| per_band[b][j * band_lens[b]..(j + 1) * band_lens[b]].iter().copied()).collect())
+            .collect()
+    };
+    let group_channels: Vec<Vec<usize>> = layout.iter().map(|ch| ch.iter().map(|&(b, _)| band_lens[b]).collect()).collect();
     let group_total = by_group(&total);
     drop(total);
     let group_coefs = residual.map(|r| by_group(&r));
@@ -189,7 +214,7 @@ pub(super) fn cluster(
     let last = (design.kept_levels - 1) as usize;
     let target = last.saturating_sub((levels.max(nbp) - nbp) as usize).min(nbp.max(1) as usize - 1);
     // Columns arrive with their components' first significant coefficients, predicted or not.
-    let peak = peaks(&group_total, &group_channels, c);
+    let peak = peaks(&group_total, &layout, &band_lens, c);
     drop(group_total);
     let units = with_columns(&qb, &p, planes, &peak, (nbp, target), prediction.as_ref().map(|c| c.blob.as_slice()));
     let record = ClusterRecord {
@@ -198,18 +223,21 @@ pub(super) fn cluster(
         components: p.map(|x| x as u16),
         planes: nbp,
         groups: groups as u8,
+        split,
     };
     Ok(ClusterStream { record, side, units, truth, prediction })
 }
 
-/// Largest magnitude of every signal over all groups and bands (channels cycle over signals).
-fn peaks(group_coefs: &[Vec<i32>], group_channels: &[Vec<usize>], c: usize) -> Vec<u32> {
+/// Largest magnitude of every signal over all streams and bands (`layout`: each stream's
+/// channels as (band, signal)).
+fn peaks(group_coefs: &[Vec<i32>], layout: &[Vec<(usize, usize)>], band_lens: &[usize], c: usize) -> Vec<u32> {
     let mut peak = vec![0u32; c];
-    for (q, ch) in group_coefs.iter().zip(group_channels) {
+    for (q, ch) in group_coefs.iter().zip(layout) {
         let mut at = 0;
-        for (i, &len) in ch.iter().enumerate() {
+        for &(b, j) in ch {
+            let len = band_lens[b];
             let m = q[at..at + len].iter().map(|k| k.unsigned_abs()).max().unwrap_or(0);
-            peak[i % c.max(1)] = peak[i % c.max(1)].max(m);
+            peak[j] = peak[j].max(m);
             at += len;
         }
     }
@@ -220,7 +248,7 @@ fn peaks(group_coefs: &[Vec<i32>], group_channels: &[Vec<usize>], c: usize) -> V
 /// introduced by the first plane in which its component (or a later one of the same axis:
 /// columns arrive in index order) has a significant coefficient, coarse enough that one bit per
 /// plane refines it to its target precision at plane `target`. A predicted cluster's `weights`
-/// end the column region of its first unit of band group 0 (then their u32 length).
+/// end the column region of its first unit of stream 0 (then their u32 length).
 fn with_columns(
     qb: &[side::QuantBasis; 3],
     p: &[usize; 3],
@@ -289,5 +317,52 @@ fn choose_p(rms: &[f64], c: Components, step: f64, cap: usize) -> usize {
     match c {
         Components::Fixed(p) => p.min(cap),
         Components::Auto => rms.iter().take(cap).take_while(|&&r| r >= 2.0 * step).count(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Streams;
+    use crate::config::{Components, EncoderConfig, Limits, Transform};
+    use crate::encode::encode_streams_from;
+    use crate::metrics::distortion;
+    use crate::{container, decode, decode_prefix, ProgressiveDecoder};
+
+    /// Splitting a band group's signals into streams (format 2.6) changes only the order in
+    /// which the same CSPECK symbols travel: the full-quality file decodes bit for bit as the
+    /// unsplit one, fed whole (streams on threads) or a chunk at a time, and every chunk
+    /// boundary of it is a prefix that decodes, its index's KG never rising.
+    #[test]
+    fn split_streams_decode_as_the_unsplit_file() {
+        let s = crate::synth::twisting_cylinder(24, 20, 30);
+        // (signals, streams asked per band group, streams got: a power of two, at most 8 and c).
+        for (c, split, got) in [(9, 2, 2), (9, 4, 4), (9, 9, 8), (3, 4, 2), (3, 3, 2)] {
+            let cfg = EncoderConfig::default().with_components(Components::Fixed(c)).with_transform(Transform::Lifting { levels: 3 });
+            let file = |split| encode_streams_from(&s, &cfg, Streams { from: 0, split }).unwrap();
+            let want = decode(&file(1), &Limits::default()).unwrap();
+            // Nine signals reconstruct the cylinder closely (three are there for the split rule).
+            let kg = distortion(&s, want.positions()).kg;
+            assert!(c < 9 || kg < 0.05, "c {c}: KG {kg}");
+            let bytes = file(split);
+            let (pre, base) = container::parse_head(&bytes, &Limits::default()).unwrap();
+            let rec = base.clusters[0];
+            let case = format!("c {c}, split {split}");
+            assert_eq!((pre.minor, rec.groups, rec.split), (6, 2, got), "{case}");
+            assert_eq!(base.chunks.iter().map(|c| c.group as usize).max(), Some(rec.streams() - 1), "{case}");
+            assert_eq!(decode(&bytes, &Limits::default()).unwrap().positions(), want.positions(), "{case}");
+
+            let mut d = ProgressiveDecoder::new(Limits::default());
+            d.feed(0, &bytes[..pre.base_len as usize]).unwrap();
+            let mut last = f32::INFINITY;
+            for c in &base.chunks {
+                let end = (c.offset + c.len as u64) as usize;
+                d.feed(c.offset, &bytes[c.offset as usize..end]).unwrap();
+                let prefix = decode_prefix(&bytes[..end], &Limits::default()).unwrap();
+                assert_eq!(prefix.positions(), d.frames().unwrap(), "{case}: prefix to {end}");
+                assert!(c.kg_after <= last, "{case}: KG rises to {} at {end}", c.kg_after);
+                last = c.kg_after;
+            }
+            assert_eq!(d.frames().unwrap(), want.positions(), "{case}: a chunk at a time");
+        }
     }
 }

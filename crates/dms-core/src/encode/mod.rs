@@ -18,6 +18,8 @@
 
 mod analysis;
 mod build;
+#[cfg(feature = "fuzzing")]
+pub(crate) use build::Streams;
 mod chunks;
 mod rate;
 mod reference;
@@ -73,7 +75,7 @@ pub fn encode(seq: &Sequence, cfg: &EncoderConfig) -> Result<Vec<u8>, Error> {
 /// ```
 pub fn encode_source(src: &dyn FrameSource, cfg: &EncoderConfig) -> Result<Vec<u8>, Error> {
     let mut out = Vec::new();
-    encode_with(src, cfg, build::TWO_STREAMS, None, &mut out)?;
+    encode_with(src, cfg, build::Streams::DEFAULT, None, &mut out)?;
     Ok(out)
 }
 
@@ -113,22 +115,22 @@ pub struct Encoded {
 /// assert_eq!(out, encode_source(&src, &cfg).unwrap()); // the same file as in memory
 /// ```
 pub fn encode_to(src: &dyn FrameSource, cfg: &EncoderConfig, out: &mut dyn std::io::Write, scratch: Option<&std::fs::File>) -> Result<Encoded, Error> {
-    encode_with(src, cfg, build::TWO_STREAMS, scratch, out)
+    encode_with(src, cfg, build::Streams::DEFAULT, scratch, out)
 }
 
-/// [`encode`] with clusters of at least `two_streams` coefficients coded as two streams (the
-/// encoder's threshold is `build::TWO_STREAMS`, a million): the fuzz seeds' small two-stream file.
-#[cfg(feature = "fuzzing")]
-pub(crate) fn encode_two_streams_from(seq: &Sequence, cfg: &EncoderConfig, two_streams: usize) -> Result<Vec<u8>, Error> {
+/// [`encode`] with another rule for which clusters are coded as several streams (the encoder's
+/// is [`build::Streams::DEFAULT`]): the fuzz seeds' and the tests' small split files.
+#[cfg(any(test, feature = "fuzzing"))]
+pub(crate) fn encode_streams_from(seq: &Sequence, cfg: &EncoderConfig, streams: build::Streams) -> Result<Vec<u8>, Error> {
     let mut out = Vec::new();
-    encode_with(seq, cfg, two_streams, None, &mut out)?;
+    encode_with(seq, cfg, streams, None, &mut out)?;
     Ok(out)
 }
 
 fn encode_with(
     src: &dyn FrameSource,
     cfg: &EncoderConfig,
-    two_streams: usize,
+    streams: build::Streams,
     scratch: Option<&std::fs::File>,
     out: &mut dyn std::io::Write,
 ) -> Result<Encoded, Error> {
@@ -138,14 +140,14 @@ fn encode_with(
     // A budget the design cannot use (the file at the finest step q allows is smaller, or its
     // error is above the target) gets a finer step: q + 2 until it can, or q = 24.
     let mut ctx = Context::new(src, cfg, Store::new(scratch))?;
-    ctx.two_streams = two_streams;
+    ctx.streams = streams;
     loop {
         let mark = ctx.store.mark();
         let best = match encode_at(&ctx) {
             // Predicted clusters' table is 2 bytes per cluster larger: a budget that only the
             // 2.3 layout's base layer fits gets that layout.
             Err(Error::Config(_)) if cfg.prediction && cfg.budget.is_some() => {
-                return encode_with(src, &EncoderConfig { prediction: false, ..cfg.clone() }, two_streams, scratch, out);
+                return encode_with(src, &EncoderConfig { prediction: false, ..cfg.clone() }, streams, scratch, out);
             }
             other => other?,
         };
@@ -238,8 +240,8 @@ struct Context<'a> {
     /// `builtin:wander:3030x10000`: peak heap 95 -> 83 MB, no change in wall time (the other
     /// worker is elsewhere in its cluster; docs/experiments.md, 2026-12-22).
     solving: Mutex<()>,
-    /// Clusters of at least this many coefficients (N x c) are coded as two streams.
-    two_streams: usize,
+    /// Which clusters are coded as several CSPECK streams.
+    streams: build::Streams,
     rate: RateControl,
 }
 
@@ -325,7 +327,7 @@ impl<'a> Context<'a> {
             searches: cfg.budget.is_some() || cfg.clusters == Clusters::Auto,
             threads: std::thread::available_parallelism().map_or(1, |t| t.get()),
             solving: Mutex::default(),
-            two_streams: build::TWO_STREAMS,
+            streams: build::Streams::DEFAULT,
             rate: RateControl::new(cfg.budget, n, src.frame_count()),
         })
     }
@@ -473,7 +475,7 @@ impl Built {
 struct ClusterOut {
     record: ClusterRecord,
     side: Vec<u8>,
-    /// Per band group, per plane.
+    /// Per stream, per plane.
     units: Vec<Vec<Chunk>>,
     /// Its truth, if the analyses are kept (else dropped by the worker).
     truth: Option<Truth>,
@@ -578,9 +580,9 @@ fn build_all(
     Ok(Built { base, chunks, planes, err0, err_after, truth, analysed })
 }
 
-/// A cluster's chunks in its own order (by level, then band group), one plane each, as cluster
-/// `k` of a stream of `levels` levels: each record with the (band group, plane) of its unit
-/// (`units` per band group, per plane; `len` a unit's length).
+/// A cluster's chunks in its own order (by level, then stream), one plane each, as cluster
+/// `k` of a stream of `levels` levels: each record with the (stream, plane) of its unit
+/// (`units` per stream, per plane; `len` a unit's length).
 fn cluster_chunks<T>(record: &ClusterRecord, units: &[Vec<T>], len: impl Fn(&T) -> usize, levels: u8, k: usize) -> Vec<(ChunkRecord, usize, usize)> {
     let nbp = record.planes;
     let first = levels - nbp;

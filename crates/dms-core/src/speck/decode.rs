@@ -241,7 +241,10 @@ impl Decoder {
     fn new_significant<R: BitSource>(&mut self, i: u32, start: f64, r: &mut R) -> Option<()> {
         let neg = r.get(Ctx::Sign)?;
         if let Some(e) = self.est.get_mut(i as usize) {
-            *e = if neg { -start } else { start };
+            // The sign bit is 1 for a negative coefficient. Branch-free: signs are 50/50, and a
+            // branch on them was the decoder's most mispredicted (perf: a quarter of the
+            // set-partitioning samples sat just after it).
+            *e = f64::from_bits(start.to_bits() | (u64::from(neg) << 63));
         }
         self.lists.found(i);
         Some(())
