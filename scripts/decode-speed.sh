@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Decode speed, dms against Draco, in one run so that both see the same machine. For each SEQ
 # (cow, samba, jump: unpacked in target/data by the real-data tests), its default full-quality
-# file and its 1.21 bpfv file (`dms encode`, kept in target/speed), on one core and on two:
+# file and its 1.21 bpfv file (`dms encode`, kept in target/speed until dms is rebuilt), on one
+# core and on two:
 #   - in memory, whole and by stage (examples/decode_stages.rs: decode = feed + inverse +
 #     synthesis, and CSPECK alone split into set partitioning, entropy and sibling contexts);
 #   - `dms decode FILE -o X.pc2` (file in, PC2 written and fsynced, process start included);
@@ -26,7 +27,8 @@ for s in "$@"; do
   dir=$(ls -d target/data/$s/*/ | head -1)
   for q in full 1.21; do
     f=$out/$s-$q.dms
-    if [ ! -f "$f" ]; then
+    # Encoded again whenever dms is newer than the file (a format change gives other files).
+    if [ ! -f "$f" ] || [ ./target/release/dms -nt "$f" ]; then
       if [ $q = full ]; then ./target/release/dms encode "$dir" -q -o "$f"; else ./target/release/dms encode "$dir" --bpfv $q -q -o "$f"; fi
     fi
     for n in 1 2; do

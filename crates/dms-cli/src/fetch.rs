@@ -419,7 +419,8 @@ pub fn plan(info: &FileInfo, order: Order, sel: Selection, frames: Option<Range<
     match order {
         Order::Plane => {}
         Order::Time => idx.sort_by_key(|&i| c[i].cluster),
-        Order::Band => idx.sort_by_key(|&i| c[i].group),
+        // Band groups coarse to fine, each level by level (a group's streams side by side).
+        Order::Band => idx.sort_by_key(|&i| (info.band_group(&c[i]), c[i].level)),
     }
     match sel {
         Selection::All => {}
@@ -447,7 +448,10 @@ pub fn plan(info: &FileInfo, order: Order, sel: Selection, frames: Option<Range<
         match order {
             Order::Plane => (r.level as u32, format!("level {}", r.level)),
             Order::Time => (r.cluster as u32, format!("cluster {}", r.cluster)),
-            Order::Band => ((r.group as u32) << 8 | r.level as u32, format!("band {} level {}", r.group, r.level)),
+            Order::Band => {
+                let b = info.band_group(r);
+                ((b as u32) << 8 | r.level as u32, format!("band {b} level {}", r.level))
+            }
         }
     };
     let mut steps: Vec<(u32, Step)> = Vec::new();

@@ -333,28 +333,46 @@ fn report_rows_fall_in_kg_against_the_original() {
     assert_eq!(bytes, info.file_len, "{text}");
 }
 
+/// `--order band`: band groups coarse to fine, each level by level. A file of split streams
+/// (format 2.6: each band group's signals in two streams) fetches a group's two streams side by
+/// side, level by level, not one stream's every level before the other's.
 #[test]
 fn band_order_fetches_coarse_bands_first() {
-    let cfg = dms_core::EncoderConfig::default().with_band_chunks(true);
-    let f = dms_core::encode(&dms_core::synth::twisting_cylinder(24, 20, 40), &cfg).unwrap();
-    let info = info_of(&f);
-    let groups = info.chunks.iter().map(|c| c.group).max().unwrap() + 1;
-    assert!(groups > 1, "band chunks give several groups");
-    let mut order: Vec<usize> = (0..info.chunks.len()).collect();
-    order.sort_by_key(|&i| info.chunks[i].group);
-    let budget = info.base_len + (info.file_len - info.base_len) / 3;
-    let mut used = info.base_len;
-    let idx: Vec<usize> = order
-        .into_iter()
-        .take_while(|&i| {
-            used += info.chunks[i].len as u64;
-            used <= budget
-        })
-        .collect();
-    let s = TestServer::start(f.clone(), Behaviour { multipart: true, ..Default::default() });
-    let tmp = TempDir::new("band");
-    let (got, _) = fetch_to(&s, &s.url, &tmp, &["--order", "band", "--budget", &budget.to_string()]);
-    assert_same(&got, &local_decode(&f, &idx));
-    let (got, _) = fetch_to(&s, &s.url, &tmp, &["--order", "band"]);
-    assert_same(&got, &local_decode(&f, &(0..info.chunks.len()).collect::<Vec<_>>()));
+    use dms_core::{Components, EncoderConfig, Transform};
+    let band_chunks = (dms_core::synth::twisting_cylinder(24, 20, 40), EncoderConfig::default().with_band_chunks(true), 1);
+    // 12 800 vertices x 90 signals: over the million coefficients from which streams are split.
+    let split = (
+        dms_core::synth::twisting_cylinder(128, 100, 40),
+        EncoderConfig::default().with_components(Components::Fixed(90)).with_transform(Transform::Lifting { levels: 4 }),
+        2,
+    );
+    for (seq, cfg, per_group) in [band_chunks, split] {
+        let f = dms_core::encode(&seq, &cfg).unwrap();
+        let info = info_of(&f);
+        assert_eq!(info.split, vec![per_group]);
+        let groups = info.chunks.iter().map(|c| info.band_group(c)).max().unwrap() + 1;
+        assert!(groups > 1, "several band groups");
+        let mut order: Vec<usize> = (0..info.chunks.len()).collect();
+        order.sort_by_key(|&i| (info.band_group(&info.chunks[i]), info.chunks[i].level));
+        let budget = info.base_len + (info.file_len - info.base_len) / 3;
+        let mut used = info.base_len;
+        let idx: Vec<usize> = order
+            .into_iter()
+            .take_while(|&i| {
+                used += info.chunks[i].len as u64;
+                used <= budget
+            })
+            .collect();
+        if per_group > 1 {
+            // Both streams of band group 0 are in the budget's part, level by level.
+            let streams: std::collections::BTreeSet<u8> = idx.iter().map(|&i| info.chunks[i].group).collect();
+            assert!(streams.contains(&0) && streams.contains(&1), "{streams:?}");
+        }
+        let s = TestServer::start(f.clone(), Behaviour { multipart: true, ..Default::default() });
+        let tmp = TempDir::new("band");
+        let (got, _) = fetch_to(&s, &s.url, &tmp, &["--order", "band", "--budget", &budget.to_string()]);
+        assert_same(&got, &local_decode(&f, &idx));
+        let (got, _) = fetch_to(&s, &s.url, &tmp, &["--order", "band"]);
+        assert_same(&got, &local_decode(&f, &(0..info.chunks.len()).collect::<Vec<_>>()));
+    }
 }

@@ -72,6 +72,9 @@ pub struct FileInfo {
     pub fps: Option<f64>,
     /// Per cluster, the key cluster it is predicted from (format 2.4), if any.
     pub keys: Vec<Option<u16>>,
+    /// Per cluster, its CSPECK streams per band group (format 2.6; 1 before): a chunk's `group`
+    /// is its stream, and [`FileInfo::band_group`] its band group.
+    pub split: Vec<u8>,
 }
 
 impl FileInfo {
@@ -108,6 +111,20 @@ impl FileInfo {
     pub fn needs(&self, cluster: u16, frames: &Range<usize>) -> bool {
         self.holds(cluster, frames)
             || self.keys.iter().enumerate().any(|(c, &key)| key == Some(cluster) && self.holds(c as u16, frames))
+    }
+
+    /// The band group of chunk `c`: its stream (`c.group`) divided by its cluster's streams
+    /// per band group (format 2.6).
+    ///
+    /// ```
+    /// use dms_core::{encode, synth, EncoderConfig, Limits, ProgressiveDecoder};
+    /// let file = encode(&synth::twisting_cylinder(8, 10, 20), &EncoderConfig::default().with_band_chunks(true)).unwrap();
+    /// let info = ProgressiveDecoder::of_file(&file, &Limits::default()).unwrap().info().unwrap().clone();
+    /// // One stream per band (no split): the band group is the stream.
+    /// assert!(info.chunks.iter().all(|c| info.band_group(c) == c.group));
+    /// ```
+    pub fn band_group(&self, c: &ChunkRecord) -> u8 {
+        c.group / self.split.get(c.cluster as usize).copied().unwrap_or(1).max(1)
     }
 }
 
@@ -615,6 +632,7 @@ fn file_info(pre: &Preamble, base: &BaseLayer) -> FileInfo {
         transform: h.transform.into(),
         fps: h.fps,
         keys: (0..base.clusters.len()).map(|k| base.keys.get(k).copied().flatten()).collect(),
+        split: base.clusters.iter().map(|c| c.split).collect(),
     }
 }
 

@@ -90,7 +90,12 @@ fn split_streams_out_of_range_are_refused() {
     };
     let plain = sample();
     let signals: u16 = container::parse_head(&plain, &Limits::default()).unwrap().1.clusters[0].components.iter().sum();
-    assert!(signals >= 2 && signals < 32);
+    assert!((2..32).contains(&signals));
+    // The file stores log2: a split that is not a power of two is written as the one below it.
+    for (asked, stored) in [(1, 1), (2, 2), (3, 2)] {
+        let (_, b) = container::parse_head(&rewrite(&plain, asked), &Limits::default()).unwrap();
+        assert_eq!(b.clusters[0].split, stored, "split {asked}");
+    }
     for (split, why) in [(16, "16 streams per band group"), (32, "32 streams per band group")] {
         let e = decode(&rewrite(&plain, split), &Limits::default()).unwrap_err().to_string();
         assert!(e.contains(why), "split {split}: {e}");

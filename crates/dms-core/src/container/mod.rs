@@ -26,6 +26,9 @@ pub const MAJOR: u16 = 2;
 /// 2.4: predicted clusters (the CLUP section in place of CLUS); files without any are 2.3 files.
 /// 2.5: the optional ATTR section (UVs, face labels: `attributes`); readers before it skip it
 /// and decode the positions as before.
+/// 2.6: band groups split by signal into several CSPECK streams (`ClusterRecord::split`, the high
+/// bits of the cluster table's group byte); readers before it refuse such a file by its group
+/// count. Files without a split cluster are written as 2.5, 2.4 or 2.3.
 pub const MINOR: u16 = 6;
 /// Size of the preamble in bytes (`docs/format.md`, 1).
 pub const PREAMBLE_LEN: usize = 32;
@@ -178,9 +181,11 @@ pub struct ClusterRecord {
     pub planes: u8,
     /// Band groups, 1 to the band count (`transform::group_bands`).
     pub groups: u8,
-    /// CSPECK streams per band group, 1, 2, 4 or 8 (format 2.6; 1 before): each group's
-    /// signals split by residue (`transform::stream_channels`), so that the streams a decoder
-    /// runs on its cores hold about the same work. A cluster has `groups * split` streams.
+    /// CSPECK streams per band group, a power of two: 1, 2, 4 or 8 (format 2.6; 1 before). The
+    /// file stores its log, so [`write()`] writes any other value as the power of two below it.
+    /// Each group's signals are split by residue (`transform::stream_channels`), so that the
+    /// streams a decoder runs on its cores hold about the same work. A cluster has
+    /// `groups * split` streams.
     pub split: u8,
 }
 

@@ -75,7 +75,9 @@ pub fn write_base(base: &BaseLayer, chunks: &[(u32, u32)]) -> Vec<u8> {
         for p in c.components {
             clus.extend_from_slice(&p.to_le_bytes());
         }
-        clus.extend_from_slice(&[c.planes, c.groups | (c.split.max(1).trailing_zeros() as u8) << 5]);
+        // Format 2.6: log2 of the streams per band group in the group byte's bits 5-7.
+        let log_split = (u8::BITS - 1 - c.split.max(1).leading_zeros()) as u8;
+        clus.extend_from_slice(&[c.planes, c.groups | log_split << 5]);
         if predicted {
             let key = base.keys.get(k).copied().flatten().map_or(0, |key| key + 1);
             clus.extend_from_slice(&key.to_le_bytes());
