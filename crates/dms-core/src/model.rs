@@ -758,13 +758,7 @@ impl BlockPrediction<'_> {
     fn channels(&self, b: usize, est: &Band, len: usize, js: std::ops::Range<usize>) -> Option<Vec<f64>> {
         let (key, t) = self.keyed.get(b)?.as_ref()?;
         let w = predict::weight_columns(self.weights, self.c, js.clone(), 1.0);
-        let mut own = vec![0.0; js.len() * len];
-        for (to, j) in own.chunks_exact_mut(len.max(1)).zip(js.clone()) {
-            let from = est.channel(j, len);
-            if from.len() == to.len() {
-                to.copy_from_slice(from);
-            }
-        }
+        let mut own = est.gather(js.clone(), len);
         predict::add_prediction(&mut own, key, &w, js.len(), *t);
         Some(own)
     }
@@ -797,19 +791,25 @@ impl<'a> Band<'a> {
         }
     }
 
+    /// Channels `js`, `len` each, one after another (a channel that is not there: zeros).
+    fn gather(&self, js: std::ops::Range<usize>, len: usize) -> Vec<f64> {
+        let mut out = vec![0.0; js.len() * len];
+        for (to, j) in out.chunks_exact_mut(len.max(1)).zip(js) {
+            let from = self.channel(j, len);
+            if from.len() == to.len() {
+                to.copy_from_slice(from);
+            }
+        }
+        out
+    }
+
     /// The c channels one after another (gathered from split streams).
     fn whole(self) -> Cow<'a, [f64]> {
         match self {
             Band::Whole(e) => e,
-            Band::Signals(s) => {
+            Band::Signals(ref s) => {
                 let len = s.iter().map(|x| x.len()).max().unwrap_or(0);
-                let mut out = vec![0.0; len * s.len()];
-                for (to, from) in out.chunks_exact_mut(len.max(1)).zip(&s) {
-                    if from.len() == to.len() {
-                        to.copy_from_slice(from);
-                    }
-                }
-                Cow::Owned(out)
+                Cow::Owned(self.gather(0..s.len(), len))
             }
         }
     }

@@ -76,7 +76,7 @@ pub fn write_base(base: &BaseLayer, chunks: &[(u32, u32)]) -> Vec<u8> {
             clus.extend_from_slice(&p.to_le_bytes());
         }
         // Format 2.6: log2 of the streams per band group in the group byte's bits 5-7.
-        let log_split = (u8::BITS - 1 - c.split.max(1).leading_zeros()) as u8;
+        let log_split = c.split.max(1).ilog2() as u8;
         clus.extend_from_slice(&[c.planes, c.groups | log_split << 5]);
         if predicted {
             let key = base.keys.get(k).copied().flatten().map_or(0, |key| key + 1);

@@ -181,7 +181,7 @@ pub(super) fn cluster(
     let split = match (several, &prediction) {
         (true, None) => {
             let most = ctx.streams.split.clamp(1, 8).min(c.clamp(1, 8) as u8);
-            1 << (u8::BITS - 1 - most.leading_zeros())
+            1 << most.ilog2()
         }
         _ => 1,
     };
