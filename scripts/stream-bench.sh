@@ -3,9 +3,10 @@
 # loopback, full-quality cow, samba and jump (from ../shared/data, unpacked into target/data; or
 # the .dms files given), over a link of 1, 5 and 50 Mbit/s (web/tests/link.mjs, a shaping proxy
 # that every request shares) and unthrottled. For each: the first drawn frame and its goal, the
-# first frame drawn at the index's KG <= 1 %, full quality, the bytes on the wire (decoder asset
-# included), the longest gap between drawn frames, the longest task on the page, the least share
-# of what the link could carry that it carried, and the in-page whole-file decode.
+# first frames drawn at the index's KG <= 10 % and <= 1 %, full quality, the bytes on the wire
+# (decoder asset included), the longest gap between drawn frames, the longest task on the page,
+# the least share of what the link could carry that it carried, and the in-page whole-file
+# decode.
 # Medians of RUNS runs (default 3); web/tests/stream-bench.mjs does the work.
 #
 #   scripts/stream-bench.sh [FILE.dms...]        WEB=DIR scripts/stream-bench.sh  (another viewer)

@@ -6,8 +6,9 @@
 //   node stream-bench.mjs [--web DIR] [--runs N] FILE.dms...
 //
 // For each file and rate, from navigation: the first drawn frame, and its goal (300 ms plus the
-// decoder asset and the base layer at the link's rate); the first frame drawn once the index's
-// KG error of the levels in is at most 1 %; the first frame drawn with the whole file in; the
+// decoder asset and the base layer at the link's rate; with the base layer alone a frame is its
+// mean trajectories, every vertex at one point); the first frame drawn once the index's KG error
+// of the levels in is at most 10 % (the coarse shape moving) and at most 1 %; the first frame drawn with the whole file in; the
 // bytes on the wire (every response's body as sent, the decoder asset included); the longest
 // gap between drawn frames from the first to full quality; the longest task on the page's main
 // thread in that time (the long-task API: 0 when none passed 50 ms); the least share, over the
@@ -91,6 +92,7 @@ async function once(browser, server, id, bps, baseLen) {
     if (r.st.status !== 'done') throw new Error(`${id}: ${r.st.error}`);
     const d = r.draws.filter(([, received]) => received > 0); // not the viewer's warm-up draw
     const first = d.length ? d[0][0] : null;
+    const kg10 = d.find(([, , kg]) => kg !== null && kg <= 10);
     const kg1 = d.find(([, , kg]) => kg !== null && kg <= 1);
     const full = d.find(([, , , status]) => status === 'done');
     let gap = 0;
@@ -113,7 +115,7 @@ async function once(browser, server, id, bps, baseLen) {
     // Nothing came after the first eighth of a second: the link carried the whole file in it.
     if (bps && firstRange !== null && share === null) share = 1;
     const goal = bps ? 300 + (1000 * (wasm + baseLen)) / bps : 300;
-    return { first, goal, kg1: kg1 ? kg1[0] : null, full: full ? full[0] : null, wire: bodies.reduce((a, b) => a + b, 0), gap, longest, link: share };
+    return { first, goal, kg10: kg10 ? kg10[0] : null, kg1: kg1 ? kg1[0] : null, full: full ? full[0] : null, wire: bodies.reduce((a, b) => a + b, 0), gap, longest, link: share };
   } finally {
     await page.close();
     link.close();
@@ -149,8 +151,8 @@ const browser = await launchBrowser();
 try {
   const list = (await (await fetch(`${base}/v1/sequences`)).json()).sequences;
   console.log(`viewer: ${web || 'built in'}; medians of ${runs} runs; times in ms from navigation`);
-  console.log('| file | bytes | base layer | rate | first frame (goal) | KG <= 1 % | full | bytes on the wire | longest gap between draws | longest task on the page | carried / link (least) | in-page decode (feed + frames) |');
-  console.log('|---|---|---|---|---|---|---|---|---|---|---|---|');
+  console.log('| file | bytes | base layer | rate | first frame (goal) | KG <= 10 % | KG <= 1 % | full | bytes on the wire | longest gap between draws | longest task on the page | carried / link (least) | in-page decode (feed + frames) |');
+  console.log('|---|---|---|---|---|---|---|---|---|---|---|---|---|');
   for (const f of files) {
     const id = basename(f, '.dms');
     const e = list.find((x) => x.id === id);
@@ -165,7 +167,7 @@ try {
         const v = median(rs.map((r) => r[k]));
         return v === null ? '-' : v.toFixed(digits);
       };
-      console.log(`| ${id} | ${size} | ${e.base_len} | ${name} | ${m('first')} (${m('goal')}) | ${m('kg1')} | ${m('full')} | ${m('wire')} | ${m('gap')} | ${m('longest')} | ${bps ? m('link', 2) : '-'} | ${bps ? '' : dec} |`);
+      console.log(`| ${id} | ${size} | ${e.base_len} | ${name} | ${m('first')} (${m('goal')}) | ${m('kg10')} | ${m('kg1')} | ${m('full')} | ${m('wire')} | ${m('gap')} | ${m('longest')} | ${bps ? m('link', 2) : '-'} | ${bps ? '' : dec} |`);
     }
   }
 } finally {

@@ -28,20 +28,45 @@ impl Laplacian {
     /// Builds L for `n` vertices from triangles. Never panics: out-of-range indices and
     /// degenerate sides are ignored, `n = 0` gives an empty graph.
     pub fn from_faces(n: usize, faces: &[[u32; 3]]) -> Laplacian {
-        // Each undirected edge once as (min, max) packed in a u64, sorted: sorting u64 keys is
-        // the cheapest dedup, and the sorted order makes every CSR row come out sorted.
-        let mut edges: Vec<u64> = Vec::with_capacity(faces.len() * 3);
+        // Each undirected edge once as (min, max) packed in a u64, in increasing order, which
+        // makes every CSR row come out sorted: bucketed by min (a counting sort), each bucket (a
+        // vertex's few larger neighbours) sorted and deduplicated. A sort of all 3T keys took
+        // a sixth of a large mesh's base layer.
+        let valid = |a: u32, b: u32| a != b && (a as usize) < n && (b as usize) < n;
+        let mut start = vec![0usize; n + 1];
         for f in faces {
             for (a, b) in [(f[0], f[1]), (f[1], f[2]), (f[2], f[0])] {
-                if a == b || a as usize >= n || b as usize >= n {
-                    continue;
+                if valid(a, b) {
+                    start[a.min(b) as usize + 1] += 1;
                 }
-                let (lo, hi) = if a < b { (a, b) } else { (b, a) };
-                edges.push(((lo as u64) << 32) | hi as u64);
             }
         }
-        edges.sort_unstable();
-        edges.dedup();
+        for v in 0..n {
+            start[v + 1] += start[v];
+        }
+        let mut fill = start.clone();
+        let mut larger = vec![0u32; start[n]];
+        for f in faces {
+            for (a, b) in [(f[0], f[1]), (f[1], f[2]), (f[2], f[0])] {
+                if valid(a, b) {
+                    let lo = a.min(b) as usize;
+                    larger[fill[lo]] = a.max(b);
+                    fill[lo] += 1;
+                }
+            }
+        }
+        let mut edges: Vec<u64> = Vec::with_capacity(start[n]);
+        for v in 0..n {
+            let bucket = &mut larger[start[v]..start[v + 1]];
+            bucket.sort_unstable();
+            let mut last = None;
+            for &u in bucket.iter() {
+                if last != Some(u) {
+                    edges.push(((v as u64) << 32) | u as u64);
+                    last = Some(u);
+                }
+            }
+        }
         let mut count = vec![0usize; n + 1];
         for &e in &edges {
             count[(e >> 32) as usize] += 1;
@@ -278,16 +303,19 @@ fn lanczos_top(l: &Laplacian, steps: usize) -> Option<(f64, f64)> {
     (theta.is_finite() && resid.is_finite()).then_some((theta, resid))
 }
 
-/// A deterministic locality-preserving vertex order from connectivity only (it costs no bits):
-/// Cuthill-McKee per connected component, each started from a George-Liu pseudo-peripheral
-/// vertex, neighbours visited by increasing degree then index. Components come in order of
-/// their smallest vertex index; vertices without edges (isolated, unreferenced) come last, in
-/// index order. The result is a permutation of `0..n` (`order[i]` = the i-th vertex).
+/// [`cuthill_mckee`] of the mesh's graph (tests; the transform builds the graph once for both).
+#[cfg(test)]
 pub fn locality_order(n: usize, faces: &[[u32; 3]]) -> Vec<u32> {
     cuthill_mckee(&Laplacian::from_faces(n, faces))
 }
 
-fn cuthill_mckee(l: &Laplacian) -> Vec<u32> {
+/// A deterministic locality-preserving vertex order of the graph `l` from connectivity only
+/// (it costs no bits): Cuthill-McKee per connected component, each started from a George-Liu
+/// pseudo-peripheral vertex, neighbours visited by increasing degree then index. Components
+/// come in order of their smallest vertex index; vertices without edges (isolated,
+/// unreferenced) come last, in index order. The result is a permutation of `0..n` (`order[i]`
+/// = the i-th vertex).
+pub fn cuthill_mckee(l: &Laplacian) -> Vec<u32> {
     let n = l.n();
     let mut order = Vec::with_capacity(n);
     let mut placed = vec![false; n];

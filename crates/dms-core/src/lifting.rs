@@ -63,7 +63,7 @@ pub struct Lifting {
 
 impl Lifting {
     /// Builds up to `levels` levels; stops early when the coarse set stops shrinking.
-    /// `order` is the locality order of all N vertices (graph::locality_order).
+    /// `order` is the locality order of all N vertices (graph::cuthill_mckee).
     pub fn new(graph: &Laplacian, order: &[u32], levels: usize, predict: Predict) -> Lifting {
         let n = graph.n();
         let mut rank = vec![0u32; n];

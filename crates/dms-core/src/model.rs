@@ -125,12 +125,13 @@ impl Stream<'_> {
     }
 }
 
-/// Group g's p_g x N coefficients as views of the vertex-major N x c signals (column stride c).
-fn coef_views(x: &[f32], components: [u16; 3], n: usize) -> [pca::Coefs<'_, f32>; 3] {
+/// Group g's first `rows[g]` coefficients (of its p_g), N of each, as views of the
+/// vertex-major N x c signals (column stride c).
+fn coef_views(x: &[f32], components: [u16; 3], rows: [usize; 3], n: usize) -> [pca::Coefs<'_, f32>; 3] {
     let p = components.map(usize::from);
     let c: usize = p.iter().sum();
     let starts = [0, p[0], p[0] + p[1]];
-    std::array::from_fn(|g| pca::Coefs::from_slice_with_strides(x.get(starts[g]..).unwrap_or(&[]), p[g], n, 1, c))
+    std::array::from_fn(|g| pca::Coefs::from_slice_with_strides(x.get(starts[g]..).unwrap_or(&[]), rows[g].min(p[g]), n, 1, c))
 }
 
 #[derive(Clone)]
@@ -180,14 +181,30 @@ pub(crate) struct KeyCoefs {
     pub signals: usize,
 }
 
-/// A cluster's bases and coefficient signals in f32, as synthesis takes them.
+/// A cluster's bases and coefficient signals in f32, as synthesis takes them: only the
+/// components whose basis column has arrived (the others contribute nothing).
 struct Synthesis {
+    /// rows x (group g's columns introduced) per group.
     bases: [DMatrix<f32>; 3],
-    /// N x c, vertex-major (see [`Model::signals`]).
+    /// N x c, vertex-major (see [`Model::signals`]); only the introduced components' are set.
     coefs: Vec<f32>,
 }
 
 impl ClusterState {
+    /// The signals (indices within 0..c) whose basis column has arrived, per group: group g's
+    /// first columns, in order. The others are zero in every reconstruction, so they are neither
+    /// transformed nor multiplied: before the first chunk a frame is its mean trajectories.
+    fn introduced_channels(&self) -> [std::ops::Range<usize>; 3] {
+        let have = self.columns.introduced();
+        let mut col0 = 0;
+        std::array::from_fn(|g| {
+            let pg = self.rec.components[g] as usize;
+            let r = col0..col0 + have[g].min(pg);
+            col0 += pg;
+            r
+        })
+    }
+
     /// Marks the cluster changed by a chunk.
     fn touch(&mut self) {
         self.dirty = true;
@@ -445,7 +462,7 @@ impl Model {
         if frames.end > cl.rec.len as usize || out.len() < frames.len() * n {
             return;
         }
-        let coefs = coef_views(&syn.coefs, cl.rec.components, n);
+        let coefs = coef_views(&syn.coefs, cl.rec.components, syn.bases.each_ref().map(|b| b.ncols()), n);
         pca::synthesize_range(&syn.bases, &coefs, &cl.means, &cl.rotation, joint, frames, out);
     }
 
@@ -475,7 +492,9 @@ impl Model {
                     return None;
                 }
                 let cl = self.clusters.get_mut(k)?;
-                let bases = cl.columns.matrices().each_ref().map(|b| b.map(|v| v as f32));
+                let introduced = cl.introduced_channels().map(|r| r.len());
+                let all = cl.columns.matrices();
+                let bases = std::array::from_fn(|g| all[g].columns(0, introduced[g].min(all[g].ncols())).map(|v| v as f32));
                 let made = Arc::new(Synthesis { bases, coefs: x });
                 if keep {
                     cl.synthesis = Some(made.clone());
@@ -577,6 +596,7 @@ impl Model {
     /// cache across the steps, and no f64 N x c whole is made.
     pub fn signals(&self, k: usize) -> Vec<f32> {
         let n = self.header.vertices as usize;
+        let present = self.clusters.get(k).map(ClusterState::introduced_channels).unwrap_or_default();
         self.with_signal_blocks(k, false, |c, block| {
             let x = std::sync::Mutex::new(vec![0.0f32; n * c]);
             let next = std::sync::atomic::AtomicUsize::new(0);
@@ -586,6 +606,10 @@ impl Model {
                     break;
                 }
                 let j1 = (j0 + SIGNAL_BLOCK).min(c);
+                // A block of components without basis columns is zero: left as it is.
+                if !present.iter().any(|r| r.start < j1 && j0 < r.end) {
+                    continue;
+                }
                 let part = block(j0, j1);
                 // A worker that panicked holding the lock poisoned it: keep going, its panic
                 // is re-raised below.
@@ -670,14 +694,17 @@ impl Model {
         debug_assert_eq!(sources.len(), bands);
         let any = sources.iter().any(Option::is_some);
         // The channels of components whose basis column has not arrived (they contribute
-        // nothing).
-        let mut absent = Vec::new();
+        // nothing): each group's after its introduced ones.
         let mut col0 = 0;
-        for (&pa, &have) in cl.rec.components.iter().zip(&cl.columns.introduced()) {
-            let pa = pa as usize;
-            absent.push(col0 + have.min(pa)..col0 + pa);
-            col0 += pa;
-        }
+        let absent: Vec<std::ops::Range<usize>> = cl
+            .introduced_channels()
+            .iter()
+            .zip(cl.rec.components)
+            .map(|(r, pa)| {
+                col0 += pa as usize;
+                r.end..col0
+            })
+            .collect();
         let block = |j0: usize, j1: usize| -> Vec<f64> {
             let w = j1 - j0;
             if !any {

@@ -692,6 +692,33 @@ mod tests {
         }
     }
 
+    #[test]
+    fn synthesis_of_the_first_columns_is_the_zero_padded_synthesis() {
+        // The decoder synthesizes only the components whose basis column has arrived
+        // (model::Synthesis); the others, zero in basis and coefficients, change nothing.
+        let (_, n, u, t) = cylinder(40, 12, 21);
+        let means: [Vec<f64>; 3] = std::array::from_fn(|a| mean_centre(&t[a]).0);
+        for joint in [false, true] {
+            let grp = groups(std::array::from_fn(|a| mean_centre(&t[a]).1), joint);
+            let full: [DMatrix<f32>; 3] = std::array::from_fn(|g| principal(&grp[g]).0.columns(0, grp[g].nrows().min(9)).map(|v| v as f32));
+            for r in [0, 1, 6] {
+                let padded = full.each_ref().map(|b| {
+                    let mut b = b.clone();
+                    b.columns_mut(r.min(b.ncols()), b.ncols() - r.min(b.ncols())).fill(0.0);
+                    b
+                });
+                let coefs: [DMatrix<f32>; 3] = std::array::from_fn(|g| padded[g].transpose() * grp[g].map(|v| v as f32));
+                let first = padded.each_ref().map(|b| b.columns(0, r.min(b.ncols())).into_owned());
+                let views = coefs.each_ref().map(|c| Coefs::from_slice_with_strides(c.as_slice(), c.nrows(), n, 1, c.nrows()));
+                let cut = std::array::from_fn(|g| Coefs::from_slice_with_strides(coefs[g].as_slice(), first[g].ncols(), n, 1, coefs[g].nrows()));
+                let (mut whole, mut short) = (vec![[0.0f32; 3]; 21 * n], vec![[0.0f32; 3]; 21 * n]);
+                synthesize(&padded, &views, &means, &u, joint, &mut whole);
+                synthesize(&first, &cut, &means, &u, joint, &mut short);
+                assert_eq!(whole, short, "joint {joint}, {r} columns");
+            }
+        }
+    }
+
     /// The threaded synthesis equals one thread doing every frame, and a group without its
     /// basis (not received yet) adds nothing.
     #[test]

@@ -4,7 +4,7 @@
 //! Signals are the c = p_x + p_y + p_z PCA coefficient rows of a cluster, stored vertex-major
 //! (`x[v * c + j]`) so the graph operators work on contiguous rows. The transform turns them
 //! into bands; band b holds `band_lens()[b]` positions, each with c values (`band[k * c + j]`),
-//! positions in the locality order of `graph::locality_order`, so that SPECK's interval sets
+//! positions in the locality order of `graph::cuthill_mckee`, so that SPECK's interval sets
 //! group mesh neighbours. A channel is one (band, signal) vector.
 
 use crate::config::SgwtConfig;
@@ -24,17 +24,17 @@ impl Spatial {
     /// Builds the transform. For SGWT the spec's lambda_max is used as given (the decoder
     /// never recomputes it): the encoder first calls [`sgwt_lambda_max`].
     pub fn new(spec: &TransformSpec, n: usize, faces: &[[u32; 3]]) -> Result<Self, crate::ConfigError> {
-        let order = graph::locality_order(n, faces);
+        // One graph for the locality order and the transform.
+        let lap = Laplacian::from_faces(n, faces);
+        let order = graph::cuthill_mckee(&lap);
         Ok(match *spec {
             TransformSpec::None => Spatial::None { order },
             TransformSpec::Sgwt { scales, order: m, dual_order, k, lambda_max } => {
-                let lap = Laplacian::from_faces(n, faces);
                 let params = SgwtParams::from(SgwtConfig { scales, k, order: m, dual_order });
                 let sgwt = Sgwt::new(lambda_max, &params)?;
                 Spatial::Sgwt { lap, sgwt: Box::new(sgwt), order }
             }
             TransformSpec::Lifting { levels, staged } => {
-                let lap = Laplacian::from_faces(n, faces);
                 let predict = if staged { Predict::Staged } else { Predict::Even };
                 Spatial::Lifting(Lifting::new(&lap, &order, levels as usize, predict))
             }
