@@ -130,6 +130,14 @@ test('the page refines while it plays under a bandwidth limit and ends at the fu
   const info = await page.evaluate(() => window.dmsViewer.state.info);
   assert.equal(st.received, info.fileLen, 'every byte once');
   assert.ok(info.complete, 'every chunk applied');
+  // The first request: the preamble, the base layer and the first levels' 4 KB after it (with
+  // the base layer alone a frame is every vertex at one point), in pieces under the limit.
+  const native = infoNative('cyl');
+  const firstEnd = Math.min(native.bytes, native.base_layer_bytes + 4096);
+  const { st: end } = await snapshot(page);
+  const k = end.fetched.findIndex(([, b]) => b >= firstEnd);
+  assert.equal(end.fetched[k][1], firstEnd, `the first request ends 4 KB after the base layer: ${JSON.stringify(end.fetched.slice(0, k + 2))}`);
+  assert.ok(end.fetched.slice(0, k + 1).every(([a], i, r) => a === (i ? r[i - 1][1] : 0)), 'in order from the preamble');
   // The limit holds: the file took at least its size / 40 KB/s, less the first piece (1/8 s).
   assert.ok(st.ms >= (info.fileLen / 40000 - 0.125) * 1000 * 0.95, `throttled: ${st.ms} ms for ${info.fileLen} bytes`);
   compare(await page.evaluate(() => window.dmsViewer.positions()), decodeNative([]), 'whole file');

@@ -1,10 +1,10 @@
 // The viewer's stream, in a Web Worker: it owns the decoder and the plan of what to fetch, so
 // that feeding chunks and synthesizing frames never hold up the page's drawing; the fetching is
 // in a worker of its own (net.js, started by the page beside this one), which reads the link
-// while this one decodes. It streams a sequence by range requests: the preamble and base layer,
-// a guess at the bytes after them (the first levels), then the lowest missing levels of every
-// cluster, as many at once as the measured link carries in PLAN_MS; a seek fetches the cluster
-// holding the frame first. DEPTH requests are in the air while the decoder works on what has
+// while this one decodes. It streams a sequence by range requests: the preamble, base layer and
+// first levels, a guess at the bytes after them (the next levels), then the lowest missing
+// levels of every cluster, as many at once as the measured link carries in PLAN_MS; a seek
+// fetches the cluster holding the frame first. DEPTH requests are in the air while the decoder works on what has
 // arrived, a slice at a time. It decodes in wasm and answers the page's requests for a frame
 // with that frame's positions, synthesized alone (`Decoder.frame`).
 //
@@ -215,10 +215,11 @@ function levelsUpTo(wanted, budget) {
   return out;
 }
 
-// The preamble and the base layer in one request where the list gave their length, else a
-// first block that holds typical base layers (what follows them is the file's first levels,
-// which every plan fetches first anyway), then whatever of the base layer is still missing:
-// one round trip to the first drawn frame, and the guess after it (`guess`). Then the seeked
+// The preamble, the base layer and the FIRST_LEVELS bytes after it in one request where the
+// list gave the base layer's length, else a first block that holds typical base layers (what
+// follows them is the file's first levels, which every plan fetches first anyway), then
+// whatever of the base layer is still missing: one round trip to the first drawn frame, and
+// the guess after it (`guess`). Then the seeked
 // cluster's lowest missing levels while it has any, so it sharpens first; else the lowest
 // missing levels of the whole file.
 // Empty when all is asked for.
@@ -241,9 +242,17 @@ function nextRanges(baseLen) {
   return seeking.length ? seeking : levelsUpTo((L) => dec.wanted('levels', L), budget);
 }
 
-// The first request goes out while the decoder still loads: it needs none.
+// The first request goes out while the decoder still loads: it needs none. With the base layer
+// alone every vertex of a frame is at one point (its mean), so the first frame drawn is worth
+// drawing only with the first levels: they are a few hundred bytes each, and the 4 KB after the
+// base layer take cow, samba and jump to KG 5 %. Decoded with the base layer, they cost the
+// first frame no synthesis of its own. Not when a seek waits (its cluster comes first) or
+// levels=N stops the stream early (they might be levels past N).
+const FIRST_LEVELS = 4096;
 function first(baseLen) {
-  return baseLen > 0 ? [[0, baseLen]] : [[0, FIRST_BLOCK]];
+  if (!(baseLen > 0)) return [[0, FIRST_BLOCK]];
+  const more = pendingSeek === null && !wantedLevels ? FIRST_LEVELS : 0;
+  return [[0, fileLen > 0 ? Math.min(fileLen, baseLen + more) : baseLen + more]];
 }
 
 // Once the link's rate is known (or the decoder is in), before the base layer is fed to the
@@ -258,9 +267,10 @@ const FIRST_MS = 500;
 function guess(baseLen) {
   if (!(baseLen > 0) || pendingSeek !== null) return [];
   const rate = throttle.bps > 0 ? throttle.bps / 1000 : assetRate || link.rate;
-  let n = rate > 0 && !wantedLevels ? rate * FIRST_MS : 1 << 18;
-  if (fileLen > baseLen) n = Math.min(n, fileLen - baseLen);
-  return unasked([[baseLen, baseLen + Math.max(FIRST_BLOCK, Math.round(n))]]);
+  const n = rate > 0 && !wantedLevels ? rate * FIRST_MS : 1 << 18;
+  const end = baseLen + Math.max(FIRST_BLOCK, Math.round(n));
+  // Never past the end: the first request may have reached it (a range starting there is refused).
+  return unasked([[baseLen, fileLen > 0 ? Math.min(fileLen, end) : end]]).filter(([a, b]) => a < b);
 }
 
 // The pieces of `ranges` (at most throttle.piece() bytes each), in order.
