@@ -8,15 +8,15 @@
 // For each file and rate, from navigation: the first drawn frame, and its goal (300 ms plus the
 // decoder asset and the base layer at the link's rate; with the base layer alone a frame is its
 // mean trajectories, every vertex at one point); the first frame drawn once the index's KG error
-// of the levels in is at most 10 % (the coarse shape moving) and at most 1 %; the first frame drawn with the whole file in; the
-// bytes on the wire (every response's body as sent, the decoder asset included); the longest
-// gap between drawn frames from the first to full quality; the longest task on the page's main
-// thread in that time (the long-task API: 0 when none passed 50 ms); the least share, over the
-// stream, of the bytes the link carried against what it could have carried since the first
-// range request (from the link's own log, sampled at every release after the first eighth of a
-// second, up to the file's last byte; 1 when the whole file came within it); and the whole file
-// decoded in the page (`feed` of all bytes, then `frames()`) for the unthrottled goal. Medians
-// over --runs (default 3).
+// of the levels in is at most 10 % (the coarse shape moving) and at most 1 %; the first frame
+// drawn with the whole file in; the bytes on the wire (every response's body as sent, the
+// decoder asset included); the longest gap between drawn frames from the first to full
+// quality; the longest task on the page's main thread in that time (the long-task API: 0 when
+// none passed 50 ms); the least share, over the stream, of the bytes the link carried against
+// what it could have carried since the first range request (from the link's own log, sampled
+// at every release after the first eighth of a second, up to the file's last byte; 1 when the
+// whole file came within it); and the whole file decoded in the page (`feed` of all bytes, then
+// `frames()`) for the unthrottled goal. Medians over --runs (default 3).
 
 import { readFileSync, mkdtempSync, mkdirSync, copyFileSync, rmSync } from 'node:fs';
 import { basename, dirname, join, resolve } from 'node:path';

@@ -4,9 +4,9 @@
 // while this one decodes. It streams a sequence by range requests: the preamble, base layer and
 // first levels, a guess at the bytes after them (the next levels), then the lowest missing
 // levels of every cluster, as many at once as the measured link carries in PLAN_MS; a seek
-// fetches the cluster holding the frame first. DEPTH requests are in the air while the decoder works on what has
-// arrived, a slice at a time. It decodes in wasm and answers the page's requests for a frame
-// with that frame's positions, synthesized alone (`Decoder.frame`).
+// fetches the cluster holding the frame first. DEPTH requests are in the air while the decoder
+// works on what has arrived, a slice at a time. It decodes in wasm and answers the page's
+// requests for a frame with that frame's positions, synthesized alone (`Decoder.frame`).
 //
 // Messages from the page: {type: 'net', port} (the channel to net.js) | {type: 'rate', rate}
 // (bytes/ms the decoder asset came at) | {type: 'decoder', module | error} | {type: 'stream',
@@ -219,9 +219,8 @@ function levelsUpTo(wanted, budget) {
 // list gave the base layer's length, else a first block that holds typical base layers (what
 // follows them is the file's first levels, which every plan fetches first anyway), then
 // whatever of the base layer is still missing: one round trip to the first drawn frame, and
-// the guess after it (`guess`). Then the seeked
-// cluster's lowest missing levels while it has any, so it sharpens first; else the lowest
-// missing levels of the whole file.
+// the guess after it (`guess`). Then the seeked cluster's lowest missing levels while it has
+// any, so it sharpens first; else the lowest missing levels of the whole file.
 // Empty when all is asked for.
 const FIRST_BLOCK = 16384;
 function nextRanges(baseLen) {
