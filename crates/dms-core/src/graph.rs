@@ -28,49 +28,46 @@ impl Laplacian {
     /// Builds L for `n` vertices from triangles. Never panics: out-of-range indices and
     /// degenerate sides are ignored, `n = 0` gives an empty graph.
     pub fn from_faces(n: usize, faces: &[[u32; 3]]) -> Laplacian {
-        // Each undirected edge once as (min, max) packed in a u64, in increasing order, which
-        // makes every CSR row come out sorted: bucketed by min (a counting sort), each bucket (a
-        // vertex's few larger neighbours) sorted and deduplicated. A sort of all 3T keys took
-        // a sixth of a large mesh's base layer.
-        let valid = |a: u32, b: u32| a != b && (a as usize) < n && (b as usize) < n;
+        // Each undirected edge once as (min, max), in increasing order, which makes every CSR
+        // row come out sorted: bucketed by min (a counting sort), each bucket (a vertex's few
+        // larger neighbours) sorted and deduplicated. A sort of all 3T edges took a sixth of a
+        // large mesh's base layer.
+        let sides = || {
+            faces
+                .iter()
+                .flat_map(|f| [(f[0], f[1]), (f[1], f[2]), (f[2], f[0])])
+                .filter(|&(a, b)| a != b && (a as usize) < n && (b as usize) < n)
+                .map(|(a, b)| (a.min(b) as usize, a.max(b)))
+        };
         let mut start = vec![0usize; n + 1];
-        for f in faces {
-            for (a, b) in [(f[0], f[1]), (f[1], f[2]), (f[2], f[0])] {
-                if valid(a, b) {
-                    start[a.min(b) as usize + 1] += 1;
-                }
-            }
+        for (lo, _) in sides() {
+            start[lo + 1] += 1;
         }
         for v in 0..n {
             start[v + 1] += start[v];
         }
         let mut fill = start.clone();
         let mut larger = vec![0u32; start[n]];
-        for f in faces {
-            for (a, b) in [(f[0], f[1]), (f[1], f[2]), (f[2], f[0])] {
-                if valid(a, b) {
-                    let lo = a.min(b) as usize;
-                    larger[fill[lo]] = a.max(b);
-                    fill[lo] += 1;
-                }
-            }
+        for (lo, hi) in sides() {
+            larger[fill[lo]] = hi;
+            fill[lo] += 1;
         }
-        let mut edges: Vec<u64> = Vec::with_capacity(start[n]);
+        let mut edges: Vec<(usize, usize)> = Vec::with_capacity(start[n]);
         for v in 0..n {
             let bucket = &mut larger[start[v]..start[v + 1]];
             bucket.sort_unstable();
             let mut last = None;
             for &u in bucket.iter() {
                 if last != Some(u) {
-                    edges.push(((v as u64) << 32) | u as u64);
+                    edges.push((v, u as usize));
                     last = Some(u);
                 }
             }
         }
         let mut count = vec![0usize; n + 1];
-        for &e in &edges {
-            count[(e >> 32) as usize] += 1;
-            count[(e & 0xffff_ffff) as usize] += 1;
+        for &(a, b) in &edges {
+            count[a] += 1;
+            count[b] += 1;
         }
         let mut offsets = Vec::with_capacity(n + 1);
         let mut acc = 0usize;
@@ -84,8 +81,7 @@ impl Laplacian {
         // u > v (from edges (v, u)), each group in increasing u: rows end up sorted.
         let mut next = offsets[..n].to_vec();
         let mut cols = vec![0u32; acc];
-        for &e in &edges {
-            let (a, b) = ((e >> 32) as usize, (e & 0xffff_ffff) as usize);
+        for &(a, b) in &edges {
             cols[next[a]] = b as u32;
             next[a] += 1;
             cols[next[b]] = a as u32;

@@ -596,7 +596,6 @@ impl Model {
     /// cache across the steps, and no f64 N x c whole is made.
     pub fn signals(&self, k: usize) -> Vec<f32> {
         let n = self.header.vertices as usize;
-        let present = self.clusters.get(k).map(ClusterState::introduced_channels).unwrap_or_default();
         self.with_signal_blocks(k, false, |c, block| {
             let x = std::sync::Mutex::new(vec![0.0f32; n * c]);
             let next = std::sync::atomic::AtomicUsize::new(0);
@@ -606,11 +605,8 @@ impl Model {
                     break;
                 }
                 let j1 = (j0 + SIGNAL_BLOCK).min(c);
-                // A block of components without basis columns is zero: left as it is.
-                if !present.iter().any(|r| r.start < j1 && j0 < r.end) {
-                    continue;
-                }
-                let part = block(j0, j1);
+                // A block that is all zero (no basis column or no coefficient yet) stays as it is.
+                let Some(part) = block(j0, j1) else { continue };
                 // A worker that panicked holding the lock poisoned it: keep going, its panic
                 // is re-raised below.
                 let mut x = x.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
@@ -641,25 +637,28 @@ impl Model {
     /// encoder's KG replay measures a cluster after every chunk this way, without the N x c
     /// whole (on cow's clusters of 250 frames, 31 MB of a replay's peak).
     pub fn for_signal_blocks(&self, k: usize, width: usize, mut f: impl FnMut(usize, &[f64])) {
+        let n = self.header.vertices as usize;
         self.with_signal_blocks(k, true, |c, block| {
             for j0 in (0..c).step_by(width.max(1)) {
-                f(j0, &block(j0, (j0 + width.max(1)).min(c)));
+                let j1 = (j0 + width.max(1)).min(c);
+                f(j0, &block(j0, j1).unwrap_or_else(|| vec![0.0; n * (j1 - j0)]));
             }
         })
     }
 
     /// Runs `with(c, block)` where `block(j0, j1)` gives cluster `k`'s signals j0..j1 (N x
-    /// (j1 - j0), vertex-major; zero for the components whose basis column has not arrived).
-    /// Every transform acts on each channel alone, so any split into blocks gives bit for bit
-    /// the whole-width result.
+    /// (j1 - j0), vertex-major; zero for the components whose basis column has not arrived),
+    /// or `None` when they are all zero (no coefficient yet, or none of them has its basis
+    /// column): nothing is transformed then. Every transform acts on each channel alone, so
+    /// any split into blocks gives bit for bit the whole-width result.
     fn with_signal_blocks<R>(
         &self,
         k: usize,
         block_prediction: bool,
-        with: impl FnOnce(usize, &(dyn Fn(usize, usize) -> Vec<f64> + Sync)) -> R,
+        with: impl FnOnce(usize, &(dyn Fn(usize, usize) -> Option<Vec<f64>> + Sync)) -> R,
     ) -> R {
         let n = self.header.vertices as usize;
-        let Some(cl) = self.clusters.get(k) else { return with(0, &|_, _| Vec::new()) };
+        let Some(cl) = self.clusters.get(k) else { return with(0, &|_, _| None) };
         let c: usize = cl.rec.components.iter().map(|&p| p as usize).sum();
         let bands = self.spatial.bands();
         let step = self.header.step;
@@ -693,11 +692,11 @@ impl Model {
             .collect();
         debug_assert_eq!(sources.len(), bands);
         let any = sources.iter().any(Option::is_some);
-        // The channels of components whose basis column has not arrived (they contribute
-        // nothing): each group's after its introduced ones.
+        // The channels of components whose basis column has arrived; the others contribute
+        // nothing: each group's after its introduced ones.
+        let present = cl.introduced_channels();
         let mut col0 = 0;
-        let absent: Vec<std::ops::Range<usize>> = cl
-            .introduced_channels()
+        let absent: Vec<std::ops::Range<usize>> = present
             .iter()
             .zip(cl.rec.components)
             .map(|(r, pa)| {
@@ -705,10 +704,10 @@ impl Model {
                 r.end..col0
             })
             .collect();
-        let block = |j0: usize, j1: usize| -> Vec<f64> {
+        let block = |j0: usize, j1: usize| -> Option<Vec<f64>> {
             let w = j1 - j0;
-            if !any {
-                return vec![0.0; n * w];
+            if !any || !present.iter().any(|r| r.start < j1 && j0 < r.end) {
+                return None;
             }
             let band_data: Vec<Option<Vec<f64>>> = sources
                 .iter()
@@ -746,7 +745,7 @@ impl Model {
                     }
                 }
             }
-            x
+            Some(x)
         };
         with(c, &block)
     }
