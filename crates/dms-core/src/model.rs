@@ -125,13 +125,12 @@ impl Stream<'_> {
     }
 }
 
-/// Group g's first `rows[g]` coefficients (of its p_g), N of each, as views of the
-/// vertex-major N x c signals (column stride c).
-fn coef_views(x: &[f32], components: [u16; 3], rows: [usize; 3], n: usize) -> [pca::Coefs<'_, f32>; 3] {
-    let p = components.map(usize::from);
-    let c: usize = p.iter().sum();
-    let starts = [0, p[0], p[0] + p[1]];
-    std::array::from_fn(|g| pca::Coefs::from_slice_with_strides(x.get(starts[g]..).unwrap_or(&[]), rows[g].min(p[g]), n, 1, c))
+/// Group g's `rows[g]` coefficients, N of each, as views of the vertex-major N x c' signals
+/// of [`Model::signals`] (c' = the rows summed: group 0's, then 1's, then 2's).
+fn coef_views(x: &[f32], rows: [usize; 3], n: usize) -> [pca::Coefs<'_, f32>; 3] {
+    let c: usize = rows.iter().sum();
+    let starts = [0, rows[0], rows[0] + rows[1]];
+    std::array::from_fn(|g| pca::Coefs::from_slice_with_strides(x.get(starts[g]..).unwrap_or(&[]), rows[g], n, 1, c))
 }
 
 #[derive(Clone)]
@@ -186,7 +185,7 @@ pub(crate) struct KeyCoefs {
 struct Synthesis {
     /// rows x (group g's columns introduced) per group.
     bases: [DMatrix<f32>; 3],
-    /// N x c, vertex-major (see [`Model::signals`]); only the introduced components' are set.
+    /// N x (the introduced columns summed), vertex-major (see [`Model::signals`]).
     coefs: Vec<f32>,
 }
 
@@ -462,7 +461,7 @@ impl Model {
         if frames.end > cl.rec.len as usize || out.len() < frames.len() * n {
             return;
         }
-        let coefs = coef_views(&syn.coefs, cl.rec.components, syn.bases.each_ref().map(|b| b.ncols()), n);
+        let coefs = coef_views(&syn.coefs, syn.bases.each_ref().map(|b| b.ncols()), n);
         pca::synthesize_range(&syn.bases, &coefs, &cl.means, &cl.rotation, joint, frames, out);
     }
 
@@ -485,16 +484,14 @@ impl Model {
             Some(s) => s.clone(),
             None => {
                 let x = self.signals(k);
-                let cl = self.clusters.get(k)?;
-                let c: usize = cl.rec.components.iter().map(|&p| p as usize).sum();
-                let m = cl.rec.len as usize;
-                if x.len() != n * c || cl.means.iter().any(|mu| mu.len() != m) {
-                    return None;
-                }
                 let cl = self.clusters.get_mut(k)?;
                 let introduced = cl.introduced_channels().map(|r| r.len());
                 let all = cl.columns.matrices();
-                let bases = std::array::from_fn(|g| all[g].columns(0, introduced[g].min(all[g].ncols())).map(|v| v as f32));
+                let m = cl.rec.len as usize;
+                if x.len() != n * introduced.iter().sum::<usize>() || (0..3).any(|g| all[g].ncols() < introduced[g] || cl.means[g].len() != m) {
+                    return None;
+                }
+                let bases = std::array::from_fn(|g| all[g].columns(0, introduced[g]).map(|v| v as f32));
                 let made = Arc::new(Synthesis { bases, coefs: x });
                 if keep {
                     cl.synthesis = Some(made.clone());
@@ -587,36 +584,47 @@ impl Model {
     }
 
     /// The current estimate of cluster `k`'s PCA coefficient signals in f32, as synthesis takes
-    /// them: N x c, vertex-major (`x[v * c + j]`, j over the components of group 0, then 1,
-    /// then 2).
+    /// them: only the components whose basis column has arrived
+    /// ([`ClusterState::introduced_channels`]; the others contribute nothing), N x c' vertex-major
+    /// (`x[v * c' + j]`, j over group 0's introduced components, then group 1's, then group 2's).
     ///
     /// Computed [`SIGNAL_BLOCK`] channels at a time, the blocks shared out to the threads as
     /// they come free, each block rounded to f32 into its columns as soon as it is done: the
     /// lifting steps read every vertex's neighbours' rows, so a block's rows should stay in
-    /// cache across the steps, and no f64 N x c whole is made.
+    /// cache across the steps, and no f64 N x c whole is made. Early in a stream few columns
+    /// have arrived (jump: 38 of 291 after the first 4 KB of levels), and neither the others'
+    /// transform nor their zeros are paid for.
     pub fn signals(&self, k: usize) -> Vec<f32> {
         let n = self.header.vertices as usize;
-        self.with_signal_blocks(k, false, |c, block| {
-            let x = std::sync::Mutex::new(vec![0.0f32; n * c]);
+        let present = self.clusters.get(k).map(ClusterState::introduced_channels).unwrap_or_default();
+        let width: usize = present.iter().map(|r| r.len()).sum();
+        // The blocks: (first channel, end, first column of x), none across two groups.
+        let mut blocks = Vec::new();
+        let mut col = 0;
+        for r in &present {
+            for j0 in r.clone().step_by(SIGNAL_BLOCK) {
+                blocks.push((j0, (j0 + SIGNAL_BLOCK).min(r.end), col));
+                col += SIGNAL_BLOCK.min(r.end - j0);
+            }
+        }
+        self.with_signal_blocks(k, false, |_, block| {
+            let x = std::sync::Mutex::new(vec![0.0f32; n * width]);
             let next = std::sync::atomic::AtomicUsize::new(0);
-            let work = || loop {
-                let j0 = next.fetch_add(SIGNAL_BLOCK, std::sync::atomic::Ordering::Relaxed);
-                if j0 >= c {
-                    break;
-                }
-                let j1 = (j0 + SIGNAL_BLOCK).min(c);
-                // A block that is all zero (no basis column or no coefficient yet) stays as it is.
-                let Some(part) = block(j0, j1) else { continue };
-                // A worker that panicked holding the lock poisoned it: keep going, its panic
-                // is re-raised below.
-                let mut x = x.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-                for (row, from) in x.chunks_exact_mut(c).zip(part.chunks_exact(j1 - j0)) {
-                    for (to, &v) in row[j0..j1].iter_mut().zip(from) {
-                        *to = v as f32;
+            let work = || {
+                while let Some(&(j0, j1, col)) = blocks.get(next.fetch_add(1, std::sync::atomic::Ordering::Relaxed)) {
+                    // A block that is all zero (no coefficient yet) stays as it is.
+                    let Some(part) = block(j0, j1) else { continue };
+                    // A worker that panicked holding the lock poisoned it: keep going, its panic
+                    // is re-raised below.
+                    let mut x = x.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+                    for (row, from) in x.chunks_exact_mut(width).zip(part.chunks_exact(j1 - j0)) {
+                        for (to, &v) in row[col..col + j1 - j0].iter_mut().zip(from) {
+                            *to = v as f32;
+                        }
                     }
                 }
             };
-            let threads = cores().min(c.div_ceil(SIGNAL_BLOCK)).max(1);
+            let threads = cores().min(blocks.len()).max(1);
             if threads == 1 {
                 work();
             } else {
