@@ -5,10 +5,12 @@
 //
 //   node stream-bench.mjs [--web DIR] [--runs N] FILE.dms...
 //
-// For each file and rate, from navigation: the first drawn frame, and its goal (300 ms plus the
-// decoder asset and the base layer at the link's rate; with the base layer alone a frame is its
-// mean trajectories, every vertex at one point); the first frame drawn once the index's KG error
-// of the levels in is at most 10 % (the coarse shape moving) and at most 1 %; the first frame
+// A drawn frame is a draw after new positions were uploaded (`bufferSubData`): a viewer that
+// draws the frame it already shows again at every animation frame draws nothing new. For each
+// file and rate, from navigation: the first drawn frame, and its goal (300 ms plus the decoder
+// asset and the base layer at the link's rate; with the base layer alone a frame is its mean
+// trajectories, every vertex at one point); the first frame drawn once the index's KG error of
+// the levels in is at most 10 % (the coarse shape moving) and at most 1 %; the first frame
 // drawn with the whole file in; the bytes on the wire (every response's body as sent, the
 // decoder asset included); the longest gap between drawn frames from the first to full
 // quality; the longest task on the page's main thread in that time (the long-task API: 0 when
@@ -54,10 +56,19 @@ function hookDraws() {
   // The page's own long tasks (over 50 ms on its main thread), apart from the drawing's pace,
   // which in headless Chromium is software rendering sharing two cores with the decoder.
   new PerformanceObserver((l) => { for (const e of l.getEntries()) window.__long.push([e.startTime, e.duration]); }).observe({ type: 'longtask', buffered: true });
+  // A draw is of a new frame when positions were uploaded since the last one (a draw of the
+  // frame already shown, the camera moved or nothing changed, is not a new frame).
+  let uploaded = false;
+  const upload = WebGL2RenderingContext.prototype.bufferSubData;
+  WebGL2RenderingContext.prototype.bufferSubData = function (...a) {
+    uploaded = true;
+    return upload.apply(this, a);
+  };
   const draw = WebGL2RenderingContext.prototype.drawElements;
   WebGL2RenderingContext.prototype.drawElements = function (...a) {
     const s = window.dmsViewer && window.dmsViewer.state;
-    window.__draws.push([performance.now(), s ? s.received : 0, s && s.kg != null ? s.kg : null, s ? s.status : null]);
+    window.__draws.push([performance.now(), s ? s.received : 0, s && s.kg != null ? s.kg : null, s ? s.status : null, uploaded]);
+    uploaded = false;
     return draw.apply(this, a);
   };
 }
@@ -90,7 +101,9 @@ async function once(browser, server, id, bps, baseLen) {
     await page.waitForTimeout(300); // the last level's frame drawn
     const r = await page.evaluate(() => ({ draws: window.__draws, long: window.__long, st: { ...window.dmsViewer.state } }));
     if (r.st.status !== 'done') throw new Error(`${id}: ${r.st.error}`);
-    const d = r.draws.filter(([, received]) => received > 0); // not the viewer's warm-up draw
+    // New frames only: not the viewer's warm-up draw, nor a frame drawn again (a viewer that
+    // redraws at every animation frame would otherwise show a level "drawn" before its frame).
+    const d = r.draws.filter(([, received, , , uploaded]) => received > 0 && uploaded);
     const first = d.length ? d[0][0] : null;
     const kg10 = d.find(([, , kg]) => kg !== null && kg <= 10);
     const kg1 = d.find(([, , kg]) => kg !== null && kg <= 1);
@@ -151,7 +164,7 @@ const browser = await launchBrowser();
 try {
   const list = (await (await fetch(`${base}/v1/sequences`)).json()).sequences;
   console.log(`viewer: ${web || 'built in'}; medians of ${runs} runs; times in ms from navigation`);
-  console.log('| file | bytes | base layer | rate | first frame (goal) | KG <= 10 % | KG <= 1 % | full | bytes on the wire | longest gap between draws | longest task on the page | carried / link (least) | in-page decode (feed + frames) |');
+  console.log('| file | bytes | base layer | rate | first frame (goal) | KG <= 10 % | KG <= 1 % | full | bytes on the wire | longest gap between new frames | longest task on the page | carried / link (least) | in-page decode (feed + frames) |');
   console.log('|---|---|---|---|---|---|---|---|---|---|---|---|---|');
   for (const f of files) {
     const id = basename(f, '.dms');

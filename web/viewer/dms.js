@@ -14,16 +14,13 @@ export class Decoder {
     return new URL('dms.wasm', import.meta.url);
   }
 
-  // The compiled decoder (a WebAssembly.Module, which can be posted to a worker), from `url`.
+  // The compiled decoder (a WebAssembly.Module, which can be posted to a worker), from `url`:
+  // compiled while it downloads where the server names it application/wasm.
   static async compile(url = Decoder.url()) {
-    return WebAssembly.compile(await Decoder.fetch(url));
-  }
-
-  // The decoder's wasm bytes, from `url`.
-  static async fetch(url = Decoder.url()) {
     const res = await fetch(url);
     if (!res.ok) throw new Error(`${url}: HTTP ${res.status} (build it with scripts/build-wasm.sh)`);
-    return res.arrayBuffer();
+    if (WebAssembly.compileStreaming && /^application\/wasm\b/.test(res.headers.get('Content-Type') || '')) return WebAssembly.compileStreaming(res);
+    return WebAssembly.compile(await res.arrayBuffer());
   }
 
   // A decoder of a compiled module (its instance's exports serve further decoders: new Decoder(d.x)).

@@ -1,16 +1,15 @@
-// The viewer's network. The page imports it for the list of sequences and starts it as a Web
-// Worker of its own (`startNet`), which does nothing but fetch, so that a response is read off
-// the link as fast as it comes even while the stream's worker spends a quarter second decoding
-// a large chunk (a worker that decodes and fetches alike stops reading its responses while it
-// decodes; once the browser's buffer for a response is full, the link stands idle). The stream's
-// worker orders ranges ahead (`get`); this one fetches them and hands each body over as soon as
-// it is in. The page starts both workers at once (each takes a while to start) and gives them
-// the two ends of a channel: {type: 'port', port}.
+// The viewer's network. The page imports it for the list of sequences; the stream's worker
+// (stream.js) starts it as a Web Worker of its own (`startNet`), which does nothing but fetch,
+// so that a response is read off the link as fast as it comes even while the stream's worker
+// spends a quarter second decoding a large chunk (a worker that decodes and fetches alike stops
+// reading its responses while it decodes; once the browser's buffer for a response is full, the
+// link stands idle). The stream's worker orders ranges ahead (`get`); this one fetches them and
+// hands each body over as soon as it is in.
 //
-// Messages from the stream, on that port: {type: 'get', id, url, start, end} |
-// {type: 'cancel', ids} (a new stream: the orders are aborted). To it:
-// {type: 'got', id, offset, bytes, whole, ms} (ms: the link's time on it, for its rate) |
-// {type: 'cancelled', id} | {type: 'failed', id, error} (in words).
+// Messages from the stream: {type: 'get', id, url, start, end} | {type: 'cancel', ids} (a new
+// stream: the orders are aborted). To it: {type: 'got', id, offset, bytes, whole, ms} (ms: the
+// link's time on it, for its rate) | {type: 'cancelled', id} | {type: 'failed', id, error} (in
+// words).
 
 // The server's words for an HTTP error: its JSON {"error": ...} or text body, if any.
 async function httpError(what, r) {
@@ -72,11 +71,11 @@ async function order({ id, url, start, end }) {
     const now = performance.now();
     const ms = now - Math.max(t, lastEnd);
     lastEnd = now;
-    stream.postMessage({ type: 'got', id, ...got, ms }, [got.bytes.buffer]);
+    post({ type: 'got', id, ...got, ms }, [got.bytes.buffer]);
   } catch (e) {
     if (!orders.delete(id)) return;
-    if (e.name === 'AbortError') stream.postMessage({ type: 'cancelled', id });
-    else stream.postMessage({ type: 'failed', id, error: String(e.message || e) });
+    if (e.name === 'AbortError') post({ type: 'cancelled', id });
+    else post({ type: 'failed', id, error: String(e.message || e) });
   }
 }
 
@@ -87,16 +86,11 @@ function cancel(ids) {
     if (!abort) continue;
     orders.delete(id);
     abort.abort();
-    stream.postMessage({ type: 'cancelled', id });
+    post({ type: 'cancelled', id });
   }
 }
 
-let stream = null; // the port to the stream's worker
-
-function onOrder({ data: m }) {
-  if (m.type === 'get') order(m);
-  else if (m.type === 'cancel') cancel(m.ids);
-}
+const post = (msg, transfer = []) => self.postMessage(msg, transfer);
 
 // This module as the network's worker (it names itself, so that it needs no file name).
 export function startNet() {
@@ -106,8 +100,7 @@ export function startNet() {
 const NAME = 'dms-net';
 if (typeof WorkerGlobalScope !== 'undefined' && self.name === NAME) {
   self.onmessage = ({ data: m }) => {
-    if (m.type !== 'port') return;
-    stream = m.port;
-    stream.onmessage = onOrder;
+    if (m.type === 'get') order(m);
+    else if (m.type === 'cancel') cancel(m.ids);
   };
 }

@@ -1,6 +1,6 @@
 // The viewer's stream, in a Web Worker: it owns the decoder and the plan of what to fetch, so
 // that feeding chunks and synthesizing frames never hold up the page's drawing; the fetching is
-// in a worker of its own (net.js, started by the page beside this one), which reads the link
+// in a worker of its own (net.js, started by this one as it starts), which reads the link
 // while this one decodes. It streams a sequence by range requests: the preamble, base layer and
 // first levels, a guess at the bytes after them (the next levels), then the lowest missing
 // levels of every cluster, as many at once as the measured link carries in PLAN_MS; a seek
@@ -8,10 +8,9 @@
 // works on what has arrived, a slice at a time. It decodes in wasm and answers the page's
 // requests for a frame with that frame's positions, synthesized alone (`Decoder.frame`).
 //
-// Messages from the page: {type: 'net', port} (the channel to net.js) | {type: 'rate', rate}
-// (bytes/ms the decoder asset came at) | {type: 'decoder', module | error} | {type: 'stream',
-// url, baseLen, bytes, levels, limit, seek} | {type: 'seek', frame} | {type: 'limit', bps} |
-// {type: 'frame', t} | {type: 'ask', id, what: 'positions' | 'snapshot', frame}. To the page:
+// Messages from the page: {type: 'stream', url, baseLen, bytes, levels, limit, seek} | {type:
+// 'seek', frame} | {type: 'limit', bps} | {type: 'frame', t} | {type: 'ask', id, what:
+// 'positions' | 'snapshot', frame}. To the page:
 // {type: 'state', state} (after every change; `fetched` only in snapshots) | {type: 'begin',
 // faces, uv} (the base layer is in; uv: the textured mesh, Decoder.uvMesh) | {type: 'frame', t,
 // version, positions} | {type: 'answer', id, value}.
@@ -45,7 +44,7 @@ let retries = new Map(); // chunk index -> times it failed its checksum
 let pendingSeek = null; // a seek asked for before the base layer could place it
 let startedMs = 0;
 let assetRate = 0; // bytes per ms the decoder asset came at (0: cached, or not yet known)
-let wake = null; // the running stream's `issue`, run when the page gives the asset's rate
+let wake = null; // the running stream's `issue`, run when the asset's rate is known
 let fileLen = 0; // the file's size, as the list gave it (0: not given)
 let wantedLevels = 0; // levels=N (0: all)
 let guessed = false; // the guess after the base layer was asked for (or not wanted)
@@ -65,9 +64,6 @@ function fail(e) {
 // --- the network: a worker of its own (net.js), which reads responses off the link while this
 // one decodes. Each order is a promise of its answer: { offset, bytes, whole }, or null when
 // cancelled; a failure rejects it with the error in words.
-let net = null; // the port to net.js, from the page ({type: 'net', port}); orders wait for it
-let netGiven = null;
-const netReady = new Promise((resolve) => { netGiven = resolve; });
 const orders = new Map(); // id -> { resolve, reject }
 let orderId = 0;
 function onAnswer({ data: m }) {
@@ -80,12 +76,25 @@ function onAnswer({ data: m }) {
   } else if (m.type === 'cancelled') o.resolve(null);
   else o.reject(new Error(m.error));
 }
+// Started by this worker, not the page, so that it never waits for the page's thread. Imported
+// when this worker starts (not statically, so that a missing net.js is named as such).
+const netWords = (e) => new Error(`The viewer's network (net.js) could not be loaded: ${(e && e.message) || e || 'its worker failed'}`);
+const netReady = import('./net.js').then(({ startNet }) => {
+  const net = startNet();
+  net.onmessage = onAnswer;
+  net.onerror = (e) => {
+    e.preventDefault();
+    fail(netWords(e.message));
+  };
+  return net;
+});
+netReady.catch((e) => fail(netWords(e)));
 
 function send(msg) {
   const id = ++orderId;
   return new Promise((resolve, reject) => {
     orders.set(id, { resolve, reject });
-    netReady.then(() => net.postMessage({ ...msg, id }));
+    netReady.then((net) => net.postMessage({ ...msg, id }), (e) => reject(netWords(e)));
   });
 }
 
@@ -321,7 +330,7 @@ function cancelWaiting() {
 function dropAll() {
   cancelWaiting();
   const ids = [...orders.keys()];
-  if (ids.length) netReady.then(() => net.postMessage({ type: 'cancel', ids }));
+  if (ids.length) netReady.then((net) => net.postMessage({ type: 'cancel', ids }), () => {});
 }
 
 // Fetches and feeds until every wanted level is in: requests go out as the link and UNFED allow
@@ -420,16 +429,25 @@ function progress() {
   publish();
 }
 
-// The decoder, compiled by the page while this worker starts and posted here ({type:
-// 'decoder', module | error}); each stream gets a decoder of its own in its instance.
-let decoderGiven = null;
-const decoderLoad = new Promise((resolve, reject) => {
-  const words = (e) => new Error(`The decoder (dms.wasm) could not be loaded: ${(e && e.message) || e}`);
-  decoderGiven = (m) => {
-    if (m.module) Decoder.instantiate(m.module).then(resolve, (e) => reject(words(e)));
-    else reject(words(m.error));
-  };
-});
+// The decoder, fetched and compiled as this worker starts (while the page makes its WebGL
+// context and fetches the list); each stream gets a decoder of its own in its instance. The
+// rate its asset came at measures the link: the stream sizes its first guess by it (from the
+// cache it says nothing).
+const decoderLoad = (async () => {
+  const url = Decoder.url().href;
+  let first;
+  try {
+    first = await Decoder.load(url);
+  } catch (e) {
+    throw new Error(`The decoder (dms.wasm) could not be loaded: ${(e && e.message) || e}`);
+  }
+  const t = performance.getEntriesByName(url).pop();
+  if (t && t.transferSize > 0) {
+    assetRate = t.encodedBodySize / Math.max(t.responseEnd - t.responseStart, 1);
+    if (wake) wake();
+  }
+  return first;
+})();
 decoderLoad.catch(() => {}); // reported by the first stream that needs it
 
 async function stream(url, baseLen, bytes, levels, seekTo) {
@@ -523,10 +541,7 @@ const answers = {
 
 self.onmessage = ({ data: m }) => {
   try {
-    if (m.type === 'net') { net = m.port; net.onmessage = onAnswer; netGiven(); }
-    else if (m.type === 'decoder') decoderGiven(m);
-    else if (m.type === 'rate') { assetRate = m.rate; if (wake) wake(); }
-    else if (m.type === 'stream') { throttle.bps = m.limit || 0; stream(m.url, m.baseLen, m.bytes, m.levels, m.seek ?? null); }
+    if (m.type === 'stream') { throttle.bps = m.limit || 0; stream(m.url, m.baseLen, m.bytes, m.levels, m.seek ?? null); }
     else if (m.type === 'seek') seek(m.frame);
     else if (m.type === 'limit') throttle.set(m.bps);
     else if (m.type === 'frame') sendFrame(m.t); else if (m.type === 'ask') post({ type: 'answer', id: m.id, value: answers[m.what](m.frame) });

@@ -55,16 +55,15 @@ const state = {
   textured: false, // the last draw used the texture
 };
 
-// The stream: the decoder in a worker and the network in another (net.js), so that drawing
-// never waits on them. Both take a while to start, so they start together, now, before the
-// WebGL context (software GL takes a while to set up); meanwhile this page fetches the list of
-// sequences and compiles the decoder, which it hands to the stream's worker.
+// The stream: the decoder in a worker, which starts the network in another (net.js) and loads
+// the decoder itself, so that drawing never waits on them and they never wait on this page
+// (software GL holds this thread for a tenth of a second when it first draws). It starts now,
+// before the WebGL context; meanwhile this page fetches the list of sequences.
 let worker = null;
 let questions = 0;
 const answers = new Map(); // id -> resolve, for the test hooks' questions
 const netModule = import('./net.js');
-const netWords = (e) => new Error(`The viewer's network (net.js) could not be loaded: ${(e && e.message) || e || 'its worker failed'}`);
-const dmsModule = import('./dms.js');
+const netWords = (e) => new Error(`The viewer's network (net.js) could not be loaded: ${(e && e.message) || e}`);
 function startWorkers() {
   try {
     worker = new Worker(new URL('./stream.js', import.meta.url), { type: 'module' });
@@ -78,22 +77,6 @@ function startWorkers() {
     else if (m.type === 'answer') { answers.get(m.id)(m.value); answers.delete(m.id); }
   };
   worker.onerror = (e) => { e.preventDefault(); broken(new Error(`The viewer's stream (stream.js) failed: ${e.message || 'it could not be loaded'}`)); };
-  netModule.then(({ startNet }) => {
-    const net = startNet();
-    net.onerror = (e) => { e.preventDefault(); broken(netWords(e.message)); };
-    const { port1, port2 } = new MessageChannel();
-    net.postMessage({ type: 'port', port: port2 }, [port2]);
-    worker.postMessage({ type: 'net', port: port1 }, [port1]);
-  }, (e) => broken(netWords(e)));
-  // The decoder, and first the rate its asset came at, which measures the link: the stream sizes
-  // its first guess by it (from the cache it says nothing).
-  dmsModule.then(async ({ Decoder }) => {
-    const url = Decoder.url().href;
-    const bytes = await Decoder.fetch(url);
-    const t = performance.getEntriesByName(url).pop();
-    if (t && t.transferSize > 0) worker.postMessage({ type: 'rate', rate: t.encodedBodySize / Math.max(t.responseEnd - t.responseStart, 1) });
-    worker.postMessage({ type: 'decoder', module: await WebAssembly.compile(bytes) });
-  }).catch((e) => worker.postMessage({ type: 'decoder', error: String((e && e.message) || e) }));
 }
 let workerError = null;
 function broken(e) {
@@ -107,9 +90,9 @@ try {
 }
 const listed = params.get('src') || workerError ? null : netModule.then(({ list }) => list(new URL('v1/sequences', location.href.replace(/[^/]*$/, '')).href), (e) => { throw netWords(e); });
 if (listed) listed.catch(() => {}); // reported by list(), which awaits it
-// The list's request and the decoder's go out before the WebGL context is made (it holds this
-// thread for a while on software GL); a module that failed is reported above.
-await Promise.allSettled([netModule, dmsModule]);
+// The list's request goes out before the WebGL context is made (it holds this thread for a
+// while on software GL); a module that failed is reported above.
+await netModule.catch(() => {});
 const ask = (what, frame) => new Promise((resolve) => {
   const id = ++questions;
   answers.set(id, resolve);
@@ -467,16 +450,26 @@ function draw(now) {
   const w = canvas.clientWidth * devicePixelRatio;
   const h = canvas.clientHeight * devicePixelRatio;
   if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; }
+  let mvp = null;
+  if (mesh && shown) {
+    const r = (mesh.radius = Math.max(mesh.radius, shown.sphere.radius));
+    const cam = camera(shown.sphere.center, r);
+    mvp = mul(perspective(0.8, canvas.width / canvas.height, cam.near, cam.far), lookAt(cam.eye, cam.at));
+  }
+  // A canvas not drawn to keeps its picture: an unchanged one is not drawn again (at 60 Hz
+  // against a 30 fps sequence, every other draw; on software GL the drawing takes CPU time
+  // the decoder needs).
+  const picture = [canvas.width, canvas.height, mesh, mesh && shown, texture.gl, ...(mvp || [])];
+  if (drawn && picture.length === drawn.length && picture.every((v, i) => v === drawn[i])) return;
+  drawn = picture;
   gl.viewport(0, 0, canvas.width, canvas.height);
   gl.clearColor(0.11, 0.12, 0.13, 1);
   gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
-  if (!mesh || !shown) return;
-  const r = (mesh.radius = Math.max(mesh.radius, shown.sphere.radius));
-  const cam = camera(shown.sphere.center, r);
-  const mvp = mul(perspective(0.8, canvas.width / canvas.height, cam.near, cam.far), lookAt(cam.eye, cam.at));
+  if (!mvp) return;
   gl.enable(gl.DEPTH_TEST);
   drawMesh(mesh, mvp);
 }
+let drawn = null; // what the canvas shows: the size, mesh, frame, texture and matrix it was drawn with
 
 // The loading bar (bytes received of the file) and the quality readout.
 function readout(info) {
@@ -606,13 +599,19 @@ window.dmsViewer = {
 addEventListener('error', (e) => fail(new Error(`Unexpected error: ${e.message}`)));
 addEventListener('unhandledrejection', (e) => fail(new Error(`Unexpected error: ${(e.reason && e.reason.message) || e.reason}`)));
 
+// The first draw and the program's compiling hold this thread for a tenth of a second on
+// software GL: they wait until the list is in and the stream asked for (with autoplay), so that
+// they overlap the stream's first response and its decoding instead of delaying its request.
 try {
   if (workerError) throw workerError;
   list()
     .then(() => { if (params.get('autoplay')) play(); })
-    .catch(fail);
-  if (gl) warmUp(); // while the list is on its way
+    .catch(fail)
+    .finally(() => {
+      if (gl) warmUp();
+      requestAnimationFrame(draw);
+    });
 } catch (e) {
   fail(e);
+  requestAnimationFrame(draw);
 }
-requestAnimationFrame(draw);

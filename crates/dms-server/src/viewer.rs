@@ -157,10 +157,10 @@ impl Assets {
         let dms_name = hashed("dms", "js", &dms_js);
         let net_name = hashed("net", "js", src.net_js);
         let stream_js = replace_once(src.stream_js, "stream.js", "'./dms.js'", &format!("'./{dms_name}'"))?;
+        let stream_js = replace_once(&stream_js, "stream.js", "'./net.js'", &format!("'./{net_name}'"))?;
         let stream_name = hashed("stream", "js", &stream_js);
         let viewer_js = replace_once(src.viewer_js, "viewer.js", "'./stream.js'", &format!("'./{stream_name}'"))?;
         let viewer_js = replace_once(&viewer_js, "viewer.js", "'./net.js'", &format!("'./{net_name}'"))?;
-        let viewer_js = replace_once(&viewer_js, "viewer.js", "'./dms.js'", &format!("'./{dms_name}'"))?;
         let viewer_name = hashed("viewer", "js", &viewer_js);
         let page = replace_once(src.page, "index.html", "src=\"viewer.js\"", &format!("src=\"{viewer_name}\""))?;
         let [(_, html), (_, js), _, _, _, (_, wasm)] = FILES;
@@ -350,9 +350,9 @@ mod tests {
         assert!(dms.starts_with("dms.") && dms.ends_with(".js"), "{dms}");
         let net = reference(&v.body, "import('./net", '\'');
         assert_eq!(format!("net{net}"), format!("net.{:016x}.js", fnv64(EMBEDDED.net_js)));
+        assert_eq!(reference(&st.body, "import('./net", '\''), net, "the page lists with the network module the worker starts");
         let n = get_with(app.clone(), &format!("/net{net}"), &[]).await;
         assert_eq!((n.status, n.header(header::CACHE_CONTROL), n.body.as_slice()), (StatusCode::OK, IMMUTABLE, EMBEDDED.net_js));
-        assert_eq!(format!("dms{}", reference(&v.body, "import('./dms", '\'')), dms, "the page compiles the decoder the worker imports");
         let d = get_with(app.clone(), &format!("/{dms}"), &[]).await;
         assert_eq!((d.status, d.header(header::CACHE_CONTROL)), (StatusCode::OK, IMMUTABLE));
         let wasm = reference(&d.body, "new URL('", '\'');
