@@ -148,6 +148,12 @@ test('the page refines while it plays under a bandwidth limit and ends at the fu
   // The index's KG error of the levels in, and the loading bar full.
   assert.match(readout, /KG [0-9.e+-]+ %/);
   assert.deepEqual(await page.$eval('#loaded', (b) => [b.value, b.max]), [info.fileLen, info.fileLen]);
+  // What is drawn has caught up with the whole file: frame 5's cluster, drawn since the base
+  // layer, has had its synthesis made again since the last chunk.
+  await page.evaluate(() => window.dmsViewer.pause(5));
+  await page.waitForTimeout(200);
+  const n = info.vertices * 3;
+  compare(await page.evaluate(() => window.dmsViewer.drawn(5)), decodeNative([]).subarray(5 * n, 6 * n), 'frame 5 as drawn');
   await page.evaluate(() => window.dmsViewer.pause(60));
   await page.waitForTimeout(200);
   await page.screenshot({ path: join(shots, 'viewer-done.png') });

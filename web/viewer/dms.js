@@ -106,6 +106,23 @@ export class Decoder {
     return i && p ? new Float32Array(this.mem, p, i.vertices * 3) : null;
   }
 
+  // Frame t as of the last complete synthesis of its cluster (a view, as frame()): what a player
+  // draws while refresh() makes the next one, so that a chunk fed never holds up a frame for a
+  // whole synthesis.
+  frameShown(t) {
+    const i = this.info();
+    const p = this.x.dms_frame_shown(this.d, t);
+    return i && p ? new Float32Array(this.mem, p, i.vertices * 3) : null;
+  }
+
+  // One step (a block of 32 signals) of the next synthesis of frame t's cluster: 'current'
+  // (nothing to do), 'made' (frameShown changed) or 'working'.
+  refresh(t) {
+    const r = this.x.dms_refresh(this.d, t);
+    if (r < 0) throw new Error(this.error());
+    return ['working', 'made', 'current'][r];
+  }
+
   faces() {
     const i = this.info();
     const p = this.x.dms_faces(this.d);

@@ -10,7 +10,7 @@
 //
 // Messages from the page: {type: 'stream', url, baseLen, bytes, levels, limit, seek} | {type:
 // 'seek', frame} | {type: 'limit', bps} | {type: 'frame', t} | {type: 'ask', id, what:
-// 'positions' | 'snapshot', frame}. To the page:
+// 'positions' | 'drawn' | 'snapshot', frame}. To the page:
 // {type: 'state', state} (after every change; `fetched` only in snapshots) | {type: 'begin',
 // faces, uv} (the base layer is in; uv: the textured mesh, Decoder.uvMesh) | {type: 'frame', t,
 // version, positions} | {type: 'answer', id, value}.
@@ -33,7 +33,7 @@ const state = {
   info: null,
   kg: null, // the index's KG error (%) of the complete levels, once there is one
   rejected: 0,
-  version: 0, // increments whenever a chunk or the base layer is applied
+  version: 0, // increments whenever the frames shown change: the base layer, a synthesis made
   fetched: [], // every response, in order: [start, end, seeks] (state.seeks when it was asked for)
   seeks: 0, // seeks so far: a fetch planned before the latest one stops at its next piece
   seek: null, // { frame, cluster, levels (of it complete), doneAt (fetched.length when complete) }
@@ -151,8 +151,11 @@ const DEPTH = 2;
 const UNFED = 32 << 20;
 
 // Bytes fed to the decoder at once: between two slices the worker answers the page (a frame
-// to draw), so a large response does not stall playback while it decodes.
-const SLICE = 1 << 18;
+// to draw) and makes a block of the next synthesis, so a large response does not stall
+// playback while it decodes. A chunk is decoded when its last byte is fed, so a slice that
+// completes a large one still takes that chunk's time. 64 KB against 256 KB: the longest wait
+// for a new frame on jump 164-217 -> 118-172 ms (docs/experiments.md, 2026-12-25).
+const SLICE = 1 << 16;
 const nextTask = () => new Promise((resolve) => {
   const c = new MessageChannel();
   c.port1.onmessage = () => resolve();
@@ -188,8 +191,8 @@ function feed(offset, bytes) {
     throw new Error(`The file is not a valid .dms file: ${e.message || e}`);
   }
   for (const e of events) if ('rejected' in e) refetch(e.rejected);
-  if (events.some((e) => !('rejected' in e))) state.version++;
   state.info = dec.info();
+  if (state.levelsTotal && events.some((e) => !('rejected' in e))) refreshSoon();
   // The levels complete so far, and their KG, after every slice (a large response is many).
   if (state.levelsTotal) progress();
   else publish();
@@ -519,19 +522,53 @@ function seek(frame) {
   progress(); // already complete, if it was fetched before
 }
 
-// Frame t as it stands (a copy, handed over to the page), or null before the base layer.
+// Frame t as it stands (a copy), or null before the base layer.
 function frame(t) {
   const one = dec && state.info && dec.frame(t);
   return one ? one.slice() : null;
 }
 
+// The frame the page asked for, as of its cluster's last complete synthesis (a copy, handed
+// over to the page): a chunk fed costs the frames drawn nothing; the synthesis is made again a
+// block of signals at a time between the other work (`refreshSoon`), and the page asks again
+// when it is (state.version).
 function sendFrame(t) {
-  const positions = frame(t);
+  showing = t;
+  const one = dec && state.info && dec.frameShown(t);
+  const positions = one ? one.slice() : null;
   post({ type: 'frame', t, version: state.version, positions }, positions ? [positions.buffer] : []);
+  refreshSoon();
+}
+
+// One step of the shown cluster's next synthesis per task, until it is the current state's.
+let showing = 0; // the frame the page asked for last
+let refreshing = false; // a step is queued
+function refreshSoon() {
+  if (refreshing) return;
+  refreshing = true;
+  nextTask().then(() => {
+    refreshing = false;
+    if (!dec || !state.levelsTotal || showing >= state.info.frames) return;
+    try {
+      const r = dec.refresh(showing);
+      if (r === 'made') {
+        state.version++;
+        publish();
+      }
+      if (r !== 'current') refreshSoon();
+    } catch (e) {
+      fail(e);
+    }
+  });
 }
 
 const answers = {
   positions: () => (dec && dec.frames() ? Array.from(dec.frames()) : null),
+  // Frame f as drawn: its cluster's last complete synthesis.
+  drawn: (f) => {
+    const one = dec && state.info && dec.frameShown(f);
+    return one ? Array.from(one) : null;
+  },
   // The state, with every response fetched, and frame f's positions at one instant.
   snapshot: (f) => {
     const positions = f === null || f === undefined ? null : frame(f);

@@ -576,6 +576,9 @@ window.dmsViewer = {
   state,
   // Every frame's positions (vertices * frames * 3 floats), as the decoder holds them.
   positions: () => ask('positions'),
+  // Frame f's positions as the page draws them (vertices * 3 floats): the last complete
+  // synthesis of its cluster, which follows the decoder's state a block of signals at a time.
+  drawn: (f) => ask('drawn', f),
   // The worker's state with every range fetched, and frame f's positions as drawn (vertices * 3
   // floats; null without f), read at one instant.
   snapshot: (f) => ask('snapshot', f),

@@ -84,7 +84,9 @@ pub fn resealed_file(data: &[u8]) {
 /// are garbage (a flipped copy, only past the base layer: a bad base layer is fatal by design).
 /// Then the whole file once more, correct. Whatever the ranges, their order, overlaps and
 /// garbage, the result must be the sequential decode of the file, bit for bit: garbage fails a
-/// chunk's checksum and is replaced by the bytes that come later.
+/// chunk's checksum and is replaced by the bytes that come later. A player draws along: after
+/// each range a frame as shown and one step of its cluster's refresh; once the file is whole,
+/// refreshed to the end, the frame shown is the whole decode's.
 pub fn progressive(data: &[u8]) {
     static REFERENCE: OnceLock<Vec<Option<Vec<[f32; 3]>>>> = OnceLock::new();
     let seeds = seeds();
@@ -105,6 +107,11 @@ pub fn progressive(data: &[u8]) {
         let bytes: Vec<u8> = file[start..end].iter().map(|&b| if garbage { b ^ 0x5a } else { b }).collect();
         assert!(d.feed(start as u64, &bytes).is_ok(), "a correct head was refused");
         let _ = d.next_wanted();
+        if let Some(n) = d.info().map(|i| i.vertices) {
+            let mut frame = vec![[0.0f32; 3]; n];
+            let _ = d.frame_shown(op[0] as usize, &mut frame);
+            let _ = d.refresh(op[0] as usize);
+        }
     }
     assert!(d.feed(0, file).is_ok(), "the whole file was refused");
     assert!(d.is_complete(), "the whole file was fed but chunks are missing");
@@ -115,6 +122,14 @@ pub fn progressive(data: &[u8]) {
     let (f, n) = (info.frames, info.vertices);
     let start = a as usize % f;
     let end = (start + 1 + ops.get(1).map_or(0, |&b| b as usize % 8)).min(f);
+    let mut steps = 0;
+    while d.refresh(start).and_then(Result::ok).is_some_and(|r| r != crate::Refresh::Current) {
+        steps += 1;
+        assert!(steps <= 2 * n.max(64), "a refresh that does not end");
+    }
+    let mut frame = vec![[0.0f32; 3]; n];
+    assert!(d.frame_shown(start, &mut frame).is_some_and(|r| r.is_ok()), "no frame shown");
+    assert!(Some(&frame[..]) == expected.get(start * n..(start + 1) * n), "the frame shown, refreshed, differs from the whole decode");
     let window = d.window(start..end).and_then(Result::ok);
     assert!(window.as_deref() == expected.get(start * n..end * n), "a window differs from the whole decode");
 }

@@ -82,7 +82,7 @@ pub mod fuzzing;
 struct ReadmeDoctests;
 
 pub use config::{Budget, Clusters, Coder, Components, EncoderConfig, Limits, SgwtConfig, Trajectories, Transform};
-pub use model::ChunkProblem;
+pub use model::{ChunkProblem, Refresh};
 pub use encode::{encode, encode_source, encode_to, Encoded};
 pub use progressive::{decode, decode_prefix, ChunkId, Event, FileInfo, ProgressiveDecoder, Want};
 pub use error::{

@@ -149,6 +149,14 @@ pub(crate) struct ClusterState {
     /// What synthesis needs, kept until a chunk changes the cluster: a player drawing one frame
     /// at a time then costs one frame's products, not an inverse transform per frame.
     synthesis: Option<Arc<Synthesis>>,
+    /// Counts the chunks that changed the cluster (its own, or its key's).
+    generation: u64,
+    /// The last complete synthesis, kept when a chunk changes the cluster, with the generation
+    /// it was made from (a refresh that began then), for a player that draws it while the next
+    /// one is made ([`Model::refresh`]).
+    shown: Option<(u64, Arc<Synthesis>)>,
+    /// The next synthesis, made a block of signals at a time.
+    refresh: Option<Box<Refreshing>>,
     /// How the cluster is predicted from its key (format 2.4, `predict.rs`).
     prediction: Option<Pred>,
 }
@@ -189,6 +197,79 @@ struct Synthesis {
     coefs: Vec<f32>,
 }
 
+/// A synthesis being made a block of signals at a time ([`Model::refresh`]): the bases and the
+/// block layout as they were when it began; each block's signals from the coefficients as they
+/// are when it is made.
+#[derive(Clone)]
+struct Refreshing {
+    /// The cluster's generation when it began.
+    generation: u64,
+    bases: [DMatrix<f32>; 3],
+    /// N x width, vertex-major, the blocks before `next` filled in.
+    coefs: Vec<f32>,
+    width: usize,
+    blocks: Vec<SignalBlock>,
+    next: usize,
+}
+
+/// What a step of [`ProgressiveDecoder::refresh`](crate::ProgressiveDecoder::refresh) did.
+///
+/// ```
+/// use dms_core::{encode, synth, EncoderConfig, Limits, ProgressiveDecoder, Refresh};
+/// let seq = synth::twisting_cylinder(10, 8, 24);
+/// let file = encode(&seq, &EncoderConfig::default()).unwrap();
+/// let mut d = ProgressiveDecoder::new(Limits::default());
+/// d.feed(0, &file).unwrap();
+/// let mut steps = 0;
+/// while d.refresh(3).unwrap().unwrap() != Refresh::Current {
+///     steps += 1; // Working, ..., then Made
+/// }
+/// assert!(steps >= 1);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Refresh {
+    /// Nothing: the frames shown are the current state's.
+    Current,
+    /// It completed a synthesis, now the one shown (chunks that came while it was made may have
+    /// changed the cluster since: the next step begins another).
+    Made,
+    /// It made one block of signals; more steps complete the synthesis.
+    Working,
+}
+
+/// Signals `j0..j1` (within 0..c) of a cluster, at column `col` of the N x c' signals.
+#[derive(Clone, Copy)]
+struct SignalBlock {
+    j0: usize,
+    j1: usize,
+    col: usize,
+}
+
+/// The [`SIGNAL_BLOCK`]-wide blocks of the introduced signals `present` (per group; no block
+/// across two groups), and their count c'.
+fn signal_blocks(present: &[std::ops::Range<usize>; 3]) -> (Vec<SignalBlock>, usize) {
+    let mut blocks = Vec::new();
+    let mut col = 0;
+    for r in present {
+        for j0 in r.clone().step_by(SIGNAL_BLOCK) {
+            let j1 = (j0 + SIGNAL_BLOCK).min(r.end);
+            blocks.push(SignalBlock { j0, j1, col });
+            col += j1 - j0;
+        }
+    }
+    (blocks, col)
+}
+
+/// Rounds block `b`'s signals (N x its width, vertex-major) into its columns of `x` (N x width).
+fn put_block(x: &mut [f32], width: usize, b: SignalBlock, part: &[f64]) {
+    let w = b.j1 - b.j0;
+    for (row, from) in x.chunks_exact_mut(width).zip(part.chunks_exact(w)) {
+        for (to, &v) in row[b.col..b.col + w].iter_mut().zip(from) {
+            *to = v as f32;
+        }
+    }
+}
+
 impl ClusterState {
     /// The signals (indices within 0..c) whose basis column has arrived, per group: group g's
     /// first columns, in order. The others are zero in every reconstruction, so they are neither
@@ -204,10 +285,24 @@ impl ClusterState {
         })
     }
 
+    /// The basis columns of the introduced components in f32 (rows x introduced, per group), as
+    /// synthesis takes them; `None` if the state is inconsistent (fewer columns than introduced,
+    /// or means of another length than the cluster).
+    fn introduced_bases(&mut self) -> Option<[DMatrix<f32>; 3]> {
+        let introduced = self.introduced_channels().map(|r| r.len());
+        let m = self.rec.len as usize;
+        let all = self.columns.matrices();
+        if (0..3).any(|g| all[g].ncols() < introduced[g] || self.means[g].len() != m) {
+            return None;
+        }
+        Some(std::array::from_fn(|g| all[g].columns(0, introduced[g]).map(|v| v as f32)))
+    }
+
     /// Marks the cluster changed by a chunk.
     fn touch(&mut self) {
         self.dirty = true;
         self.synthesis = None;
+        self.generation += 1;
     }
 }
 
@@ -290,6 +385,9 @@ impl Model {
                 first_level: h.levels - rec.planes,
                 dirty: true,
                 synthesis: None,
+                generation: 0,
+                shown: None,
+                refresh: None,
                 prediction: None,
             });
         }
@@ -465,11 +563,67 @@ impl Model {
         pca::synthesize_range(&syn.bases, &coefs, &cl.means, &cl.rotation, joint, frames, out);
     }
 
+    /// Frames `frames` of cluster `k` as [`Model::reconstruct_frames`] gives them, but from the
+    /// cluster's last complete synthesis (made by it or by [`Model::refresh`]) even if chunks
+    /// changed the cluster since: a player draws these while `refresh` makes the next one. The
+    /// first time, or if the cluster was never synthesized, the current state's.
+    pub fn reconstruct_frames_shown(&mut self, k: usize, frames: std::ops::Range<usize>, out: &mut [[f32; 3]]) {
+        let n = self.header.vertices as usize;
+        let joint = self.header.joint;
+        let shown = self.clusters.get(k).and_then(|cl| cl.shown.as_ref().map(|(_, s)| s.clone()));
+        let Some(syn) = shown else {
+            return self.reconstruct_frames(k, frames, true, out);
+        };
+        let Some(cl) = self.clusters.get(k) else { return };
+        if frames.end > cl.rec.len as usize || out.len() < frames.len() * n {
+            return;
+        }
+        let coefs = coef_views(&syn.coefs, syn.bases.each_ref().map(|b| b.ncols()), n);
+        pca::synthesize_range(&syn.bases, &coefs, &cl.means, &cl.rotation, joint, frames, out);
+    }
+
+    /// One step of making cluster `k`'s next synthesis for [`Model::reconstruct_frames_shown`]:
+    /// the signals of one block of [`SIGNAL_BLOCK`] channels (on this thread), the last step
+    /// making it the one shown. A chunk that arrives while a synthesis is being made does not
+    /// restart it: the blocks made after it use its coefficients, so the one shown never waits
+    /// for the stream to pause.
+    pub fn refresh(&mut self, k: usize) -> Refresh {
+        let n = self.header.vertices as usize;
+        let Some(cl) = self.clusters.get_mut(k) else { return Refresh::Current };
+        if cl.shown.as_ref().is_some_and(|(g, _)| *g == cl.generation) {
+            return Refresh::Current;
+        }
+        let mut r = match cl.refresh.take() {
+            Some(r) => r,
+            None => {
+                let Some(bases) = cl.introduced_bases() else { return Refresh::Current };
+                let (blocks, width) = signal_blocks(&cl.introduced_channels());
+                Box::new(Refreshing { generation: cl.generation, bases, coefs: vec![0.0; n * width], width, blocks, next: 0 })
+            }
+        };
+        if let Some(&b) = r.blocks.get(r.next) {
+            if let Some(part) = self.with_signal_blocks(k, true, |_, block| block(b.j0, b.j1)) {
+                put_block(&mut r.coefs, r.width, b, &part);
+            }
+            r.next += 1;
+        }
+        let Some(cl) = self.clusters.get_mut(k) else { return Refresh::Current };
+        if r.next < r.blocks.len() {
+            cl.refresh = Some(r);
+            return Refresh::Working;
+        }
+        let Refreshing { generation, bases, coefs, .. } = *r;
+        cl.shown = Some((generation, Arc::new(Synthesis { bases, coefs })));
+        Refresh::Made
+    }
+
     /// Drops the synthesis inputs kept for every cluster outside `keep` (cluster indices).
     pub fn release_synthesis(&mut self, keep: std::ops::Range<usize>) {
         for (k, cl) in self.clusters.iter_mut().enumerate() {
             if !keep.contains(&k) {
                 cl.synthesis = None;
+                cl.shown = None;
+                cl.refresh = None;
             }
         }
     }
@@ -485,16 +639,15 @@ impl Model {
             None => {
                 let x = self.signals(k);
                 let cl = self.clusters.get_mut(k)?;
-                let introduced = cl.introduced_channels().map(|r| r.len());
-                let all = cl.columns.matrices();
-                let m = cl.rec.len as usize;
-                if x.len() != n * introduced.iter().sum::<usize>() || (0..3).any(|g| all[g].ncols() < introduced[g] || cl.means[g].len() != m) {
+                let bases = cl.introduced_bases()?;
+                if x.len() != n * bases.iter().map(|b| b.ncols()).sum::<usize>() {
                     return None;
                 }
-                let bases = std::array::from_fn(|g| all[g].columns(0, introduced[g]).map(|v| v as f32));
                 let made = Arc::new(Synthesis { bases, coefs: x });
                 if keep {
                     cl.synthesis = Some(made.clone());
+                    cl.shown = Some((cl.generation, made.clone()));
+                    cl.refresh = None;
                 }
                 made
             }
@@ -597,31 +750,17 @@ impl Model {
     pub fn signals(&self, k: usize) -> Vec<f32> {
         let n = self.header.vertices as usize;
         let present = self.clusters.get(k).map(ClusterState::introduced_channels).unwrap_or_default();
-        let width: usize = present.iter().map(|r| r.len()).sum();
-        // The blocks: (first channel, end, first column of x), none across two groups.
-        let mut blocks = Vec::new();
-        let mut col = 0;
-        for r in &present {
-            for j0 in r.clone().step_by(SIGNAL_BLOCK) {
-                blocks.push((j0, (j0 + SIGNAL_BLOCK).min(r.end), col));
-                col += SIGNAL_BLOCK.min(r.end - j0);
-            }
-        }
+        let (blocks, width) = signal_blocks(&present);
         self.with_signal_blocks(k, false, |_, block| {
             let x = std::sync::Mutex::new(vec![0.0f32; n * width]);
             let next = std::sync::atomic::AtomicUsize::new(0);
             let work = || {
-                while let Some(&(j0, j1, col)) = blocks.get(next.fetch_add(1, std::sync::atomic::Ordering::Relaxed)) {
+                while let Some(&b) = blocks.get(next.fetch_add(1, std::sync::atomic::Ordering::Relaxed)) {
                     // A block that is all zero (no coefficient yet) stays as it is.
-                    let Some(part) = block(j0, j1) else { continue };
+                    let Some(part) = block(b.j0, b.j1) else { continue };
                     // A worker that panicked holding the lock poisoned it: keep going, its panic
                     // is re-raised below.
-                    let mut x = x.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-                    for (row, from) in x.chunks_exact_mut(width).zip(part.chunks_exact(j1 - j0)) {
-                        for (to, &v) in row[col..col + j1 - j0].iter_mut().zip(from) {
-                            *to = v as f32;
-                        }
-                    }
+                    put_block(&mut x.lock().unwrap_or_else(std::sync::PoisonError::into_inner), width, b, &part);
                 }
             };
             let threads = cores().min(blocks.len()).max(1);

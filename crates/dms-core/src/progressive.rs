@@ -13,7 +13,7 @@
 use crate::attributes::Attributes;
 use crate::config::{Coder, Limits, Transform};
 use crate::container::{self, BaseLayer, ChunkRecord, Preamble, PREAMBLE_LEN};
-use crate::model::{ChunkProblem, Job, Model};
+use crate::model::{ChunkProblem, Job, Model, Refresh};
 use crate::error::{Error, FormatError, FormatErrorKind};
 use crate::sequence::Sequence;
 use crate::sparse::SparseBytes;
@@ -476,18 +476,70 @@ impl ProgressiveDecoder {
     /// ```
     pub fn frame(&mut self, t: usize, out: &mut [[f32; 3]]) -> Option<Result<(), Error>> {
         let State::Ready(r) = &mut self.state else { return None };
-        let n = r.info.vertices;
-        if t >= r.info.frames || out.len() != n {
-            let msg = format!("frame {t} into {} positions: the sequence has {} frames of {n} vertices", out.len(), r.info.frames);
-            return Some(Err(FormatError::invalid(0, msg).into()));
-        }
-        // Clusters are in frame order and cover the sequence (checked when the base is read).
-        let k = r.info.cluster_frames.partition_point(|c| c.end <= t);
-        let Some(start) = r.info.cluster_frames.get(k).filter(|c| c.contains(&t)).map(|c| c.start) else {
-            return Some(Err(FormatError::invalid(0, format!("no cluster holds frame {t}")).into()));
-        };
-        r.model.reconstruct_frames(k, t - start..t - start + 1, true, out);
-        Some(Ok(()))
+        Some(frame_of(r, t, Some(out.len())).map(|(k, i)| r.model.reconstruct_frames(k, i..i + 1, true, out)))
+    }
+
+    /// Frame `t` into `out` (N positions) as of the last complete synthesis of its cluster: a
+    /// player draws this while [`ProgressiveDecoder::refresh`] makes the next one a step at a
+    /// time, so that a chunk arriving never stalls playback for a whole inverse transform (on
+    /// jump in wasm, 130-240 ms against 9 ms a frame). The first time (or after
+    /// [`ProgressiveDecoder::window`] let it go) the cluster is synthesized as
+    /// [`ProgressiveDecoder::frame`] does. Once `refresh` says the cluster is current, the
+    /// frames are bit for bit those of [`ProgressiveDecoder::frames`].
+    ///
+    /// # Errors
+    /// As [`ProgressiveDecoder::frame`].
+    ///
+    /// ```
+    /// use dms_core::{encode, synth, EncoderConfig, Limits, ProgressiveDecoder};
+    /// let seq = synth::twisting_cylinder(10, 8, 24);
+    /// let file = encode(&seq, &EncoderConfig::default()).unwrap();
+    /// let half = file.len() / 2;
+    /// let mut d = ProgressiveDecoder::new(Limits::default());
+    /// d.feed(0, &file[..half]).unwrap();
+    /// let mut frame = vec![[0.0f32; 3]; seq.vertex_count()];
+    /// d.frame_shown(5, &mut frame).unwrap().unwrap(); // synthesized now: the first half's
+    /// let first_half = frame.clone();
+    /// d.feed(half as u64, &file[half..]).unwrap();
+    /// d.frame_shown(5, &mut frame).unwrap().unwrap();
+    /// assert_eq!(frame, first_half); // still the synthesis of the first half
+    /// while d.refresh(5).unwrap().unwrap() != dms_core::Refresh::Current {} // a block at a time
+    /// d.frame_shown(5, &mut frame).unwrap().unwrap();
+    /// assert_eq!(frame[..], d.frames().unwrap()[5 * 80..6 * 80]);
+    /// ```
+    pub fn frame_shown(&mut self, t: usize, out: &mut [[f32; 3]]) -> Option<Result<(), Error>> {
+        let State::Ready(r) = &mut self.state else { return None };
+        Some(frame_of(r, t, Some(out.len())).map(|(k, i)| r.model.reconstruct_frames_shown(k, i..i + 1, out)))
+    }
+
+    /// One step (the signals of a block of 32 channels, on this thread) of making the next
+    /// synthesis of the cluster holding frame `t`, for [`ProgressiveDecoder::frame_shown`]:
+    /// [`Refresh::Current`] when what it shows is the current state (nothing done),
+    /// [`Refresh::Made`] when this step completed a synthesis (what it shows changed),
+    /// [`Refresh::Working`] otherwise. A chunk arriving meanwhile does not restart the synthesis
+    /// being made; its blocks made after the chunk use it, and the next synthesis begins once
+    /// this one is complete.
+    ///
+    /// # Errors
+    /// `None` before the base layer; [`Error::Format`] for a frame outside the sequence.
+    ///
+    /// ```
+    /// use dms_core::{encode, synth, EncoderConfig, Limits, ProgressiveDecoder, Refresh};
+    /// let seq = synth::twisting_cylinder(10, 8, 24);
+    /// let file = encode(&seq, &EncoderConfig::default()).unwrap();
+    /// let mut d = ProgressiveDecoder::new(Limits::default());
+    /// d.feed(0, &file).unwrap();
+    /// // One block here (the cylinder has few signals), which completes the synthesis.
+    /// assert_eq!(d.refresh(0).unwrap().unwrap(), Refresh::Made);
+    /// assert_eq!(d.refresh(0).unwrap().unwrap(), Refresh::Current); // nothing to do
+    /// let mut frame = vec![[0.0f32; 3]; seq.vertex_count()];
+    /// d.frame_shown(0, &mut frame).unwrap().unwrap();
+    /// assert_eq!(frame[..], d.frames().unwrap()[..80]);
+    /// assert!(d.refresh(24).unwrap().is_err()); // frames 0..24
+    /// ```
+    pub fn refresh(&mut self, t: usize) -> Option<Result<Refresh, Error>> {
+        let State::Ready(r) = &mut self.state else { return None };
+        Some(frame_of(r, t, None).map(|(k, _)| r.model.refresh(k)))
     }
 
     /// The decoded connectivity (T triangles), once the base layer is in.
@@ -560,6 +612,23 @@ impl ProgressiveDecoder {
             State::Ready(r) => (0..r.model.clusters.len()).map(|k| r.model.signals(k).len()).sum(),
             _ => 0,
         }
+    }
+}
+
+/// The cluster holding frame `t` and the frame's index in it, if `t` is a frame and `len` (the
+/// length of the caller's buffer, if any) the vertex count.
+fn frame_of(r: &Ready, t: usize, len: Option<usize>) -> Result<(usize, usize), Error> {
+    let n = r.info.vertices;
+    if t >= r.info.frames || len.is_some_and(|len| len != n) {
+        let into = len.map(|len| format!(" into {len} positions")).unwrap_or_default();
+        let msg = format!("frame {t}{into}: the sequence has {} frames of {n} vertices", r.info.frames);
+        return Err(FormatError::invalid(0, msg).into());
+    }
+    // Clusters are in frame order and cover the sequence (checked when the base is read).
+    let k = r.info.cluster_frames.partition_point(|c| c.end <= t);
+    match r.info.cluster_frames.get(k).filter(|c| c.contains(&t)) {
+        Some(c) => Ok((k, t - c.start)),
+        None => Err(FormatError::invalid(0, format!("no cluster holds frame {t}")).into()),
     }
 }
 

@@ -176,6 +176,79 @@ fn a_window_fetches_only_its_clusters_and_their_keys_and_decodes_as_the_whole_fi
 }
 
 #[test]
+fn a_player_draws_the_last_synthesis_until_its_refresh_is_complete_then_the_current_one() {
+    // Several clusters, joint and per axis, and motion with noise in it, so that the signals
+    // are many blocks of 32 (a refresh of several steps). After each run of chunks `frame_shown`
+    // gives what it gave before them; every other run the refresh is left after one step, to be
+    // carried on after the next run's chunks; a refresh carried to the end gives every frame
+    // bit for bit as `frames()` does.
+    let cylinder = dms_core::synth::twisting_cylinder(12, 16, 96);
+    let mut noise = 0x9e37_79b9_7f4a_7c15u64;
+    let noisy: Vec<[f32; 3]> = cylinder
+        .positions()
+        .iter()
+        .map(|p| {
+            p.map(|x| {
+                noise ^= noise << 13;
+                noise ^= noise >> 7;
+                noise ^= noise << 17;
+                x + (noise % 1000) as f32 * 2e-5
+            })
+        })
+        .collect();
+    let noisy = cylinder.with_positions(noisy).unwrap();
+    for cfg in [EncoderConfig::default().with_max_cluster_len(48), EncoderConfig::default().with_max_cluster_len(32).with_trajectories(dms_core::Trajectories::PerAxis)] {
+        let file = encode(&noisy, &cfg).unwrap();
+        let (pre, base) = container::parse_head(&file, &Limits::default()).unwrap();
+        let (n, f) = (noisy.vertex_count(), noisy.frame_count());
+        assert!(base.clusters.len() > 1);
+        let starts: Vec<usize> = base.clusters.iter().scan(0, |at, c| Some(std::mem::replace(at, *at + c.len as usize))).collect();
+        let mut d = dms_core::ProgressiveDecoder::new(Limits::default());
+        d.feed(0, &file[..pre.base_len as usize]).unwrap();
+        let mut frame = vec![[0.0f32; 3]; n];
+        let mut shown: Vec<Vec<[f32; 3]>> = starts
+            .iter()
+            .map(|&t| {
+                d.frame_shown(t, &mut frame).unwrap().unwrap();
+                frame.clone()
+            })
+            .collect();
+        let mut order: Vec<_> = base.chunks.iter().collect();
+        order.sort_by_key(|c| c.offset);
+        let mut most_steps = 0;
+        for (i, run) in order.chunks(3).enumerate() {
+            for c in run {
+                let at = c.offset as usize;
+                d.feed(c.offset, &file[at..at + c.len as usize]).unwrap();
+            }
+            for (k, &t) in starts.iter().enumerate() {
+                d.frame_shown(t, &mut frame).unwrap().unwrap();
+                assert_eq!(frame, shown[k], "cluster {k} after run {i}: the synthesis shown before");
+                let mut steps = 0;
+                if i % 2 == 0 {
+                    while d.refresh(t).unwrap().unwrap() != dms_core::Refresh::Current {
+                        steps += 1;
+                    }
+                } else {
+                    d.refresh(t).unwrap().unwrap();
+                }
+                most_steps = most_steps.max(steps);
+                d.frame_shown(t, &mut frame).unwrap().unwrap();
+                shown[k] = frame.clone();
+            }
+            if i % 2 == 0 {
+                let all = d.frames().unwrap().to_vec();
+                for t in 0..f {
+                    d.frame_shown(t, &mut frame).unwrap().unwrap();
+                    assert!(frame.iter().zip(&all[t * n..(t + 1) * n]).all(|(a, b)| a.map(f32::to_bits) == b.map(f32::to_bits)), "frame {t} after run {i}");
+                }
+            }
+        }
+        assert!(most_steps > 2, "a refresh of several blocks ({most_steps} steps)");
+    }
+}
+
+#[test]
 fn one_frame_synthesized_alone_is_that_frame_of_the_whole_reconstruction() {
     // After every chunk (file order, several clusters, both band groups of a two-stream
     // cluster, per-axis and joint PCA), every frame equals its slice of `frames()` bit for bit.

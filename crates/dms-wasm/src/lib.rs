@@ -12,7 +12,7 @@
 //! The decoder is safe for untrusted input (dms-core checks every count and checksum); the
 //! unsafe code here is only the pointer handling at the JavaScript boundary.
 
-use dms_core::{Event, Limits, ProgressiveDecoder, Want};
+use dms_core::{Event, Limits, ProgressiveDecoder, Refresh, Want};
 use std::ops::Range;
 
 /// One decoder and the buffers it hands out.
@@ -285,17 +285,65 @@ pub unsafe extern "C" fn dms_frames(d: *mut Decoder) -> *const f32 {
 /// `d` from [`dms_new`].
 #[no_mangle]
 pub unsafe extern "C" fn dms_frame(d: *mut Decoder, t: f64) -> *const f32 {
+    one_frame(d, t, ProgressiveDecoder::frame)
+}
+
+/// Frame `t` as of the last complete synthesis of its cluster (`ProgressiveDecoder::frame_shown`:
+/// what a player draws while [`dms_refresh`] makes the next one), like [`dms_frame`] otherwise.
+///
+/// # Safety
+/// `d` from [`dms_new`].
+#[no_mangle]
+pub unsafe extern "C" fn dms_frame_shown(d: *mut Decoder, t: f64) -> *const f32 {
+    one_frame(d, t, ProgressiveDecoder::frame_shown)
+}
+
+type FrameFn = fn(&mut ProgressiveDecoder, usize, &mut [[f32; 3]]) -> Option<Result<(), dms_core::Error>>;
+
+/// Frame `t` by `f` into the decoder's frame buffer.
+unsafe fn one_frame(d: *mut Decoder, t: f64, f: FrameFn) -> *const f32 {
     let Some(d) = dec(d) else { return std::ptr::null() };
     let Some(n) = d.dec.info().map(|i| i.vertices) else { return std::ptr::null() };
     d.frame.resize(n, [0.0; 3]);
-    let t = if t >= 0.0 && t.fract() == 0.0 { t as usize } else { usize::MAX };
-    match d.dec.frame(t, &mut d.frame) {
+    match f(&mut d.dec, frame_index(t), &mut d.frame) {
         Some(Ok(())) => d.frame.as_ptr().cast(),
         Some(Err(e)) => {
             d.error = e.to_string();
             std::ptr::null()
         }
         None => std::ptr::null(),
+    }
+}
+
+/// A frame number as JavaScript gives it (a whole number, else none: `usize::MAX`).
+fn frame_index(t: f64) -> usize {
+    if t >= 0.0 && t.fract() == 0.0 {
+        t as usize
+    } else {
+        usize::MAX
+    }
+}
+
+/// One step of making the next synthesis of the cluster holding frame `t`
+/// (`ProgressiveDecoder::refresh`): 2 when [`dms_frame_shown`] shows the current state (nothing
+/// done), 1 when this step completed a synthesis (what it shows changed), 0 when it made one
+/// block and more are to come, -1 before the base layer or for a frame outside the sequence
+/// (the error says which).
+///
+/// # Safety
+/// `d` from [`dms_new`].
+#[no_mangle]
+pub unsafe extern "C" fn dms_refresh(d: *mut Decoder, t: f64) -> i32 {
+    let Some(d) = dec(d) else { return -1 };
+    match d.dec.refresh(frame_index(t)) {
+        Some(Ok(Refresh::Current)) => 2,
+        Some(Ok(Refresh::Made)) => 1,
+        Some(Ok(Refresh::Working)) => 0,
+        Some(Err(e)) => {
+            d.error = e.to_string();
+            -1
+        }
+        None => -1,
     }
 }
 
