@@ -28,6 +28,13 @@ export class Decoder {
     return new Decoder((await WebAssembly.instantiate(module, {})).exports);
   }
 
+  // Decodes a small file built into the wasm and drops it: a browser compiles each wasm
+  // function on its first call, so a worker that calls this while it waits for its first bytes
+  // pays those compiles then, not in its first frame.
+  warmUp() {
+    if (this.x.dms_warm_up() !== 0) throw new Error('the decoder could not decode its own warm-up file');
+  }
+
   constructor(x) {
     this.x = x;
     this.d = x.dms_new();

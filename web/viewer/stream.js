@@ -433,9 +433,10 @@ function progress() {
 }
 
 // The decoder, fetched and compiled as this worker starts (while the page makes its WebGL
-// context and fetches the list); each stream gets a decoder of its own in its instance. The
-// rate its asset came at measures the link: the stream sizes its first guess by it (from the
-// cache it says nothing).
+// context and fetches the list), then warmed up on a small file of its own while the first
+// response is on its way; each stream gets a decoder of its own in its instance. The rate its
+// asset came at measures the link: the stream sizes its first guess by it (from the cache it
+// says nothing).
 const decoderLoad = (async () => {
   const url = Decoder.url().href;
   let first;
@@ -448,6 +449,11 @@ const decoderLoad = (async () => {
   if (t && t.transferSize > 0) {
     assetRate = t.encodedBodySize / Math.max(t.responseEnd - t.responseStart, 1);
     if (wake) wake();
+  }
+  try {
+    first.warmUp();
+  } catch (e) {
+    throw new Error(`The decoder (dms.wasm) is broken: ${(e && e.message) || e}`);
   }
   return first;
 })();

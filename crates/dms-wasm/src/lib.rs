@@ -343,7 +343,10 @@ pub unsafe extern "C" fn dms_refresh(d: *mut Decoder, t: f64) -> i32 {
             d.error = e.to_string();
             -1
         }
-        None => -1,
+        None => {
+            d.error = "no frame to refresh: the base layer is not in yet".into();
+            -1
+        }
     }
 }
 
@@ -417,9 +420,41 @@ pub unsafe extern "C" fn dms_error_len(d: *mut Decoder) -> usize {
     dec(d).map_or(0, |d| d.error.len())
 }
 
+/// A small file (`dms encode builtin:wander:100x12 -o warm-up.dms`, 100 vertices x 12 frames,
+/// 3 KB) for [`dms_warm_up`].
+const WARM_UP: &[u8] = include_bytes!("../warm-up.dms");
+
+/// Decodes a small built-in file the way a player does (the base layer, the chunks, a frame,
+/// a frame shown and refreshed) and drops it. A browser compiles each wasm function when it is
+/// first called; a page that calls this while it waits for its first bytes pays those compiles
+/// then, not in its first frame. 0, or -1 if the file did not decode (a test checks it does).
+#[no_mangle]
+pub extern "C" fn dms_warm_up() -> i32 {
+    let mut d = ProgressiveDecoder::new(limits());
+    let Ok(pre) = dms_core::container::parse_preamble(WARM_UP, &limits()) else { return -1 };
+    let base = (pre.base_len as usize).min(WARM_UP.len());
+    if d.feed(0, &WARM_UP[..base]).is_err() || d.feed(base as u64, &WARM_UP[base..]).is_err() {
+        return -1;
+    }
+    let Some(info) = d.info() else { return -1 };
+    let mut frame = vec![[0.0f32; 3]; info.vertices];
+    let drawn = d.frame(0, &mut frame).is_some_and(|r| r.is_ok()) && d.frame_shown(1, &mut frame).is_some_and(|r| r.is_ok());
+    let refreshed = d.refresh(1).is_some_and(|r| r.is_ok());
+    if drawn && refreshed && d.is_complete() {
+        0
+    } else {
+        -1
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_warm_up_file_decodes_whole() {
+        assert_eq!(dms_warm_up(), 0);
+    }
 
     /// The exports, driven as JavaScript drives them, give the native decoder's positions.
     #[test]
