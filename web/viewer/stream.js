@@ -534,14 +534,19 @@ function frame(t) {
   return one ? one.slice() : null;
 }
 
+// Frame t as drawn: its cluster's last complete synthesis (a copy), or null before the base layer.
+function frameShown(t) {
+  const one = dec && state.info && dec.frameShown(t);
+  return one ? one.slice() : null;
+}
+
 // The frame the page asked for, as of its cluster's last complete synthesis (a copy, handed
 // over to the page): a chunk fed costs the frames drawn nothing; the synthesis is made again a
 // block of signals at a time between the other work (`refreshSoon`), and the page asks again
 // when it is (state.version).
 function sendFrame(t) {
   showing = t;
-  const one = dec && state.info && dec.frameShown(t);
-  const positions = one ? one.slice() : null;
+  const positions = frameShown(t);
   post({ type: 'frame', t, version: state.version, positions }, positions ? [positions.buffer] : []);
   refreshSoon();
 }
@@ -570,10 +575,9 @@ function refreshSoon() {
 
 const answers = {
   positions: () => (dec && dec.frames() ? Array.from(dec.frames()) : null),
-  // Frame f as drawn: its cluster's last complete synthesis.
   drawn: (f) => {
-    const one = dec && state.info && dec.frameShown(f);
-    return one ? Array.from(one) : null;
+    const positions = frameShown(f);
+    return positions && Array.from(positions);
   },
   // The state, with every response fetched, and frame f's positions at one instant.
   snapshot: (f) => {

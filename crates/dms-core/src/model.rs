@@ -205,9 +205,8 @@ struct Refreshing {
     /// The cluster's generation when it began.
     generation: u64,
     bases: [DMatrix<f32>; 3],
-    /// N x width, vertex-major, the blocks before `next` filled in.
+    /// N x (the bases' columns summed), vertex-major, the blocks before `next` filled in.
     coefs: Vec<f32>,
-    width: usize,
     blocks: Vec<SignalBlock>,
     next: usize,
 }
@@ -268,6 +267,16 @@ fn put_block(x: &mut [f32], width: usize, b: SignalBlock, part: &[f64]) {
             *to = v as f32;
         }
     }
+}
+
+/// Frames `frames` of cluster `cl` (within 0..its length) from `syn` into `out` (`frames.len()
+/// * n` positions); nothing if they do not fit.
+fn synthesize_frames(cl: &ClusterState, syn: &Synthesis, n: usize, joint: bool, frames: std::ops::Range<usize>, out: &mut [[f32; 3]]) {
+    if frames.end > cl.rec.len as usize || out.len() < frames.len() * n {
+        return;
+    }
+    let coefs = coef_views(&syn.coefs, syn.bases.each_ref().map(|b| b.ncols()), n);
+    pca::synthesize_range(&syn.bases, &coefs, &cl.means, &cl.rotation, joint, frames, out);
 }
 
 impl ClusterState {
@@ -556,11 +565,7 @@ impl Model {
             out.fill([0.0; 3]);
             return;
         };
-        if frames.end > cl.rec.len as usize || out.len() < frames.len() * n {
-            return;
-        }
-        let coefs = coef_views(&syn.coefs, syn.bases.each_ref().map(|b| b.ncols()), n);
-        pca::synthesize_range(&syn.bases, &coefs, &cl.means, &cl.rotation, joint, frames, out);
+        synthesize_frames(cl, &syn, n, joint, frames, out);
     }
 
     /// Frames `frames` of cluster `k` as [`Model::reconstruct_frames`] gives them, but from the
@@ -574,12 +579,9 @@ impl Model {
         let Some(syn) = shown else {
             return self.reconstruct_frames(k, frames, true, out);
         };
-        let Some(cl) = self.clusters.get(k) else { return };
-        if frames.end > cl.rec.len as usize || out.len() < frames.len() * n {
-            return;
+        if let Some(cl) = self.clusters.get(k) {
+            synthesize_frames(cl, &syn, n, joint, frames, out);
         }
-        let coefs = coef_views(&syn.coefs, syn.bases.each_ref().map(|b| b.ncols()), n);
-        pca::synthesize_range(&syn.bases, &coefs, &cl.means, &cl.rotation, joint, frames, out);
     }
 
     /// One step of making cluster `k`'s next synthesis for [`Model::reconstruct_frames_shown`]:
@@ -598,12 +600,13 @@ impl Model {
             None => {
                 let Some(bases) = cl.introduced_bases() else { return Refresh::Current };
                 let (blocks, width) = signal_blocks(&cl.introduced_channels());
-                Box::new(Refreshing { generation: cl.generation, bases, coefs: vec![0.0; n * width], width, blocks, next: 0 })
+                Box::new(Refreshing { generation: cl.generation, bases, coefs: vec![0.0; n * width], blocks, next: 0 })
             }
         };
         if let Some(&b) = r.blocks.get(r.next) {
             if let Some(part) = self.with_signal_blocks(k, true, |_, block| block(b.j0, b.j1)) {
-                put_block(&mut r.coefs, r.width, b, &part);
+                let width = r.bases.iter().map(|b| b.ncols()).sum();
+                put_block(&mut r.coefs, width, b, &part);
             }
             r.next += 1;
         }
